@@ -1,0 +1,1 @@
+"""rvlp_hpc.campaign"""
