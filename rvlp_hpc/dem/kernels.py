@@ -1,0 +1,521 @@
+"""Numba kernels of the DEM: contact sub-models, neighbour lists, and the whole time loop.
+
+Everything per step runs inside :func:`run` (one ``@njit`` call per sedimentation, no Python per
+step).  The physics lives in two small kernels, :func:`pair_contact` (disk-disk) and
+:func:`floor_contact` (disk-floor); the scenes differ only in how the candidate pair list is built:
+
+* ``brute``  -- all pairs i < j within 1 + skin (O(N^2) build), for small N (the 20-disk campaign);
+* ``cells``  -- a cell list of side >= 1 + skin, periodic in x, for large N / wide boxes.
+
+Either list is a Verlet list: it is rebuilt when some disk has moved more than skin/2 since the
+last build, so every pair that can touch is in it.  The tangential history lives with the list
+entries and is carried over (merge of the old and new lists, both sorted by i*N + j) on rebuild.
+
+Conventions (identical to LAMMPS ``pair gran/hooke/history`` + ``fix nve/sphere``):
+* all disks have D = 1 (radius 1/2), m = 1, I = 1/8; gravity -y with g = 1;
+* velocity Verlet: v += dt/2 F/m; x += dt v; (forces at the new x with the *half-step* velocities,
+  which therefore enter the damping terms and the tangential history); v += dt/2 F/m;
+* the normal force is clipped at zero (never attractive; LAMMPS' ``limit_damping``), and the
+  Coulomb cap uses that clipped normal force;
+* the history is incremented by v_t dt, then projected onto the tangent plane; when the cap is hit
+  it is reset to the elastic part of the capped force.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+INV_I = 8.0          # 1 / (m D^2 / 8)
+STATUS_SETTLED, STATUS_STEP_LIMIT, STATUS_UNSTABLE = 0, 1, 2
+REASON_NONE, REASON_NAN, REASON_OVERLAP, REASON_ENERGY = 0, 1, 2, 3
+
+
+# ------------------------------------------------------------------------------------ sub-models
+@njit(cache=True)
+def pair_contact(dx, dy, r2, dvx, dvy, wsum, hx, hy, kn, kt, gn, gt, mu, hertz, frictional, dt, update):
+    """Force on disk i from a touching disk j (r2 < 1), m_eff = 1/2.
+
+    dx, dy: r_i - r_j (minimum image); dvx, dvy: v_i - v_j; wsum = omega_i + omega_j.
+    Returns (fx, fy, tor, hx, hy, fn, ft, delta): force on i (on j: minus it), torque on i and on j
+    are both ``-tor/2``, the updated history, the normal force (>= 0), the signed tangential force
+    along t = (-ny, nx), and the overlap.
+    """
+    meff = 0.5
+    r = math.sqrt(r2)
+    rinv = 1.0 / r
+    nx = dx * rinv
+    ny = dy * rinv
+    delta = 1.0 - r
+    vn = dvx * nx + dvy * ny
+    s = math.sqrt(delta) if hertz else 1.0
+    fn = s * (kn * delta - meff * gn * vn)
+    if fn < 0.0:
+        fn = 0.0
+    fx = fn * nx
+    fy = fn * ny
+    tor = 0.0
+    ft = 0.0
+    if frictional:
+        # relative tangential velocity at the contact point, rotation included
+        w = 0.5 * wsum
+        vtx = dvx - vn * nx + w * ny
+        vty = dvy - vn * ny - w * nx
+        if update:
+            hx += vtx * dt
+            hy += vty * dt
+            rsht = hx * nx + hy * ny
+            hx -= rsht * nx
+            hy -= rsht * ny
+        ks = kt * s
+        gs = meff * gt * s
+        fsx = -(ks * hx + gs * vtx)
+        fsy = -(ks * hy + gs * vty)
+        fs = math.sqrt(fsx * fsx + fsy * fsy)
+        fcap = mu * fn
+        if fs > fcap:
+            if hx != 0.0 or hy != 0.0:
+                ratio = fcap / fs
+                hx = ratio * (hx + gs * vtx / ks) - gs * vtx / ks
+                hy = ratio * (hy + gs * vty / ks) - gs * vty / ks
+                fsx *= ratio
+                fsy *= ratio
+            else:
+                fsx = 0.0
+                fsy = 0.0
+        fx += fsx
+        fy += fsy
+        tor = nx * fsy - ny * fsx
+        ft = fsy * nx - fsx * ny
+    return fx, fy, tor, hx, hy, fn, ft, delta
+
+
+@njit(cache=True)
+def floor_contact(y, vx, vy, om, h, kn, kt, gn, gt, mu, hertz, frictional, dt, update):
+    """Force on a disk touching the floor (y < 1/2), wall of infinite mass (m_eff = m = 1).
+
+    Returns (fx, fy, torque, h, fn, ft, delta); ft is the signed tangential force along +x.
+    """
+    delta = 0.5 - y
+    s = math.sqrt(delta) if hertz else 1.0
+    fn = s * (kn * delta - gn * vy)
+    if fn < 0.0:
+        fn = 0.0
+    fx = 0.0
+    tq = 0.0
+    if frictional:
+        vt = vx + 0.5 * om
+        if update:
+            h += vt * dt
+        ks = kt * s
+        gs = gt * s
+        fx = -(ks * h + gs * vt)
+        fcap = mu * fn
+        if abs(fx) > fcap:
+            if h != 0.0:
+                ratio = fcap / abs(fx)
+                h = ratio * (h + gs * vt / ks) - gs * vt / ks
+                fx *= ratio
+            else:
+                fx = 0.0
+        tq = 0.5 * fx
+    return fx, fn, tq, h, fn, fx, delta
+
+
+# ------------------------------------------------------------------------------ neighbour lists
+@njit(cache=True)
+def wrap_x(x, width):
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            continue
+        x[i] = x[i] - width * math.floor(x[i] / width)
+        if x[i] >= width:      # floor rounding for x = -tiny
+            x[i] = 0.0
+
+
+@njit(cache=True)
+def build_brute(x, y, width, rc2):
+    """All pairs i < j closer than sqrt(rc2) (minimum image in x), sorted by (i, j)."""
+    n = x.shape[0]
+    hw = 0.5 * width
+    cnt = 0
+    for p in range(2):
+        if p == 1:
+            pi = np.empty(cnt, np.int64)
+            pj = np.empty(cnt, np.int64)
+            cnt = 0
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx = x[i] - x[j]
+                if dx > hw:
+                    dx -= width
+                elif dx < -hw:
+                    dx += width
+                dy = y[i] - y[j]
+                if dx * dx + dy * dy < rc2:
+                    if p == 1:
+                        pi[cnt] = i
+                        pj[cnt] = j
+                    cnt += 1
+    return pi, pj
+
+
+@njit(cache=True)
+def build_cells(x, y, width, rc):
+    """Pairs closer than rc from a cell list (periodic in x, open in y), sorted by (i, j).
+
+    Needs at least 3 cell columns (width >= 3 rc); the caller falls back to ``build_brute``.
+    """
+    n = x.shape[0]
+    ncx = int(width / rc)
+    cs = width / ncx
+    ymin = y.min()
+    ymax = y.max()
+    ncy = int((ymax - ymin) / rc) + 1
+    if ncy > n + 1:            # a disk far away (unstable run): clamp into the top row, still correct
+        ncy = n + 1
+    head = -np.ones(ncx * ncy, np.int64)
+    nxt = np.empty(n, np.int64)
+    for i in range(n):
+        cx = int(x[i] / cs)
+        if cx >= ncx:
+            cx = ncx - 1
+        cy = int((y[i] - ymin) / rc)
+        if cy >= ncy:
+            cy = ncy - 1
+        c = cy * ncx + cx
+        nxt[i] = head[c]
+        head[c] = i
+    rc2 = rc * rc
+    hw = 0.5 * width
+    cnt = 0
+    pi = np.empty(0, np.int64)
+    pj = np.empty(0, np.int64)
+    for p in range(2):
+        if p == 1:
+            pi = np.empty(cnt, np.int64)
+            pj = np.empty(cnt, np.int64)
+            cnt = 0
+        for cy in range(ncy):
+            for cx in range(ncx):
+                c = cy * ncx + cx
+                # half stencil: same cell, right, and the three cells above
+                for k in range(5):
+                    if k == 0:
+                        ox, oy = 0, 0
+                    elif k == 1:
+                        ox, oy = 1, 0
+                    else:
+                        ox, oy = k - 3, 1
+                    ny_ = cy + oy
+                    if ny_ >= ncy:
+                        continue
+                    nx_ = (cx + ox) % ncx
+                    c2 = ny_ * ncx + nx_
+                    i = head[c]
+                    while i >= 0:
+                        j = head[c2] if k > 0 else nxt[i]
+                        while j >= 0:
+                            dx = x[i] - x[j]
+                            if dx > hw:
+                                dx -= width
+                            elif dx < -hw:
+                                dx += width
+                            dy = y[i] - y[j]
+                            if dx * dx + dy * dy < rc2:
+                                if p == 1:
+                                    if i < j:
+                                        pi[cnt] = i
+                                        pj[cnt] = j
+                                    else:
+                                        pi[cnt] = j
+                                        pj[cnt] = i
+                                cnt += 1
+                            j = nxt[j]
+                        i = nxt[i]
+    key = pi * n + pj
+    order = np.argsort(key)
+    return pi[order], pj[order]
+
+
+@njit(cache=True)
+def carry_history(n, pi_old, pj_old, hx_old, hy_old, pi, pj):
+    """History of the new list entries, copied from the old list (both sorted by i*n + j)."""
+    m = pi.shape[0]
+    hx = np.zeros(m)
+    hy = np.zeros(m)
+    a = 0
+    for b in range(m):
+        kb = pi[b] * n + pj[b]
+        while a < pi_old.shape[0] and pi_old[a] * n + pj_old[a] < kb:
+            a += 1
+        if a < pi_old.shape[0] and pi_old[a] * n + pj_old[a] == kb:
+            hx[b] = hx_old[a]
+            hy[b] = hy_old[a]
+    return hx, hy
+
+
+@njit(cache=True)
+def build_list(x, y, width, skin, use_cells):
+    rc = 1.0 + skin
+    if use_cells and width >= 3.0 * rc:
+        return build_cells(x, y, width, rc)
+    return build_brute(x, y, width, rc * rc)
+
+
+# ---------------------------------------------------------------------------------------- forces
+@njit(cache=True)
+def compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
+                   kn, kt, gn, gt, mu, hertz, frictional, dt, update):
+    """Net forces (gravity included) and torques; updates the histories. Returns the max overlap."""
+    n = x.shape[0]
+    hw = 0.5 * width
+    maxdel = 0.0
+    for i in range(n):
+        fx[i] = 0.0
+        fy[i] = -1.0
+        tq[i] = 0.0
+    for p in range(pi.shape[0]):
+        i = pi[p]
+        j = pj[p]
+        dx = x[i] - x[j]
+        if dx > hw:
+            dx -= width
+        elif dx < -hw:
+            dx += width
+        dy = y[i] - y[j]
+        r2 = dx * dx + dy * dy
+        if r2 >= 1.0:
+            hx[p] = 0.0
+            hy[p] = 0.0
+            continue
+        cfx, cfy, tor, hx[p], hy[p], fn, ft, delta = pair_contact(
+            dx, dy, r2, vx[i] - vx[j], vy[i] - vy[j], om[i] + om[j], hx[p], hy[p],
+            kn, kt, gn, gt, mu, hertz, frictional, dt, update)
+        fx[i] += cfx
+        fy[i] += cfy
+        fx[j] -= cfx
+        fy[j] -= cfy
+        if frictional:
+            tq[i] -= 0.5 * tor
+            tq[j] -= 0.5 * tor
+        if delta > maxdel:
+            maxdel = delta
+    for i in range(n):
+        if y[i] >= 0.5:
+            fh[i] = 0.0
+            continue
+        cfx, cfy, ctq, fh[i], fn, ft, delta = floor_contact(
+            y[i], vx[i], vy[i], om[i], fh[i], kn, kt, gn, gt, mu, hertz, frictional, dt, update)
+        fx[i] += cfx
+        fy[i] += cfy
+        tq[i] += ctq
+        if delta > maxdel:
+            maxdel = delta
+    return maxdel
+
+
+@njit(cache=True)
+def elastic_energy(x, y, pi, pj, hx, hy, fh, width, kn, kt, hertz):
+    """Energy stored in the normal and tangential springs (mgD)."""
+    hw = 0.5 * width
+    e = 0.0
+    for p in range(pi.shape[0]):
+        i = pi[p]
+        j = pj[p]
+        dx = x[i] - x[j]
+        if dx > hw:
+            dx -= width
+        elif dx < -hw:
+            dx += width
+        dy = y[i] - y[j]
+        r2 = dx * dx + dy * dy
+        if r2 < 1.0:
+            d = 1.0 - math.sqrt(r2)
+            if hertz:
+                e += 0.4 * kn * d * d * math.sqrt(d) + 0.5 * kt * math.sqrt(d) * (hx[p] ** 2 + hy[p] ** 2)
+            else:
+                e += 0.5 * kn * d * d + 0.5 * kt * (hx[p] ** 2 + hy[p] ** 2)
+    for i in range(x.shape[0]):
+        if y[i] < 0.5:
+            d = 0.5 - y[i]
+            if hertz:
+                e += 0.4 * kn * d * d * math.sqrt(d) + 0.5 * kt * math.sqrt(d) * fh[i] ** 2
+            else:
+                e += 0.5 * kn * d * d + 0.5 * kt * fh[i] ** 2
+    return e
+
+
+@njit(cache=True)
+def total_energy(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, hertz):
+    e = elastic_energy(x, y, pi, pj, hx, hy, fh, width, kn, kt, hertz)
+    for i in range(x.shape[0]):
+        e += 0.5 * (vx[i] * vx[i] + vy[i] * vy[i]) + 0.0625 * om[i] * om[i] + y[i]
+    return e
+
+
+@njit(cache=True)
+def contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, hertz, frictional):
+    """Contacts of the current state: (i, j, fn, ft, nx, ny), j = -1 for the floor (n = (0, 1)).
+
+    Uses the stored histories without updating them (a pure evaluation of the forces).
+    """
+    n = x.shape[0]
+    hw = 0.5 * width
+    m = 0
+    for p in range(pi.shape[0]):
+        dx = x[pi[p]] - x[pj[p]]
+        if dx > hw:
+            dx -= width
+        elif dx < -hw:
+            dx += width
+        dy = y[pi[p]] - y[pj[p]]
+        if dx * dx + dy * dy < 1.0:
+            m += 1
+    for i in range(n):
+        if y[i] < 0.5:
+            m += 1
+    ci = np.empty(m, np.int64)
+    cj = np.empty(m, np.int64)
+    cfn = np.empty(m)
+    cft = np.empty(m)
+    cnx = np.empty(m)
+    cny = np.empty(m)
+    k = 0
+    for p in range(pi.shape[0]):
+        i = pi[p]
+        j = pj[p]
+        dx = x[i] - x[j]
+        if dx > hw:
+            dx -= width
+        elif dx < -hw:
+            dx += width
+        dy = y[i] - y[j]
+        r2 = dx * dx + dy * dy
+        if r2 < 1.0:
+            res = pair_contact(dx, dy, r2, vx[i] - vx[j], vy[i] - vy[j], om[i] + om[j], hx[p], hy[p],
+                               kn, kt, gn, gt, mu, hertz, frictional, 0.0, False)
+            r = math.sqrt(r2)
+            ci[k] = i
+            cj[k] = j
+            cfn[k] = res[5]
+            cft[k] = res[6]
+            cnx[k] = dx / r
+            cny[k] = dy / r
+            k += 1
+    for i in range(n):
+        if y[i] < 0.5:
+            res = floor_contact(y[i], vx[i], vy[i], om[i], fh[i], kn, kt, gn, gt, mu, hertz, frictional,
+                                0.0, False)
+            ci[k] = i
+            cj[k] = -1
+            cfn[k] = res[4]
+            cft[k] = res[5]
+            cnx[k] = 0.0
+            cny[k] = 1.0
+            k += 1
+    return ci, cj, cfn, cft, cnx, cny
+
+
+# ------------------------------------------------------------------------------------ time loop
+@njit(cache=True)
+def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, hertz, frictional,
+        dt, max_steps, check_interval, rest_ke, rest_force, window_checks, max_overlap,
+        energy_tol, skin, use_cells):
+    """Integrate until at rest, unstable, or ``max_steps``; state arrays are updated in place.
+
+    Returns (status, reason, steps, pi, pj, hx, hy, fx, fy, tq, n_rebuilds).
+    """
+    n = x.shape[0]
+    fx = np.zeros(n)
+    fy = np.zeros(n)
+    tq = np.zeros(n)
+    x0 = x.copy()
+    y0 = y.copy()
+    lim2 = (0.5 * skin) ** 2
+    hdt = 0.5 * dt
+    hdti = 0.5 * dt * INV_I
+    e0 = total_energy(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, hertz)
+    emax = e0 + energy_tol * n
+    maxdel = compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
+                            kn, kt, gn, gt, mu, hertz, frictional, dt, False)
+    quiet = 0
+    rebuilds = 0
+    step = 0
+    status = STATUS_STEP_LIMIT
+    reason = REASON_NONE
+    while step < max_steps:
+        step += 1
+        need = False
+        for i in range(n):
+            vx[i] += hdt * fx[i]
+            vy[i] += hdt * fy[i]
+            x[i] += dt * vx[i]
+            y[i] += dt * vy[i]
+            ddx = x[i] - x0[i]
+            ddy = y[i] - y0[i]
+            if ddx * ddx + ddy * ddy > lim2:
+                need = True
+        if frictional:
+            for i in range(n):
+                om[i] += hdti * tq[i]
+                th[i] += dt * om[i]
+        if need:
+            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+                status = STATUS_UNSTABLE
+                reason = REASON_NAN
+                break
+            wrap_x(x, width)
+            npi, npj = build_list(x, y, width, skin, use_cells)
+            hx, hy = carry_history(n, pi, pj, hx, hy, npi, npj)
+            pi = npi
+            pj = npj
+            x0[:] = x
+            y0[:] = y
+            rebuilds += 1
+        d = compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
+                           kn, kt, gn, gt, mu, hertz, frictional, dt, True)
+        if d > maxdel:
+            maxdel = d
+        for i in range(n):
+            vx[i] += hdt * fx[i]
+            vy[i] += hdt * fy[i]
+        if frictional:
+            for i in range(n):
+                om[i] += hdti * tq[i]
+        if step % check_interval == 0:
+            if maxdel > max_overlap:
+                status = STATUS_UNSTABLE
+                reason = REASON_OVERLAP
+                break
+            maxdel = 0.0
+            ke = 0.0
+            fmax = 0.0
+            bad = False
+            for i in range(n):
+                k = 0.5 * (vx[i] * vx[i] + vy[i] * vy[i]) + 0.0625 * om[i] * om[i]
+                if not (k < 1e300):          # NaN or inf
+                    bad = True
+                if k > ke:
+                    ke = k
+                f = max(math.sqrt(fx[i] * fx[i] + fy[i] * fy[i]), abs(tq[i]))
+                if f > fmax:
+                    fmax = f
+            if bad:
+                status = STATUS_UNSTABLE
+                reason = REASON_NAN
+                break
+            if total_energy(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, hertz) > emax:
+                status = STATUS_UNSTABLE
+                reason = REASON_ENERGY
+                break
+            if ke < rest_ke and fmax < rest_force:
+                quiet += 1
+                if quiet >= window_checks:
+                    status = STATUS_SETTLED
+                    break
+            else:
+                quiet = 0
+    wrap_x(x, width)
+    return status, reason, step, pi, pj, hx, hy, fx, fy, tq, rebuilds

@@ -1,0 +1,150 @@
+"""Physical and numerical parameters of the DEM, as validated frozen dataclasses.
+
+Units: lengths in D (disk diameter), masses in m (disk mass), g = 1, time tau = sqrt(D/g), forces mg.
+All disks are identical (D = 1, m = 1, moment of inertia I = m D^2 / 8).
+
+The contact law (Silbert et al., PRE 64, 051302 (2001)) is composed of three sub-models, in the
+style of LAMMPS' ``gran_sub_mod_*``: a normal elastic law (``hooke`` = model L, ``hertz`` = model H),
+normal viscous damping, and a tangential history spring with Coulomb cap.  Each sub-model checks
+its own coefficients and raises :class:`rvlp_hpc.errors.UserError` naming the bad field.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from rvlp_hpc.errors import UserError
+
+MASS = 1.0                 # m
+DIAMETER = 1.0             # D
+MOMENT_OF_INERTIA = 0.125  # m D^2 / 8 (uniform disk)
+LAWS = ("hooke", "hertz")
+
+
+def _finite(name: str, value, *, positive=False, nonnegative=False, integer=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise UserError(f"{name} must be a number, got {value!r}")
+    if integer and int(value) != value:
+        raise UserError(f"{name} must be an integer, got {value!r}")
+    if not math.isfinite(value):
+        raise UserError(f"{name} must be finite, got {value!r}")
+    if positive and not value > 0:
+        raise UserError(f"{name} must be > 0, got {value!r}")
+    if nonnegative and not value >= 0:
+        raise UserError(f"{name} must be >= 0, got {value!r}")
+
+
+# --- sub-models: each validates its own coefficients --------------------------------------------
+def check_normal_law(law: str, kn: float) -> None:
+    if law not in LAWS:
+        raise UserError(f"law must be one of {', '.join(LAWS)}, got {law!r}")
+    _finite("kn", kn, positive=True)
+
+
+def check_normal_damping(gamma_n: float) -> None:
+    _finite("gamma_n", gamma_n, nonnegative=True)
+
+
+def check_tangential(mu: float, kt_over_kn: float, gamma_t: float) -> None:
+    _finite("mu", mu, nonnegative=True)
+    _finite("kt_over_kn", kt_over_kn, nonnegative=True)
+    _finite("gamma_t", gamma_t, nonnegative=True)
+    if mu > 0 and kt_over_kn == 0:
+        raise UserError("kt_over_kn must be > 0 when mu > 0 (a frictional contact needs a tangential spring)")
+
+
+@dataclass(frozen=True)
+class ContactModel:
+    """Silbert et al. 2001 contact law, disk-disk and disk-floor (floor: m_eff = m)."""
+
+    mu: float = 0.5                 # Coulomb friction (disk-disk and disk-floor)
+    kn: float = 2e5                 # normal stiffness, mg/D
+    kt_over_kn: float = 2 / 7
+    gamma_n: float = 50.0           # normal damping, sqrt(g/D)
+    gamma_t: float = 0.0            # tangential damping, sqrt(g/D)
+    law: str = "hooke"              # "hooke" (model L) or "hertz" (model H)
+
+    def __post_init__(self):
+        check_normal_law(self.law, self.kn)
+        check_normal_damping(self.gamma_n)
+        check_tangential(self.mu, self.kt_over_kn, self.gamma_t)
+        for f in fields(self):      # store plain floats (numpy scalars, ints from TOML)
+            if f.name != "law":
+                object.__setattr__(self, f.name, float(getattr(self, f.name)))
+
+    @property
+    def kt(self) -> float:
+        return self.kn * self.kt_over_kn
+
+    @property
+    def frictional(self) -> bool:
+        """Whether the scene needs the tangential spring and rotation (mu > 0)."""
+        return self.mu > 0.0
+
+    def stability_limit(self, overlap: float = 0.0) -> float:
+        """Largest stable dt (tau) of the integrator for one damped contact of the lightest pair.
+
+        Leapfrog with the damping evaluated at the half-step velocity (see kernels.py) is stable for
+        an oscillator x'' = -w^2 x - g x' iff w^2 dt^2 + 2 g dt < 4.  The stiffest single contact is
+        disk-disk (m_eff = m/2).  For the Hertz law the stiffness k_n sqrt(d/D) (tangent 3/2 of it)
+        grows with the overlap d; it is evaluated at ``overlap``.
+        """
+        w2, g = 2.0 * self.kn, self.gamma_n
+        if self.law == "hertz":
+            s = math.sqrt(max(overlap, 0.0))
+            w2, g = 1.5 * w2 * s, g * s
+        if w2 == 0:
+            return math.inf
+        return (-2 * g + math.sqrt(4 * g * g + 16 * w2)) / (2 * w2)
+
+    def as_attrs(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class SettleParams:
+    """Numerical parameters of a sedimentation run (documented in docs/dem.md).
+
+    Rest criterion, evaluated every ``check_interval`` steps: the largest kinetic energy of any disk
+    (translation + rotation) is below ``rest_ke`` (mgD) AND the largest net force (mg) and net torque
+    (mgD) on any disk are below ``rest_force``; the run is ``settled`` once this has held at every
+    check for ``rest_window`` (tau) of simulated time.
+    """
+
+    dt: float = 1e-4                # time step, tau
+    rest_ke: float = 1e-8           # kinetic energy per disk (max over disks), mgD
+    rest_force: float = 1e-2        # net force (mg) and torque (mgD) per disk, max over disks
+    rest_window: float = 0.05       # tau the rest criterion must hold for
+    check_interval: int = 25        # steps between rest / stability checks
+    max_steps: int = 2_000_000      # step limit -> status "step_limit"
+    max_overlap: float = 0.05       # D; an overlap beyond this during the run -> "unstable"
+    max_initial_overlap: float = 0.02   # D; larger overlaps in the start are refused (UserError)
+    energy_tol: float = 1e-3        # mgD per disk allowed above the start's energy -> else "unstable"
+    skin: float = 0.15              # D, Verlet-list skin (list rebuilt after a move of skin/2)
+
+    def __post_init__(self):
+        _finite("dt", self.dt, positive=True)
+        _finite("rest_ke", self.rest_ke, positive=True)
+        _finite("rest_force", self.rest_force, positive=True)
+        _finite("rest_window", self.rest_window, nonnegative=True)
+        _finite("check_interval", self.check_interval, positive=True, integer=True)
+        _finite("max_steps", self.max_steps, positive=True, integer=True)
+        _finite("max_overlap", self.max_overlap, positive=True)
+        _finite("max_initial_overlap", self.max_initial_overlap, nonnegative=True)
+        _finite("energy_tol", self.energy_tol, positive=True)
+        _finite("skin", self.skin, positive=True)
+        if self.max_overlap >= 0.5:
+            raise UserError(f"max_overlap must be < 0.5 D, got {self.max_overlap!r}")
+        if self.max_initial_overlap > self.max_overlap:
+            raise UserError("max_initial_overlap must not exceed max_overlap")
+        for f in fields(self):
+            v = getattr(self, f.name)
+            object.__setattr__(self, f.name, int(v) if f.name in ("check_interval", "max_steps") else float(v))
+
+    @property
+    def window_checks(self) -> int:
+        """Number of consecutive quiet checks that make up ``rest_window``."""
+        return max(1, int(math.ceil(self.rest_window / (self.dt * self.check_interval))))
+
+    def as_attrs(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}

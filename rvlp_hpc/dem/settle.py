@@ -1,0 +1,256 @@
+"""Sedimentation runs: ``settle()``, its result, the stability certificate and mu_min."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rvlp_hpc.dem import kernels as K
+from rvlp_hpc.dem.model import ContactModel, SettleParams
+from rvlp_hpc.errors import UserError
+
+STATUS_NAMES = ("settled", "step_limit", "unstable")
+REASONS = ("", "non-finite state (NaN/inf)", "overlap beyond max_overlap", "energy growth")
+BRUTE_MAX_N = 64          # all-pairs list build up to this N, cell list above
+MIN_WIDTH = 2.5           # D; minimum image needs width > 2 (1 + skin)
+
+
+@dataclass(frozen=True)
+class Contacts:
+    """Contacts of a state; ``j = -1`` is the floor. fn >= 0; ft signed along t = z x n."""
+
+    i: np.ndarray
+    j: np.ndarray
+    fn: np.ndarray
+    ft: np.ndarray
+    normal: np.ndarray    # (c, 2) unit normal pointing from j (or the floor) to i
+
+    def __len__(self) -> int:
+        return int(self.i.shape[0])
+
+
+@dataclass(frozen=True)
+class SettleResult:
+    positions: np.ndarray          # (n, 2), x wrapped into [0, width)
+    angles: np.ndarray             # (n,)
+    status: str                    # "settled" | "step_limit" | "unstable"
+    phi: float
+    steps: int
+    sim_time: float
+    wall_time: float
+    contacts: Contacts
+    mu_min: float
+    coordination: float            # mean contacts per disk, floor contacts included
+    max_force_residual: float      # max over disks of |net force| / mg
+    sliding_fraction: float        # fraction of contacts at the Coulomb cap
+    max_torque_residual: float = 0.0     # max over disks of |net torque| / (mg D)
+    contact_numbers: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    velocities: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    omegas: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    message: str = ""              # why a run is "unstable"
+    width: float = 4.0
+    scene: str = ""                # "brute" or "cells", "+rotation" when mu > 0
+    rebuilds: int = 0
+
+    @property
+    def is_minimum(self) -> bool:
+        return self.status == "settled"
+
+    @property
+    def status_code(self) -> int:
+        return STATUS_NAMES.index(self.status)
+
+
+def phi_of(positions: np.ndarray, width: float) -> float:
+    """phi = N pi/4 / (width h), h = 2 <y> (docs/architecture.md)."""
+    n = positions.shape[0]
+    return n * math.pi / 4.0 / (width * 2.0 * float(np.mean(positions[:, 1])))
+
+
+def mu_min_of(contacts: Contacts) -> float:
+    """Minimum friction that holds the state: max over contacts of |F_t| / F_n (supplement)."""
+    ok = contacts.fn > 0
+    if not np.any(ok):
+        return 0.0
+    return float(np.max(np.abs(contacts.ft[ok]) / contacts.fn[ok]))
+
+
+def _check_positions(positions, width, params):
+    pos = np.array(positions, dtype=np.float64, copy=True)
+    if pos.ndim != 2 or pos.shape[1] != 2 or pos.shape[0] < 1:
+        raise UserError(f"positions must have shape (N, 2) with N >= 1, got {np.shape(positions)}")
+    if not np.all(np.isfinite(pos)):
+        raise UserError("positions contain NaN or inf")
+    if isinstance(width, bool) or not isinstance(width, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(width) or width < MIN_WIDTH:
+        raise UserError(f"width must be a finite number >= {MIN_WIDTH} D, got {width!r}")
+    width = float(width)
+    pos[:, 0] = np.mod(pos[:, 0], width)
+    pos[pos[:, 0] >= width, 0] = 0.0
+    low = 0.5 - pos[:, 1]
+    if np.max(low) > params.max_initial_overlap:
+        i = int(np.argmax(low))
+        raise UserError(f"disk {i} overlaps the floor by {low[i]:.3g} D (y = {pos[i, 1]:.6g}); "
+                        f"max_initial_overlap is {params.max_initial_overlap} D")
+    pi, pj = K.build_brute(pos[:, 0], pos[:, 1], width, 1.0) if pos.shape[0] <= 2000 else \
+        K.build_cells(pos[:, 0], pos[:, 1], width, 1.0) if width >= 3.0 else \
+        K.build_brute(pos[:, 0], pos[:, 1], width, 1.0)
+    if pi.size:
+        dx = pos[pi, 0] - pos[pj, 0]
+        dx -= width * np.round(dx / width)
+        r = np.hypot(dx, pos[pi, 1] - pos[pj, 1])
+        k = int(np.argmin(r))
+        if 1.0 - r[k] > params.max_initial_overlap:
+            raise UserError(f"disks {pi[k]} and {pj[k]} overlap by {1.0 - r[k]:.3g} D in the start; "
+                            f"max_initial_overlap is {params.max_initial_overlap} D")
+    return pos, width
+
+
+def settle(positions, model: ContactModel, *, width: float = 4.0, params: SettleParams = SettleParams(),
+           angles=None, velocities=None, omegas=None) -> SettleResult:
+    """Sediment ``positions`` (N, 2, in D) under gravity until at rest (see SettleParams).
+
+    Starts from rest unless ``velocities`` (N, 2) / ``omegas`` (N,) are given (used by the
+    perturbation test).  Initial overlaps up to ``params.max_initial_overlap`` are pushed out by the
+    contact springs; larger ones are refused with a UserError.  A ``dt`` above the integrator's
+    stability limit for ``model.kn`` returns status "unstable" without integrating.
+    """
+    if not isinstance(model, ContactModel):
+        raise UserError("model must be a ContactModel")
+    if not isinstance(params, SettleParams):
+        raise UserError("params must be a SettleParams")
+    pos, width = _check_positions(positions, width, params)
+    n = pos.shape[0]
+    x = np.ascontiguousarray(pos[:, 0])
+    y = np.ascontiguousarray(pos[:, 1])
+    th = np.zeros(n) if angles is None else np.array(angles, dtype=np.float64).reshape(-1).copy()
+    if th.shape != (n,) or not np.all(np.isfinite(th)):
+        raise UserError(f"angles must be {n} finite numbers")
+    vx = np.zeros(n)
+    vy = np.zeros(n)
+    om = np.zeros(n)
+    if velocities is not None:
+        v = np.asarray(velocities, dtype=np.float64)
+        if v.shape != (n, 2) or not np.all(np.isfinite(v)):
+            raise UserError(f"velocities must have shape ({n}, 2) and be finite")
+        vx[:] = v[:, 0]
+        vy[:] = v[:, 1]
+    if omegas is not None:
+        w = np.asarray(omegas, dtype=np.float64).reshape(-1)
+        if w.shape != (n,) or not np.all(np.isfinite(w)):
+            raise UserError(f"omegas must be {n} finite numbers")
+        om[:] = w
+    frictional = model.frictional
+    use_cells = n > BRUTE_MAX_N
+    scene = ("cells" if use_cells and width >= 3 * (1 + params.skin) else "brute") + \
+        ("+rotation" if frictional else "")
+    args = (width, model.kn, model.kt, model.gamma_n, model.gamma_t, model.mu,
+            model.law == "hertz", frictional)
+
+    t0 = time.perf_counter()
+    pi, pj = K.build_list(x, y, width, params.skin, use_cells)
+    hx = np.zeros(pi.shape[0])
+    hy = np.zeros(pi.shape[0])
+    fh = np.zeros(n)
+    limit = model.stability_limit(params.max_overlap)
+    if params.dt >= limit:
+        status, reason, steps, rebuilds = K.STATUS_UNSTABLE, -1, 0, 0
+        fx = np.zeros(n)
+        fy = np.zeros(n)
+        tq = np.zeros(n)
+        K.compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, *args, params.dt, False)
+    else:
+        status, reason, steps, pi, pj, hx, hy, fx, fy, tq, rebuilds = K.run(
+            x, y, th, vx, vy, om, pi, pj, hx, hy, fh, *args,
+            params.dt, params.max_steps, params.check_interval, params.rest_ke, params.rest_force,
+            params.window_checks, params.max_overlap, params.energy_tol, params.skin, use_cells)
+    wall = time.perf_counter() - t0
+
+    if reason == -1:
+        message = (f"dt = {params.dt:g} tau is above the stability limit {limit:.3g} tau of a "
+                   f"contact with kn = {model.kn:g} mg/D, gamma_n = {model.gamma_n:g}")
+    else:
+        message = REASONS[reason] if status == K.STATUS_UNSTABLE else ""
+    positions_out = np.column_stack([x, y])
+    finite = bool(np.all(np.isfinite(positions_out)))
+    if finite:
+        ci, cj, cfn, cft, cnx, cny = K.contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, *args)
+        contacts = Contacts(ci, cj, cfn, cft, np.column_stack([cnx, cny]))
+        numbers = np.bincount(ci, minlength=n) + np.bincount(cj[cj >= 0], minlength=n)
+        phi = phi_of(positions_out, width)
+    else:
+        e = np.zeros(0, np.int64)
+        contacts = Contacts(e, e, np.zeros(0), np.zeros(0), np.zeros((0, 2)))
+        numbers = np.zeros(n, np.int64)
+        phi = math.nan
+    sliding = 0.0
+    if len(contacts) and frictional:
+        cap = model.mu * contacts.fn
+        sliding = float(np.mean((np.abs(contacts.ft) >= cap * (1 - 1e-9)) & (contacts.fn > 0)))
+    return SettleResult(
+        positions=positions_out, angles=th, status=STATUS_NAMES[status], phi=phi, steps=int(steps),
+        sim_time=steps * params.dt, wall_time=wall, contacts=contacts, mu_min=mu_min_of(contacts),
+        coordination=float(numbers.mean()), max_force_residual=float(np.max(np.hypot(fx, fy))),
+        sliding_fraction=sliding, max_torque_residual=float(np.max(np.abs(tq))),
+        contact_numbers=numbers, velocities=np.column_stack([vx, vy]), omegas=om, message=message,
+        width=width, scene=scene, rebuilds=int(rebuilds))
+
+
+def periodic_displacement(a: np.ndarray, b: np.ndarray, width: float) -> np.ndarray:
+    """|a_k - b_k| per disk with the minimum image in x."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    d[:, 0] -= width * np.round(d[:, 0] / width)
+    return np.hypot(d[:, 0], d[:, 1])
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Stability certificate of a settled state."""
+
+    settled: bool
+    max_force_residual: float     # mg
+    max_torque_residual: float    # mg D
+    force_ok: bool
+    contact_numbers: np.ndarray
+    coordination: float
+    sliding_fraction: float
+    mu_min: float
+    perturbation_max_displacement: float   # D, NaN if the perturbation test was not run
+    perturbation_ok: bool | None           # None if not run
+
+    @property
+    def stable(self) -> bool:
+        return self.settled and self.force_ok and self.perturbation_ok is not False
+
+
+def perturbation_test(result: SettleResult, model: ContactModel, *, params: SettleParams = SettleParams(),
+                      amplitude: float = 1e-3, seed: int = 0, delta: float = 0.2):
+    """Kick every disk with a random velocity of rms ``amplitude`` sqrt(gD), re-settle from the
+    settled state (histories reset), and return (max displacement, same state within ``delta``)."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(3,)))
+    n = result.positions.shape[0]
+    v = rng.normal(0.0, amplitude, size=(n, 2))
+    again = settle(result.positions, model, width=result.width, params=params, angles=result.angles,
+                   velocities=v)
+    if again.status != "settled":
+        return math.inf, False
+    d = float(np.max(periodic_displacement(again.positions, result.positions, result.width)))
+    return d, d < delta
+
+
+def certify(result: SettleResult, model: ContactModel, *, force_tol: float = 1e-2, perturb: bool = False,
+            params: SettleParams = SettleParams(), amplitude: float = 1e-3, seed: int = 0,
+            delta: float = 0.2) -> Certificate:
+    """Stability certificate: net force and torque of every disk below ``force_tol`` (mg, mgD),
+    coordination, sliding fraction, mu_min, and optionally the perturbation test."""
+    force_ok = result.max_force_residual < force_tol and result.max_torque_residual < force_tol
+    d, ok = (math.nan, None)
+    if perturb and result.status == "settled":
+        d, ok = perturbation_test(result, model, params=params, amplitude=amplitude, seed=seed, delta=delta)
+    return Certificate(settled=result.status == "settled", max_force_residual=result.max_force_residual,
+                       max_torque_residual=result.max_torque_residual, force_ok=bool(force_ok),
+                       contact_numbers=result.contact_numbers, coordination=result.coordination,
+                       sliding_fraction=result.sliding_fraction, mu_min=result.mu_min,
+                       perturbation_max_displacement=d, perturbation_ok=ok)
