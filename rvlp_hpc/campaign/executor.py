@@ -1,0 +1,146 @@
+"""A dynamic work-queue executor over MPI ranks, read like mpi4py.futures.
+
+    with WorkQueue(comm) as pool:
+        for unit, result in pool.map(fn, units):   # on rank 0: results as they complete
+            ...                                    # on other ranks: yields nothing
+
+Every rank, rank 0 included, computes units: with `mpiexec -n 2` on 2 cores neither core idles.
+Rank 0 owns the queue. It hands each worker `prefetch` units up front and one more per result,
+so a worker always holds its next unit while rank 0 is busy computing; between its own units
+rank 0 drains the results that arrived (non-blocking probes). Nobody busy-waits: when a rank has
+nothing to compute it polls with a growing sleep (MPICH's blocking receive spins a core, which on a
+machine with more ranks than cores would steal it from a computing rank).
+
+`fn` must be deterministic in its unit; results therefore do not depend on which rank ran it.
+"""
+from __future__ import annotations
+
+import time
+from collections import deque
+
+TASK, RESULT = 11, 12
+_STOP = ("__stop__",)
+
+
+def sleepy_wait(test, *, max_sleep=0.005):
+    """Call `test()` until it returns a true value, sleeping 50 µs … max_sleep between calls."""
+    delay = 5e-5
+    while True:
+        out = test()
+        if out:
+            return out
+        time.sleep(delay)
+        delay = min(delay * 2, max_sleep)
+
+
+def sleepy_recv(comm, source, tag):
+    from mpi4py import MPI
+    status = MPI.Status()
+    sleepy_wait(lambda: comm.Iprobe(source=source, tag=tag, status=status))
+    return comm.recv(source=status.Get_source(), tag=tag), status.Get_source()
+
+
+def sleepy_barrier(comm):
+    if comm.Get_size() > 1:
+        req = comm.Ibarrier()
+        sleepy_wait(req.Test)
+
+
+def sleepy_bcast(comm, obj, root=0):
+    """bcast whose waiting ranks sleep instead of spinning (rank 0 may be busy for a while)."""
+    if comm.Get_size() == 1:
+        return obj
+    if comm.Get_rank() == root:
+        for r in range(comm.Get_size()):
+            if r != root:
+                comm.send(obj, dest=r, tag=TASK + 100)
+        return obj
+    return sleepy_recv(comm, root, TASK + 100)[0]
+
+
+class WorkQueue:
+    """Dynamic executor over all ranks of `comm` (see module docstring)."""
+
+    def __init__(self, comm, *, prefetch: int = 2, poll=None):
+        self.comm = comm
+        self.rank, self.size = comm.Get_rank(), comm.Get_size()
+        self.prefetch = max(1, int(prefetch))
+        self.poll = poll            # optional callable run on rank 0 between units (progress, checkpoints)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def map(self, fn, units):
+        """Run fn(unit) for every unit of `units` (only rank 0's argument is used).
+
+        On rank 0 yields (unit, result) in completion order; on the other ranks yields nothing
+        (they return once rank 0 stops them). Results travel to rank 0 by pickle, so keep them small.
+        """
+        if self.rank == 0:
+            yield from self._serve(fn, list(units))
+        else:
+            self._work(fn)
+
+    # -- rank 0 ------------------------------------------------------------------------------------
+    def _serve(self, fn, units):
+        from mpi4py import MPI
+        queue = deque(units)
+        in_flight = {r: deque() for r in range(1, self.size)}
+        stopped = set()
+
+        def hand_out(worker):
+            if queue:
+                unit = queue.popleft()
+                in_flight[worker].append(unit)
+                self.comm.send(unit, dest=worker, tag=TASK)
+            elif worker not in stopped:
+                self.comm.send(_STOP, dest=worker, tag=TASK)
+                stopped.add(worker)
+
+        def drain():
+            status, got = MPI.Status(), []
+            while self.comm.Iprobe(source=MPI.ANY_SOURCE, tag=RESULT, status=status):
+                worker = status.Get_source()
+                result = self.comm.recv(source=worker, tag=RESULT)
+                got.append((in_flight[worker].popleft(), result))
+                hand_out(worker)
+            return got
+
+        for worker in range(1, self.size):
+            for _ in range(self.prefetch):
+                hand_out(worker)
+                if worker in stopped:
+                    break
+        # Rank 0 keeps a fair share: with more ranks it computes less and serves more.
+        while queue:
+            yield from drain()
+            if self.poll:
+                self.poll()
+            if not queue:
+                break
+            unit = queue.popleft()
+            yield unit, fn(unit)
+        while any(in_flight.values()) or len(stopped) < self.size - 1:
+            got = sleepy_wait(drain)
+            yield from got
+            if self.poll:
+                self.poll()
+        for worker in range(1, self.size):   # workers stop on their own STOP messages
+            assert not in_flight[worker]
+
+    # -- ranks > 0 ---------------------------------------------------------------------------------
+    def _work(self, fn):
+        pending = deque()
+        while True:
+            while self.comm.Iprobe(source=0, tag=TASK):
+                pending.append(self.comm.recv(source=0, tag=TASK))
+            if not pending:
+                pending.append(sleepy_recv(self.comm, 0, TASK)[0])
+            unit = pending.popleft()
+            if unit == _STOP:
+                return
+            result = fn(unit)
+            self.comm.send(result, dest=0, tag=RESULT)

@@ -1,0 +1,350 @@
+"""The campaign store (docs/store-format.md) and its two parallel backends.
+
+One interface, two interchangeable modes, in the manner of Dedalus' file handlers:
+
+* ``ShardsBackend`` — every rank appends its results to ``shards/rank-NNNN.h5`` (serial h5py, the
+  PyPI wheel); rank 0 publishes ``store.h5``, whose ``/results`` datasets are HDF5 virtual datasets
+  stitching the committed rows of every shard.
+* ``MpioBackend`` — one shared ``store.h5`` opened by all ranks with ``driver='mpio'`` (needs an
+  h5py built against parallel HDF5). Rank 0 lays the file out serially (all metadata), so the
+  ranks only ever do independent raw-data writes into preallocated rows: row s of a μ group
+  belongs to start s, and its ``start_id`` is written last, as the commit mark.
+
+Either way each result is written by the rank that computed it, readers open ``store.h5`` with
+serial h5py and see the same layout, and a ``kill -9`` at any moment leaves every committed row
+readable: shards commit a row by flushing it and then raising the group attribute ``rows``;
+rows beyond ``rows`` (a write cut short) are trimmed on resume. A shard that cannot be read back
+is reported, moved aside and its units are recomputed.
+"""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from rvlp_hpc.campaign import faults
+from rvlp_hpc.errors import UserError
+
+FORMAT = "rvlp-store"
+FORMAT_VERSION = 1
+UNITS = "length D (disk diameter), mass m (disk mass), g = 1, time tau = sqrt(D/g), force mg"
+STATUS_NAMES = ("settled", "step_limit", "unstable")
+STATUS_CODE = {name: i for i, name in enumerate(STATUS_NAMES)}
+STATIC_GROUPS = ("lattice", "design", "starts", "dem")
+
+
+def mu_group(mu: float) -> str:
+    return "mu_" + repr(float(mu))
+
+
+def result_fields(n: int):
+    """(name, dtype, per-row shape) of every /results/mu_* dataset, in writing order.
+
+    `start_id` comes last: in the mpio backend it is the row's commit mark.
+    """
+    return [("status", np.int8, ()), ("phi", np.float64, ()), ("phi_lattice", np.float64, ()),
+            ("positions", np.float64, (n, 2)), ("angles", np.float64, (n,)),
+            ("steps", np.int64, ()), ("sim_time", np.float64, ()), ("wall_time", np.float64, ()),
+            ("mu_min", np.float64, ()), ("coordination", np.float64, ()),
+            ("max_force_residual", np.float64, ()), ("sliding_fraction", np.float64, ()),
+            ("start_id", np.int64, ())]
+
+
+def mpio_available() -> bool:
+    return bool(h5py.get_config().mpi)
+
+
+def fixed_strings(values) -> np.ndarray:
+    """Decimal strings as fixed-length ASCII (parallel HDF5 cannot write variable-length data)."""
+    values = [str(v) for v in values]
+    width = max([1] + [len(v) for v in values])
+    return np.array(values, dtype=f"S{width}")
+
+
+def _set_group_attrs(group, mu, planned):
+    group.attrs["mu"] = float(mu)
+    group.attrs["planned"] = int(planned)
+    group.attrs["status_names"] = ", ".join(f"{i} {s}" for i, s in enumerate(STATUS_NAMES))
+
+
+def write_root_attrs(f, attrs: dict, complete: bool):
+    for key, value in attrs.items():
+        f.attrs[key] = value
+    f.attrs["complete"] = bool(complete)
+
+
+def copy_static(static_path: Path, f):
+    with h5py.File(static_path, "r") as src:
+        for name in STATIC_GROUPS:
+            if name in src:
+                src.copy(src[name], f, name=name)
+
+
+def _atomic_path(path: Path) -> Path:
+    return path.with_name(path.name + f".{os.getpid()}.tmp")
+
+
+class StoreBackend:
+    """Interface. Rank 0 calls recover/prepare/publish; every rank calls open/write/close."""
+
+    name = "?"
+
+    def __init__(self, run_dir: Path, comm, n_disks: int, log=print):
+        self.run_dir, self.comm, self.n, self.log = Path(run_dir), comm, n_disks, log
+        self.rank = comm.Get_rank()
+        self.fields = result_fields(n_disks)
+
+    @property
+    def store_path(self) -> Path:
+        return self.run_dir / "store.h5"
+
+    def recover(self, mus, planned) -> dict[float, set[int]]:  # rank 0, before anybody writes
+        raise NotImplementedError
+
+    def prepare(self, static_path, mus, planned, root_attrs):  # rank 0
+        raise NotImplementedError
+
+    def open(self, mus):                                        # every rank
+        raise NotImplementedError
+
+    def write(self, mu, row: dict):                            # the rank that computed it
+        raise NotImplementedError
+
+    def close(self):
+        raise NotImplementedError
+
+    def note(self, ack):                                        # rank 0: a worker's commit report
+        pass
+
+    def publish(self, complete: bool):                          # rank 0, when store.h5 is free
+        raise NotImplementedError
+
+
+# -- shards --------------------------------------------------------------------------------------
+class ShardsBackend(StoreBackend):
+    name = "shards"
+    CHUNK_ROWS = 64
+
+    def shard_path(self, rank: int) -> Path:
+        return self.run_dir / "shards" / f"rank-{rank:04d}.h5"
+
+    def _shards(self):
+        d = self.run_dir / "shards"
+        return sorted(d.glob("rank-*.h5")) if d.is_dir() else []
+
+    def recover(self, mus, planned):
+        """Validate every shard, trim uncommitted rows, set aside unreadable shards."""
+        self.rows = {}                 # (shard file name, mu) -> committed rows
+        done = {float(m): set() for m in mus}
+        for path in self._shards():
+            try:
+                found = self._validate(path, planned)
+            except Exception as exc:   # noqa: BLE001 - any failure to read back means corrupt
+                aside = path.with_name(path.name + f".corrupt-{int(time.time())}")
+                os.replace(path, aside)
+                self.log(f"WARNING: shard {path.relative_to(self.run_dir)} is truncated or corrupt "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
+                         f"moved to {aside.name}, its units will be recomputed")
+                continue
+            for mu, ids in found.items():
+                if mu not in done:
+                    done[mu] = set()
+                dup = done[mu].intersection(ids)
+                if dup:
+                    raise UserError(f"store: start {min(dup)} of {mu_group(mu)} is in two shards; "
+                                    "the run directory was modified by hand")
+                done[mu].update(ids)
+                self.rows[(path.name, mu)] = len(ids)
+        return done
+
+    def _validate(self, path: Path, planned: int) -> dict[float, list[int]]:
+        out = {}
+        with h5py.File(path, "r+") as f:
+            if f.attrs.get("format") != FORMAT + "-shard":
+                raise ValueError("not an rvlp shard")
+            for name, group in f["results"].items():
+                mu = float(group.attrs["mu"])
+                rows = int(group.attrs["rows"])
+                for fname, dtype, shape in self.fields:
+                    ds = group[fname]
+                    if ds.shape[1:] != shape or ds.shape[0] < rows:
+                        raise ValueError(f"{name}/{fname} has shape {ds.shape}, {rows} rows committed")
+                    data = ds[:rows]           # read everything back: catches truncation
+                    if fname == "start_id":
+                        ids = [int(s) for s in data]
+                if len(set(ids)) != len(ids) or any(not 0 <= s < planned for s in ids):
+                    raise ValueError(f"{name}/start_id holds duplicate or out-of-range ids")
+                for fname, _, _ in self.fields:   # drop the rows of a write cut short
+                    if group[fname].shape[0] > rows:
+                        group[fname].resize(rows, axis=0)
+                out[mu] = ids
+        return out
+
+    def prepare(self, static_path, mus, planned, root_attrs):
+        self.static_path, self.mus, self.planned, self.root_attrs = static_path, list(mus), planned, root_attrs
+        (self.run_dir / "shards").mkdir(exist_ok=True)
+
+    def open(self, mus):
+        path = self.shard_path(self.rank)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.file = h5py.File(path, "a")
+        self.file.attrs["format"] = FORMAT + "-shard"
+        results = self.file.require_group("results")
+        self.groups = {}
+        for mu in mus:
+            g = results.require_group(mu_group(mu))
+            if "rows" not in g.attrs:
+                g.attrs["mu"] = float(mu)
+                for fname, dtype, shape in self.fields:
+                    g.create_dataset(fname, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
+                                     chunks=(self.CHUNK_ROWS, *shape))
+                g.attrs["rows"] = 0
+            self.groups[float(mu)] = g
+        self.file.flush()
+
+    def write(self, mu, row):
+        g = self.groups[float(mu)]
+        r = int(g.attrs["rows"])
+        for fname, _, _ in self.fields:
+            ds = g[fname]
+            ds.resize(r + 1, axis=0)
+            ds[r] = row[fname]
+        self.file.flush()               # the row's data is in the file ...
+        faults.point("sediment.row_written", self.rank)
+        g.attrs["rows"] = r + 1         # ... before the commit mark
+        self.file.flush()
+        return (self.shard_path(self.rank).name, float(mu), r + 1)
+
+    def close(self):
+        if getattr(self, "file", None) is not None:
+            self.file.close()
+            self.file = None
+
+    def note(self, ack):
+        shard, mu, rows = ack
+        self.rows[(shard, mu)] = max(rows, self.rows.get((shard, mu), 0))
+
+    def publish(self, complete):
+        tmp = _atomic_path(self.store_path)
+        with h5py.File(tmp, "w") as f:
+            write_root_attrs(f, self.root_attrs, complete)
+            copy_static(self.static_path, f)
+            results = f.create_group("results")
+            shards = sorted({s for s, _ in self.rows})
+            for mu in self.mus:
+                g = results.create_group(mu_group(mu))
+                _set_group_attrs(g, mu, self.planned)
+                parts = [(s, self.rows[(s, float(mu))]) for s in shards if self.rows.get((s, float(mu)), 0)]
+                total = sum(r for _, r in parts)
+                for fname, dtype, shape in self.fields:
+                    if total == 0:
+                        g.create_dataset(fname, shape=(0, *shape), dtype=dtype)
+                        continue
+                    layout = h5py.VirtualLayout(shape=(total, *shape), dtype=dtype)
+                    off = 0
+                    for shard, rows in parts:
+                        src = h5py.VirtualSource(f"shards/{shard}", f"results/{mu_group(mu)}/{fname}",
+                                                 shape=(rows, *shape), dtype=dtype)
+                        layout[off:off + rows] = src[0:rows]
+                        off += rows
+                    g.create_virtual_dataset(fname, layout)
+        os.replace(tmp, self.store_path)
+
+
+# -- mpio ----------------------------------------------------------------------------------------
+class MpioBackend(StoreBackend):
+    name = "mpio"
+
+    def recover(self, mus, planned):
+        done = {float(m): set() for m in mus}
+        if not self.store_path.exists():
+            return done
+        try:
+            with h5py.File(self.store_path, "r") as f:
+                if f.attrs.get("format") != FORMAT:
+                    raise ValueError("not an rvlp store")
+                for name, g in f["results"].items():
+                    ids = g["start_id"][()]
+                    for fname, _, _ in self.fields:
+                        g[fname][()]               # read everything back: catches truncation
+                    ids = ids[ids >= 0]
+                    done[float(g.attrs["mu"])] = set(int(s) for s in ids)
+        except Exception as exc:  # noqa: BLE001
+            aside = self.store_path.with_name(f"store.h5.corrupt-{int(time.time())}")
+            os.replace(self.store_path, aside)
+            self.log(f"WARNING: store.h5 is truncated or corrupt ({type(exc).__name__}); moved to "
+                     f"{aside.name}, its units will be recomputed")
+            return {float(m): set() for m in mus}
+        return done
+
+    def prepare(self, static_path, mus, planned, root_attrs):
+        """Lay out (or extend) store.h5 serially: every later parallel access is raw data only."""
+        self.static_path, self.mus, self.planned, self.root_attrs = static_path, list(mus), planned, root_attrs
+        with h5py.File(self.store_path, "a") as f:
+            write_root_attrs(f, root_attrs, complete=False)
+            for name in STATIC_GROUPS:
+                if name in f:
+                    del f[name]
+            copy_static(static_path, f)
+            results = f.require_group("results")
+            for mu in mus:
+                g = results.require_group(mu_group(mu))
+                _set_group_attrs(g, mu, planned)
+                for fname, dtype, shape in self.fields:
+                    old = g.get(fname)
+                    if old is not None and old.shape[0] == planned:
+                        continue
+                    # contiguous and fully allocated (written with fill) so that parallel
+                    # independent writes never allocate; extended by copy when starts are added
+                    fill = -1 if fname == "start_id" else 0
+                    data = np.full((planned, *shape), fill, dtype=dtype)
+                    if old is not None:
+                        data[:old.shape[0]] = old[()]
+                        del g[fname]
+                    g.create_dataset(fname, data=data)
+
+    def open(self, mus):
+        self.file = h5py.File(self.store_path, "r+", driver="mpio", comm=self.comm)
+        self.groups = {float(m): self.file["results"][mu_group(m)] for m in mus}
+
+    def write(self, mu, row):
+        g = self.groups[float(mu)]
+        s = int(row["start_id"])
+        for fname, _, _ in self.fields:
+            if fname == "start_id":
+                faults.point("sediment.row_written", self.rank)
+            g[fname][s] = row[fname]   # start_id last: the commit mark
+        return None
+
+    def close(self):
+        if getattr(self, "file", None) is not None:
+            self.file.close()          # collective
+            self.file = None
+
+    def publish(self, complete):
+        if complete:
+            with h5py.File(self.store_path, "r+") as f:
+                f.attrs["complete"] = True
+
+
+def make_backend(name: str, run_dir, comm, n_disks, log=print) -> StoreBackend:
+    if name == "auto":
+        name = "mpio" if mpio_available() else "shards"
+    if name == "mpio":
+        if not mpio_available():
+            raise UserError("run.backend = \"mpio\" needs h5py built with parallel HDF5 "
+                            "(h5py.get_config().mpi is False); use backend = \"shards\" or \"auto\"")
+        return MpioBackend(run_dir, comm, n_disks, log)
+    return ShardsBackend(run_dir, comm, n_disks, log)
+
+
+def resolve_backend_name(name: str) -> str:
+    if name == "auto":
+        return "mpio" if mpio_available() else "shards"
+    if name == "mpio" and not mpio_available():
+        raise UserError("run.backend = \"mpio\" needs h5py built with parallel HDF5 "
+                        "(h5py.get_config().mpi is False); use backend = \"shards\" or \"auto\"")
+    return name
