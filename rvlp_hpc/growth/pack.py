@@ -1,0 +1,118 @@
+"""Grow a pack, measure its volume fraction in a band, and keep it in an HDF5 file.
+
+    pack = grow(GrowthParams(n=5000, width=50, seed=1))
+    lo, hi = band_limits(pack.positions, pack.width, Band())
+    phi = band_phi(pack.positions, pack.width, lo, hi)
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rvlp_hpc.errors import UserError
+from rvlp_hpc.growth.kernels import (FLOOR, KIND_ALPHA, KIND_BETA, KIND_FIRST, KIND_SINGLE, NONE,
+                                     grow_kernel)
+from rvlp_hpc.growth.params import Band, GrowthParams
+
+KIND_NAMES = {KIND_FIRST: "first", KIND_SINGLE: "single", KIND_ALPHA: "alpha", KIND_BETA: "beta"}
+STAT_NAMES = ("moves_single", "bridges", "bridge_attempts", "rejected_alpha_overlap",
+              "rejected_no_beta_position", "rejected_unstable", "candidates_created",
+              "candidates_stale")
+
+
+@dataclass
+class Pack:
+    """A grown pack.  positions (n, 2) in D, x in [0, width); kind per disk (0 first disk on the
+    floor, 1 n = 1 move, 2 bridge alpha, 3 bridge beta); supports (n, 2) the ids of the two disks a
+    disk was placed against (-1 floor, -2 none); mu_required the friction its move relies on."""
+
+    params: GrowthParams
+    positions: np.ndarray
+    kind: np.ndarray
+    supports: np.ndarray
+    mu_required: np.ndarray
+    stats: dict = field(default_factory=dict)
+    wall_time: float = 0.0
+
+    @property
+    def width(self) -> float:
+        return self.params.width
+
+    @property
+    def n(self) -> int:
+        return len(self.positions)
+
+    @property
+    def bridge_fraction(self) -> float:
+        """Fraction of disks placed by n = 2 moves."""
+        return float(np.mean((self.kind == KIND_ALPHA) | (self.kind == KIND_BETA)))
+
+
+def rng_for(seed: int, *key: int) -> np.random.Generator:
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))
+
+
+def grow(params: GrowthParams) -> Pack:
+    """Grow ``params.n`` disks by n = 1 moves and n = 2 bridges, lowest open position first."""
+    rng = rng_for(params.seed, 6)
+    t0 = time.perf_counter()
+    x, y, kind, s1, s2, mu, stats = grow_kernel(int(params.n), float(params.width),
+                                                float(params.p_bridge), float(params.mu_max),
+                                                float(params.kt_over_kn), int(params.max_tries), rng)
+    wall = time.perf_counter() - t0
+    if len(x) != params.n:      # pragma: no cover - the floor always offers positions
+        raise RuntimeError(f"growth stopped after {len(x)} of {params.n} disks: no open position")
+    return Pack(params=params, positions=np.column_stack([x, y]), kind=kind.astype(np.int8),
+                supports=np.column_stack([s1, s2]), mu_required=mu,
+                stats={k: int(v) for k, v in zip(STAT_NAMES, stats)}, wall_time=wall)
+
+
+# --- the measuring band ---------------------------------------------------------------------------
+def surface_profile(positions: np.ndarray, width: float, column: float = 1.0):
+    """Upper envelope of the pack: per column of width ``column`` D, the highest disk top (y + 1/2)
+    over disks overlapping the column.  Returns (column left edges, heights)."""
+    ncol = max(1, int(math.floor(width / column)))
+    cw = width / ncol               # >= column >= 1 D: a disk spans at most two columns
+    top = np.zeros(ncol)
+    x, y = positions[:, 0] % width, positions[:, 1]
+    for side in (-0.5, 0.5):
+        c = np.floor((x + side) / cw).astype(np.int64) % ncol
+        np.maximum.at(top, c, y + 0.5)
+    return np.arange(ncol) * cw, top
+
+
+def band_limits(positions: np.ndarray, width: float, band: Band = Band()):
+    """(lo, hi) of the measuring band: floor_margin above the floor, top_margin below the lowest
+    point of the top surface.  UserError if the band is lower than band.min_height."""
+    _, top = surface_profile(positions, width)
+    lo = band.floor_margin
+    hi = float(top.min()) - band.top_margin
+    if hi - lo < band.min_height:
+        raise UserError(
+            f"impossible measuring band: [{lo:g}, {hi:.3g}] D is lower than {band.min_height:g} D "
+            f"(pack surface at {top.min():.3g} D; floor_margin={band.floor_margin:g}, "
+            f"top_margin={band.top_margin:g}); grow more disks or reduce the margins")
+    return lo, hi
+
+
+def _area_below(u):
+    """Area of a unit-diameter disk below height u (in radii, clipped to [-1, 1]) of its centre."""
+    u = np.clip(u, -1.0, 1.0)
+    return 0.25 * (u * np.sqrt(1 - u * u) + np.arcsin(u) + np.pi / 2)
+
+
+def band_phi(positions: np.ndarray, width: float, lo: float, hi: float) -> float:
+    """Exact area fraction of the disks inside the slab lo <= y <= hi."""
+    if not hi > lo:
+        raise UserError(f"impossible measuring band [{lo:g}, {hi:g}]")
+    y = positions[:, 1]
+    area = _area_below((hi - y) / 0.5) - _area_below((lo - y) / 0.5)
+    return float(area.sum() / (width * (hi - lo)))
+
+
+def phi_h(positions: np.ndarray, width: float) -> float:
+    """The project-wide phi = N pi/4 / (width h), h = 2<y> (docs/architecture.md)."""
+    return float(len(positions) * math.pi / 4 / (width * 2 * positions[:, 1].mean()))

@@ -1,0 +1,96 @@
+"""Parameters of the bridge growth and of the measuring band, as validated frozen dataclasses."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from rvlp_hpc.errors import UserError
+
+
+def _number(name, value, *, integer=False, allow_inf=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise UserError(f"{name} must be a number, got {value!r}")
+    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+        raise UserError(f"{name} must be finite, got {value!r}")
+    if integer and int(value) != value:
+        raise UserError(f"{name} must be an integer, got {value!r}")
+
+
+@dataclass(frozen=True)
+class GrowthParams:
+    """What to grow (units: D = 1).  Defaults are documented in docs/growth.md.
+
+    n          number of disks (> 0); the growth stops when n disks are placed (a bridge is not
+               started when only one disk is left to place).
+    width      box width in D, periodic in x (>= 2: a disk must not touch its own image).
+    p_bridge   probability that a move tries an n = 2 bridge instead of an n = 1 disk; 0 gives
+               pure n = 1 growth (a triangular crystal on a flat floor).
+    mu_max     friction coefficient the moves may rely on: a disk or bridge is accepted only if it
+               stands with |F_t| <= mu_max F_n at every contact; inf = the paper's infinite friction.
+    max_tries  bridge attempts (A, theta, beta position) per move before falling back to n = 1.
+    kt_over_kn tangential/normal stiffness ratio (used only by the elastic variant of the n = 1
+               statics, kept equal to the DEM's default).
+    seed       seed of the numpy SeedSequence driving the growth.
+    """
+
+    n: int = 5000
+    width: float = 50.0
+    p_bridge: float = 0.5
+    mu_max: float = math.inf
+    max_tries: int = 50
+    kt_over_kn: float = 2 / 7
+    seed: int = 1
+
+    def __post_init__(self):
+        _number("n", self.n, integer=True)
+        if self.n <= 0:
+            raise UserError(f"n must be a positive number of disks, got {self.n!r}")
+        _number("width", self.width)
+        if self.width < 2:
+            raise UserError(f"width must be >= 2 D (a disk must not touch its own periodic image), got {self.width!r}")
+        _number("p_bridge", self.p_bridge)
+        if not 0 <= self.p_bridge <= 1:
+            raise UserError(f"p_bridge must be in [0, 1], got {self.p_bridge!r}")
+        _number("mu_max", self.mu_max, allow_inf=True)
+        if not self.mu_max >= 0:
+            raise UserError(f"mu_max must be >= 0 (inf = infinite friction), got {self.mu_max!r}")
+        _number("max_tries", self.max_tries, integer=True)
+        if self.max_tries < 1:
+            raise UserError(f"max_tries must be >= 1, got {self.max_tries!r}")
+        _number("kt_over_kn", self.kt_over_kn)
+        if not self.kt_over_kn > 0:
+            raise UserError(f"kt_over_kn must be > 0, got {self.kt_over_kn!r}")
+        _number("seed", self.seed, integer=True)
+        if self.seed < 0:
+            raise UserError(f"seed must be >= 0, got {self.seed!r}")
+        for name in ("n", "max_tries", "seed"):
+            object.__setattr__(self, name, int(getattr(self, name)))
+        for name in ("width", "p_bridge", "mu_max", "kt_over_kn"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    def as_attrs(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Band:
+    """The horizontal band in which phi is measured (the supplement's two lines).
+
+    floor_margin  the band starts this far above the floor (D): the first rows are ordered by it.
+    top_margin    the band ends this far below the lowest point of the top surface (D); the top
+                  surface is the upper envelope of the disks, taken per column of width 1 D.
+    The band must be at least ``min_height`` D high, else the pack is too small to measure.
+    """
+
+    floor_margin: float = 5.0
+    top_margin: float = 3.0
+    min_height: float = 2.0
+
+    def __post_init__(self):
+        for name in ("floor_margin", "top_margin", "min_height"):
+            _number(name, getattr(self, name))
+            if getattr(self, name) < 0:
+                raise UserError(f"{name} must be >= 0 D, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, float(getattr(self, name)))
+        if self.min_height <= 0:
+            raise UserError(f"min_height must be > 0 D, got {self.min_height!r}")
