@@ -421,10 +421,12 @@ def contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu
 # ------------------------------------------------------------------------------------ time loop
 @njit(cache=True)
 def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, hertz, frictional,
-        dt, max_steps, check_interval, rest_ke, rest_force, window_checks, max_overlap,
-        energy_tol, skin, use_cells):
+        dt, max_steps, check_interval, rest_ke, rest_force, rest_disp, window_checks, max_overlap,
+        energy_tol, skin, use_cells, rec, rec_every):
     """Integrate until at rest, unstable, or ``max_steps``; state arrays are updated in place.
 
+    ``rec`` (R, n, 6) receives (x, y, vx, vy, omega, theta) after every ``rec_every`` steps, until
+    full (pass shape (0, n, 6) for none; x is not wrapped in the record).
     Returns (status, reason, steps, pi, pj, hx, hy, fx, fy, tq, n_rebuilds).
     """
     n = x.shape[0]
@@ -434,6 +436,7 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
     x0 = x.copy()
     y0 = y.copy()
     lim2 = (0.5 * skin) ** 2
+    hw = 0.5 * width
     hdt = 0.5 * dt
     hdti = 0.5 * dt * INV_I
     e0 = total_energy(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, hertz)
@@ -442,6 +445,10 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                             kn, kt, gn, gt, mu, hertz, frictional, dt, False)
     quiet = 0
     rebuilds = 0
+    free = np.ones(n, np.bool_)
+    xw = x.copy()
+    yw = y.copy()
+    rest_disp2 = rest_disp * rest_disp
     step = 0
     status = STATUS_STEP_LIMIT
     reason = REASON_NONE
@@ -466,7 +473,7 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                 status = STATUS_UNSTABLE
                 reason = REASON_NAN
                 break
-            wrap_x(x, width)
+            wrap_x(x, width)   # wrapped by whole widths: the minimum image keeps xw, x0 valid
             npi, npj = build_list(x, y, width, skin, use_cells)
             hx, hy = carry_history(n, pi, pj, hx, hy, npi, npj)
             pi = npi
@@ -484,24 +491,59 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
         if frictional:
             for i in range(n):
                 om[i] += hdti * tq[i]
+        if rec.shape[0] > 0 and step % rec_every == 0:
+            r = step // rec_every - 1
+            if r < rec.shape[0]:
+                for i in range(n):
+                    rec[r, i, 0] = x[i]
+                    rec[r, i, 1] = y[i]
+                    rec[r, i, 2] = vx[i]
+                    rec[r, i, 3] = vy[i]
+                    rec[r, i, 4] = om[i]
+                    rec[r, i, 5] = th[i]
         if step % check_interval == 0:
             if maxdel > max_overlap:
                 status = STATUS_UNSTABLE
                 reason = REASON_OVERLAP
                 break
             maxdel = 0.0
+            # floor rattlers: a disk whose only contact is the floor rolls along a neutral direction
+            # without dissipation (the model has no rolling resistance); it is exempt from the rest test
+            free[:] = True
+            for p in range(pi.shape[0]):
+                dx = x[pi[p]] - x[pj[p]]
+                if dx > hw:
+                    dx -= width
+                elif dx < -hw:
+                    dx += width
+                dy = y[pi[p]] - y[pj[p]]
+                if dx * dx + dy * dy < 1.0:
+                    free[pi[p]] = False
+                    free[pj[p]] = False
             ke = 0.0
             fmax = 0.0
+            moved = 0.0
             bad = False
             for i in range(n):
                 k = 0.5 * (vx[i] * vx[i] + vy[i] * vy[i]) + 0.0625 * om[i] * om[i]
                 if not (k < 1e300):          # NaN or inf
                     bad = True
+                if free[i] and y[i] < 0.5:
+                    continue
                 if k > ke:
                     ke = k
                 f = max(math.sqrt(fx[i] * fx[i] + fy[i] * fy[i]), abs(tq[i]))
                 if f > fmax:
                     fmax = f
+                ddx = x[i] - xw[i]
+                if ddx > hw:
+                    ddx -= width
+                elif ddx < -hw:
+                    ddx += width
+                ddy = y[i] - yw[i]
+                d2 = ddx * ddx + ddy * ddy
+                if d2 > moved:
+                    moved = d2
             if bad:
                 status = STATUS_UNSTABLE
                 reason = REASON_NAN
@@ -510,11 +552,15 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                 status = STATUS_UNSTABLE
                 reason = REASON_ENERGY
                 break
-            if ke < rest_ke and fmax < rest_force:
+            if ke < rest_ke and fmax < rest_force and quiet > 0 and moved < rest_disp2:
                 quiet += 1
-                if quiet >= window_checks:
+                if quiet > window_checks:
                     status = STATUS_SETTLED
                     break
+            elif ke < rest_ke and fmax < rest_force:
+                quiet = 1          # start of a quiet window: displacements are measured from here
+                xw[:] = x
+                yw[:] = y
             else:
                 quiet = 0
     wrap_x(x, width)

@@ -106,15 +106,18 @@ class SettleParams:
     """Numerical parameters of a sedimentation run (documented in docs/dem.md).
 
     Rest criterion, evaluated every ``check_interval`` steps: the largest kinetic energy of any disk
-    (translation + rotation) is below ``rest_ke`` (mgD) AND the largest net force (mg) and net torque
-    (mgD) on any disk are below ``rest_force``; the run is ``settled`` once this has held at every
-    check for ``rest_window`` (tau) of simulated time.
+    (translation + rotation) is below ``rest_ke`` (mgD), the largest net force (mg) and net torque
+    (mgD) on any disk are below ``rest_force``, and no disk has moved more than ``rest_disp`` (D)
+    since the start of the quiet window; the run is ``settled`` once this has held at every check
+    for ``rest_window`` (tau).  Floor rattlers (disks whose only contact is the floor: a neutral,
+    dissipation-free rolling direction of the model) are exempt (see docs/dem.md).
     """
 
     dt: float = 1e-4                # time step, tau
-    rest_ke: float = 1e-8           # kinetic energy per disk (max over disks), mgD
+    rest_ke: float = 1e-6           # kinetic energy per disk (max over disks), mgD
     rest_force: float = 1e-2        # net force (mg) and torque (mgD) per disk, max over disks
-    rest_window: float = 0.05       # tau the rest criterion must hold for
+    rest_disp: float = 1e-3         # D, max displacement of any disk during the quiet window
+    rest_window: float = 0.25       # tau the rest criterion must hold for
     check_interval: int = 25        # steps between rest / stability checks
     max_steps: int = 2_000_000      # step limit -> status "step_limit"
     max_overlap: float = 0.05       # D; an overlap beyond this during the run -> "unstable"
@@ -126,6 +129,7 @@ class SettleParams:
         _finite("dt", self.dt, positive=True)
         _finite("rest_ke", self.rest_ke, positive=True)
         _finite("rest_force", self.rest_force, positive=True)
+        _finite("rest_disp", self.rest_disp, positive=True)
         _finite("rest_window", self.rest_window, nonnegative=True)
         _finite("check_interval", self.check_interval, positive=True, integer=True)
         _finite("max_steps", self.max_steps, positive=True, integer=True)

@@ -1,36 +1,65 @@
 """Lattice-like starts for tests and benchmarks, independent of ``rvlp_hpc.lattice``.
 
-Random sequential deposition on a grid of spacing D/resolution: each disk falls straight down in
-a random column and stops at the lowest grid row above its first contact (distance >= D to every
-disk, y >= 1/2).  The piles are "almost stable" like lattice configurations (every disk touches
-something below within one grid spacing) but generally not mechanically stable.
+Random sequential deposition with rolling, on a grid of spacing D/K (K = ``resolution``): a disk
+falls straight down in a random column and stops at the lowest grid row at distance >= D from
+every disk (and y >= 1/2).  Like a lattice "almost stable" disk it must then rest on the two floor
+rows, or have supports (disks below it within D + tol, tol = 0.7/K as the lattice tolerance) on both
+sides; otherwise it rolls one column away from its support and falls again (at most ``max_rolls``
+times).  The piles are therefore close to, but generally not at, mechanical equilibrium.
 """
 from __future__ import annotations
 
 import numpy as np
 
 
-def deposition_start(n: int, rng: np.random.Generator, *, width: int = 4, resolution: int = 5) -> np.ndarray:
+def _land(pos, a, i, k, width):
+    """Lowest grid row j for a disk in column i given disks pos[:a] (integer-exact distances)."""
+    cols = width * k
+    jmin = 0
+    for b in range(a):
+        ib = int(round(pos[b, 0] * k))
+        jb = int(round((pos[b, 1] - 0.5) * k))
+        di = abs(ib - i) % cols
+        di = min(di, cols - di)
+        if di < k:
+            dj = int(np.ceil(np.sqrt(k * k - di * di) - 1e-12))
+            while di * di + dj * dj < k * k:
+                dj += 1
+            jmin = max(jmin, jb + dj)
+    return jmin
+
+
+def deposition_start(n: int, rng: np.random.Generator, *, width: int = 4, resolution: int = 5,
+                     max_rolls: int = 40, tol: float = 0.7) -> np.ndarray:
     """(n, 2) disk centres in D on the grid x = i/K, y = 1/2 + j/K, no overlaps, periodic in x."""
     k = resolution
     cols = width * k
     pos = np.empty((n, 2))
     for a in range(n):
         i = int(rng.integers(cols))
-        x = i / k
-        jmin = 0
-        for b in range(a):
-            dx = abs(pos[b, 0] - x)
-            dx = min(dx, width - dx)
-            if dx < 1.0:
-                # lowest row j with y >= yb + sqrt(1 - dx^2) (integer arithmetic avoids rounding)
-                need = pos[b, 1] + np.sqrt(1.0 - dx * dx) - 0.5
-                j = int(np.ceil(need * k - 1e-9))
-                # squared distance on the integer grid must be >= K^2
-                while (round(dx * k)) ** 2 + (j - round((pos[b, 1] - 0.5) * k)) ** 2 < k * k:
-                    j += 1
-                jmin = max(jmin, j)
-        pos[a] = (x, 0.5 + jmin / k)
+        for _ in range(max_rolls):
+            j = _land(pos, a, i, k, width)
+            if j < 2:
+                break
+            left = right = False
+            for b in range(a):
+                ib = int(round(pos[b, 0] * k))
+                jb = int(round((pos[b, 1] - 0.5) * k))
+                di = (i - ib) % cols
+                if di > cols // 2:
+                    di -= cols
+                d2 = di * di + (j - jb) ** 2
+                if jb < j and d2 < (k + tol) ** 2:
+                    left |= di > 0
+                    right |= di < 0
+                    if di == 0:
+                        left = right = True
+            if left and right:
+                break
+            i = (i + (1 if left else -1)) % cols
+        else:
+            j = _land(pos, a, i, k, width)
+        pos[a] = (i / k, 0.5 + j / k)
     return pos
 
 

@@ -108,6 +108,54 @@ def _check_positions(positions, width, params):
     return pos, width
 
 
+def _initial_state(positions, width, params, angles, velocities, omegas):
+    pos, width = _check_positions(positions, width, params)
+    n = pos.shape[0]
+    th = np.zeros(n) if angles is None else np.array(angles, dtype=np.float64).reshape(-1).copy()
+    if th.shape != (n,) or not np.all(np.isfinite(th)):
+        raise UserError(f"angles must be {n} finite numbers")
+    v = np.zeros((n, 2)) if velocities is None else np.array(velocities, dtype=np.float64)
+    if v.shape != (n, 2) or not np.all(np.isfinite(v)):
+        raise UserError(f"velocities must have shape ({n}, 2) and be finite")
+    w = np.zeros(n) if omegas is None else np.array(omegas, dtype=np.float64).reshape(-1)
+    if w.shape != (n,) or not np.all(np.isfinite(w)):
+        raise UserError(f"omegas must be {n} finite numbers")
+    return (np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]), th,
+            np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]), np.ascontiguousarray(w), width)
+
+
+def _scene(n, width, model, params):
+    use_cells = n > BRUTE_MAX_N
+    name = ("cells" if use_cells and width >= 3 * (1 + params.skin) else "brute") + \
+        ("+rotation" if model.frictional else "")
+    return use_cells, name
+
+
+def _integrate(state, model, params, *, rest, max_steps, rec, rec_every):
+    x, y, th, vx, vy, om, width = state
+    n = x.shape[0]
+    use_cells, scene = _scene(n, width, model, params)
+    args = (width, model.kn, model.kt, model.gamma_n, model.gamma_t, model.mu,
+            model.law == "hertz", model.frictional)
+    pi, pj = K.build_list(x, y, width, params.skin, use_cells)
+    hx = np.zeros(pi.shape[0])
+    hy = np.zeros(pi.shape[0])
+    fh = np.zeros(n)
+    limit = model.stability_limit(params.max_overlap)
+    if params.dt >= limit:
+        fx, fy, tq = np.zeros(n), np.zeros(n), np.zeros(n)
+        K.compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, *args, params.dt, False)
+        message = (f"dt = {params.dt:g} tau is above the stability limit {limit:.3g} tau of a "
+                   f"contact with kn = {model.kn:g} mg/D, gamma_n = {model.gamma_n:g}")
+        return K.STATUS_UNSTABLE, message, 0, pi, pj, hx, hy, fh, fx, fy, tq, 0, scene, args
+    status, reason, steps, pi, pj, hx, hy, fx, fy, tq, rebuilds = K.run(
+        x, y, th, vx, vy, om, pi, pj, hx, hy, fh, *args,
+        params.dt, max_steps, params.check_interval, params.rest_ke if rest else -1.0, params.rest_force,
+        params.rest_disp, params.window_checks, params.max_overlap, params.energy_tol, params.skin, use_cells, rec, rec_every)
+    message = REASONS[reason] if status == K.STATUS_UNSTABLE else ""
+    return status, message, steps, pi, pj, hx, hy, fh, fx, fy, tq, rebuilds, scene, args
+
+
 def settle(positions, model: ContactModel, *, width: float = 4.0, params: SettleParams = SettleParams(),
            angles=None, velocities=None, omegas=None) -> SettleResult:
     """Sediment ``positions`` (N, 2, in D) under gravity until at rest (see SettleParams).
@@ -121,61 +169,16 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
         raise UserError("model must be a ContactModel")
     if not isinstance(params, SettleParams):
         raise UserError("params must be a SettleParams")
-    pos, width = _check_positions(positions, width, params)
-    n = pos.shape[0]
-    x = np.ascontiguousarray(pos[:, 0])
-    y = np.ascontiguousarray(pos[:, 1])
-    th = np.zeros(n) if angles is None else np.array(angles, dtype=np.float64).reshape(-1).copy()
-    if th.shape != (n,) or not np.all(np.isfinite(th)):
-        raise UserError(f"angles must be {n} finite numbers")
-    vx = np.zeros(n)
-    vy = np.zeros(n)
-    om = np.zeros(n)
-    if velocities is not None:
-        v = np.asarray(velocities, dtype=np.float64)
-        if v.shape != (n, 2) or not np.all(np.isfinite(v)):
-            raise UserError(f"velocities must have shape ({n}, 2) and be finite")
-        vx[:] = v[:, 0]
-        vy[:] = v[:, 1]
-    if omegas is not None:
-        w = np.asarray(omegas, dtype=np.float64).reshape(-1)
-        if w.shape != (n,) or not np.all(np.isfinite(w)):
-            raise UserError(f"omegas must be {n} finite numbers")
-        om[:] = w
-    frictional = model.frictional
-    use_cells = n > BRUTE_MAX_N
-    scene = ("cells" if use_cells and width >= 3 * (1 + params.skin) else "brute") + \
-        ("+rotation" if frictional else "")
-    args = (width, model.kn, model.kt, model.gamma_n, model.gamma_t, model.mu,
-            model.law == "hertz", frictional)
-
+    state = _initial_state(positions, width, params, angles, velocities, omegas)
+    x, y, th, vx, vy, om, width = state
+    n = x.shape[0]
     t0 = time.perf_counter()
-    pi, pj = K.build_list(x, y, width, params.skin, use_cells)
-    hx = np.zeros(pi.shape[0])
-    hy = np.zeros(pi.shape[0])
-    fh = np.zeros(n)
-    limit = model.stability_limit(params.max_overlap)
-    if params.dt >= limit:
-        status, reason, steps, rebuilds = K.STATUS_UNSTABLE, -1, 0, 0
-        fx = np.zeros(n)
-        fy = np.zeros(n)
-        tq = np.zeros(n)
-        K.compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, *args, params.dt, False)
-    else:
-        status, reason, steps, pi, pj, hx, hy, fx, fy, tq, rebuilds = K.run(
-            x, y, th, vx, vy, om, pi, pj, hx, hy, fh, *args,
-            params.dt, params.max_steps, params.check_interval, params.rest_ke, params.rest_force,
-            params.window_checks, params.max_overlap, params.energy_tol, params.skin, use_cells)
+    status, message, steps, pi, pj, hx, hy, fh, fx, fy, tq, rebuilds, scene, args = _integrate(
+        state, model, params, rest=True, max_steps=params.max_steps, rec=np.zeros((0, n, 6)), rec_every=1)
     wall = time.perf_counter() - t0
 
-    if reason == -1:
-        message = (f"dt = {params.dt:g} tau is above the stability limit {limit:.3g} tau of a "
-                   f"contact with kn = {model.kn:g} mg/D, gamma_n = {model.gamma_n:g}")
-    else:
-        message = REASONS[reason] if status == K.STATUS_UNSTABLE else ""
     positions_out = np.column_stack([x, y])
-    finite = bool(np.all(np.isfinite(positions_out)))
-    if finite:
+    if np.all(np.isfinite(positions_out)):
         ci, cj, cfn, cft, cnx, cny = K.contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, *args)
         contacts = Contacts(ci, cj, cfn, cft, np.column_stack([cnx, cny]))
         numbers = np.bincount(ci, minlength=n) + np.bincount(cj[cj >= 0], minlength=n)
@@ -186,7 +189,7 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
         numbers = np.zeros(n, np.int64)
         phi = math.nan
     sliding = 0.0
-    if len(contacts) and frictional:
+    if len(contacts) and model.frictional:
         cap = model.mu * contacts.fn
         sliding = float(np.mean((np.abs(contacts.ft) >= cap * (1 - 1e-9)) & (contacts.fn > 0)))
     return SettleResult(
@@ -196,6 +199,23 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
         sliding_fraction=sliding, max_torque_residual=float(np.max(np.abs(tq))),
         contact_numbers=numbers, velocities=np.column_stack([vx, vy]), omegas=om, message=message,
         width=width, scene=scene, rebuilds=int(rebuilds))
+
+
+def trajectory(positions, model: ContactModel, steps: int, *, every: int = 1, width: float = 4.0,
+               params: SettleParams = SettleParams(), angles=None, velocities=None, omegas=None):
+    """Integrate exactly ``steps`` steps (no rest criterion, instability still detected) and return
+    (status, record) with record[k] = (x, y, vx, vy, omega, theta) of every disk after step
+    (k+1)*every; x is unwrapped (continuous across the seam).  For validation and comparisons."""
+    state = _initial_state(positions, width, params, angles, velocities, omegas)
+    n = state[0].shape[0]
+    rec = np.full((steps // every, n, 6), np.nan)
+    status, message, done, *_ = _integrate(state, model, params, rest=False, max_steps=int(steps),
+                                           rec=rec, rec_every=int(every))
+    w = state[6]
+    if rec.shape[0] > 1:   # undo the wrapping done at list rebuilds
+        jumps = np.round(np.diff(rec[:, :, 0], axis=0) / w)
+        rec[1:, :, 0] -= w * np.cumsum(jumps, axis=0)
+    return STATUS_NAMES[status], rec
 
 
 def periodic_displacement(a: np.ndarray, b: np.ndarray, width: float) -> np.ndarray:
