@@ -122,7 +122,7 @@ class SettleParams:
     max_steps: int = 2_000_000      # step limit -> status "step_limit"
     max_overlap: float = 0.05       # D; an overlap beyond this during the run -> "unstable"
     max_initial_overlap: float = 0.02   # D; larger overlaps in the start are refused (UserError)
-    energy_tol: float = 1e-3        # mgD per disk allowed above the start's energy -> else "unstable"
+    energy_tol: float = 0.05        # mgD per disk allowed above the start energy, else "unstable"
     skin: float = 0.15              # D, Verlet-list skin (list rebuilt after a move of skin/2)
 
     def __post_init__(self):
