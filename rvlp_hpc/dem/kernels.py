@@ -95,7 +95,8 @@ def pair_contact(dx, dy, r2, dvx, dvy, wsum, hx, hy, kn, kt, gn, gt, mu, hertz, 
 def floor_contact(y, vx, vy, om, h, kn, kt, gn, gt, mu, hertz, frictional, dt, update):
     """Force on a disk touching the floor (y < 1/2), wall of infinite mass (m_eff = m = 1).
 
-    Returns (fx, fy, torque, h, fn, ft, delta); ft is the signed tangential force along +x.
+    Returns (fx, fy, torque, h, fn, ft, delta); ft is the signed tangential force along
+    t = z x n = (-1, 0), as for pairs.
     """
     delta = 0.5 - y
     s = math.sqrt(delta) if hertz else 1.0
@@ -120,7 +121,7 @@ def floor_contact(y, vx, vy, om, h, kn, kt, gn, gt, mu, hertz, frictional, dt, u
             else:
                 fx = 0.0
         tq = 0.5 * fx
-    return fx, fn, tq, h, fn, fx, delta
+    return fx, fn, tq, h, fn, -fx, delta
 
 
 # ------------------------------------------------------------------------------ neighbour lists
@@ -529,6 +530,12 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                 if not (k < 1e300):          # NaN or inf
                     bad = True
                 if free[i] and y[i] < 0.5:
+                    # floor rattler: its rolling (vx, omega, x) is exempt, its vertical motion is not
+                    k = 0.5 * vy[i] * vy[i]
+                    if k > ke:
+                        ke = k
+                    if abs(fy[i]) > fmax:
+                        fmax = abs(fy[i])
                     continue
                 if k > ke:
                     ke = k

@@ -46,6 +46,7 @@ class SettleResult:
     max_force_residual: float      # max over disks of |net force| / mg
     sliding_fraction: float        # fraction of contacts at the Coulomb cap
     max_torque_residual: float = 0.0     # max over disks of |net torque| / (mg D)
+    rattlers: int = 0              # floor rattlers: disks whose only contact is the floor
     contact_numbers: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     velocities: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     omegas: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -188,6 +189,13 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
         contacts = Contacts(e, e, np.zeros(0), np.zeros(0), np.zeros((0, 2)))
         numbers = np.zeros(n, np.int64)
         phi = math.nan
+    # floor rattlers (only contact: the floor) roll along a neutral direction; their horizontal
+    # force (the ringing floor spring when gamma_t = 0) and torque are not residuals of the state
+    rattler = np.zeros(n, bool)
+    if len(contacts):
+        rattler = (numbers == 1) & np.isin(np.arange(n), contacts.i[contacts.j < 0])
+    fres = np.where(rattler, np.abs(fy), np.hypot(fx, fy))
+    tres = np.where(rattler, 0.0, np.abs(tq))
     sliding = 0.0
     if len(contacts) and model.frictional:
         cap = model.mu * contacts.fn
@@ -195,8 +203,8 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
     return SettleResult(
         positions=positions_out, angles=th, status=STATUS_NAMES[status], phi=phi, steps=int(steps),
         sim_time=steps * params.dt, wall_time=wall, contacts=contacts, mu_min=mu_min_of(contacts),
-        coordination=float(numbers.mean()), max_force_residual=float(np.max(np.hypot(fx, fy))),
-        sliding_fraction=sliding, max_torque_residual=float(np.max(np.abs(tq))),
+        coordination=float(numbers.mean()), max_force_residual=float(np.max(fres)),
+        sliding_fraction=sliding, max_torque_residual=float(np.max(tres)), rattlers=int(rattler.sum()),
         contact_numbers=numbers, velocities=np.column_stack([vx, vy]), omegas=om, message=message,
         width=width, scene=scene, rebuilds=int(rebuilds))
 
