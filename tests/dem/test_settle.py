@@ -83,8 +83,11 @@ def test_translation_invariance_of_a_settled_pile_across_the_seam():
         shifted[:, 0] = (shifted[:, 0] + shift) % 4.0
         b = settle(shifted, model, params=STRICT)
         assert b.status == "settled"
-        d = periodic_displacement(b.positions - np.array([shift, 0.0]), a.positions, 4.0)
-        assert np.max(d) < 1e-7
+        d = b.positions - a.positions - np.array([shift, 0.0])
+        d[:, 0] -= 4.0 * np.round(d[:, 0] / 4.0)
+        # up to the neutral mode of the periodic row (all disks rolling together): ~1e-4 D
+        assert np.max(np.abs(d[:, 0] - d[:, 0].mean())) < 1e-7
+        assert np.max(np.abs(d[:, 1])) < 1e-9 and abs(d[:, 0].mean()) < 1e-3
         assert np.all((b.positions[:, 0] >= 0) & (b.positions[:, 0] < 4.0))
 
 
