@@ -33,7 +33,7 @@ REASON_NONE, REASON_NAN, REASON_OVERLAP, REASON_ENERGY = 0, 1, 2, 3
 
 
 # ------------------------------------------------------------------------------------ sub-models
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def pair_contact(dx, dy, r2, dvx, dvy, wsum, hx, hy, kn, kt, gn, gt, mu, hertz, frictional, dt, update):
     """Force on disk i from a touching disk j (r2 < 1), m_eff = 1/2.
 
@@ -72,11 +72,11 @@ def pair_contact(dx, dy, r2, dvx, dvy, wsum, hx, hy, kn, kt, gn, gt, mu, hertz, 
         gs = meff * gt * s
         fsx = -(ks * hx + gs * vtx)
         fsy = -(ks * hy + gs * vty)
-        fs = math.sqrt(fsx * fsx + fsy * fsy)
+        fs2 = fsx * fsx + fsy * fsy
         fcap = mu * fn
-        if fs > fcap:
+        if fs2 > fcap * fcap:          # (compare squares: the sqrt only when capped)
             if hx != 0.0 or hy != 0.0:
-                ratio = fcap / fs
+                ratio = fcap / math.sqrt(fs2)
                 hx = ratio * (hx + gs * vtx / ks) - gs * vtx / ks
                 hy = ratio * (hy + gs * vty / ks) - gs * vty / ks
                 fsx *= ratio
@@ -91,7 +91,7 @@ def pair_contact(dx, dy, r2, dvx, dvy, wsum, hx, hy, kn, kt, gn, gt, mu, hertz, 
     return fx, fy, tor, hx, hy, fn, ft, delta
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def floor_contact(y, vx, vy, om, h, kn, kt, gn, gt, mu, hertz, frictional, dt, update):
     """Force on a disk touching the floor (y < 1/2), wall of infinite mass (m_eff = m = 1).
 
@@ -125,7 +125,7 @@ def floor_contact(y, vx, vy, om, h, kn, kt, gn, gt, mu, hertz, frictional, dt, u
 
 
 # ------------------------------------------------------------------------------ neighbour lists
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wrap_x(x, width):
     for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
@@ -135,7 +135,7 @@ def wrap_x(x, width):
             x[i] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def build_brute(x, y, width, rc2):
     """All pairs i < j closer than sqrt(rc2) (minimum image in x), sorted by (i, j)."""
     n = x.shape[0]
@@ -162,7 +162,7 @@ def build_brute(x, y, width, rc2):
     return pi, pj
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def build_cells(x, y, width, rc):
     """Pairs closer than rc from a cell list (periodic in x, open in y), sorted by (i, j).
 
@@ -240,7 +240,7 @@ def build_cells(x, y, width, rc):
     return pi[order], pj[order]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def carry_history(n, pi_old, pj_old, hx_old, hy_old, pi, pj):
     """History of the new list entries, copied from the old list (both sorted by i*n + j)."""
     m = pi.shape[0]
@@ -257,7 +257,7 @@ def carry_history(n, pi_old, pj_old, hx_old, hy_old, pi, pj):
     return hx, hy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def build_list(x, y, width, skin, use_cells):
     rc = 1.0 + skin
     if use_cells and width >= 3.0 * rc:
@@ -266,7 +266,7 @@ def build_list(x, y, width, skin, use_cells):
 
 
 # ---------------------------------------------------------------------------------------- forces
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
                    kn, kt, gn, gt, mu, hertz, frictional, dt, update):
     """Net forces (gravity included) and torques; updates the histories. Returns the max overlap."""
@@ -317,7 +317,7 @@ def compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
     return maxdel
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def elastic_energy(x, y, pi, pj, hx, hy, fh, width, kn, kt, hertz):
     """Energy stored in the normal and tangential springs (mgD)."""
     hw = 0.5 * width
@@ -348,7 +348,7 @@ def elastic_energy(x, y, pi, pj, hx, hy, fh, width, kn, kt, hertz):
     return e
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def total_energy(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, hertz):
     e = elastic_energy(x, y, pi, pj, hx, hy, fh, width, kn, kt, hertz)
     for i in range(x.shape[0]):
@@ -356,7 +356,7 @@ def total_energy(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, hertz):
     return e
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, hertz, frictional):
     """Contacts of the current state: (i, j, fn, ft, nx, ny), j = -1 for the floor (n = (0, 1)).
 
@@ -420,7 +420,7 @@ def contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu
 
 
 # ------------------------------------------------------------------------------------ time loop
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, hertz, frictional,
         dt, max_steps, check_interval, rest_ke, rest_force, rest_disp, window_checks, max_overlap,
         energy_tol, skin, use_cells, rec, rec_every):
