@@ -521,13 +521,30 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                 if dx * dx + dy * dy < 1.0:
                     free[pi[p]] = False
                     free[pj[p]] = False
+            # the box is periodic in x and the floor is flat: a uniform horizontal drift of the whole
+            # pile (the floor row rolling, rows above turning like gears) is a neutral mode; the
+            # rest test is done in the frame moving with the mean horizontal velocity u (and the
+            # mean horizontal displacement), and on translational kinetic energy (spin that is not
+            # rolling shows up as a torque residual)
+            u = 0.0
+            ushift = 0.0
+            for i in range(n):
+                u += vx[i]
+                ddx = x[i] - xw[i]
+                if ddx > hw:
+                    ddx -= width
+                elif ddx < -hw:
+                    ddx += width
+                ushift += ddx
+            u /= n
+            ushift /= n
             ke = 0.0
             fmax = 0.0
             moved = 0.0
             bad = False
             for i in range(n):
-                k = 0.5 * (vx[i] * vx[i] + vy[i] * vy[i]) + 0.0625 * om[i] * om[i]
-                if not (k < 1e300):          # NaN or inf
+                k = 0.5 * ((vx[i] - u) * (vx[i] - u) + vy[i] * vy[i])
+                if not (k < 1e300) or not (om[i] * om[i] < 1e300):          # NaN or inf
                     bad = True
                 if free[i] and y[i] < 0.5:
                     # floor rattler: its rolling (vx, omega, x) is exempt, its vertical motion is not
@@ -547,6 +564,7 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                     ddx -= width
                 elif ddx < -hw:
                     ddx += width
+                ddx -= ushift
                 ddy = y[i] - yw[i]
                 d2 = ddx * ddx + ddy * ddy
                 if d2 > moved:

@@ -105,12 +105,13 @@ class ContactModel:
 class SettleParams:
     """Numerical parameters of a sedimentation run (documented in docs/dem.md).
 
-    Rest criterion, evaluated every ``check_interval`` steps: the largest kinetic energy of any disk
-    (translation + rotation) is below ``rest_ke`` (mgD), the largest net force (mg) and net torque
-    (mgD) on any disk are below ``rest_force``, and no disk has moved more than ``rest_disp`` (D)
-    since the start of the quiet window; the run is ``settled`` once this has held at every check
-    for ``rest_window`` (tau).  Floor rattlers (disks whose only contact is the floor: a neutral,
-    dissipation-free rolling direction of the model) are exempt (see docs/dem.md).
+    Rest criterion, evaluated every ``check_interval`` steps: the largest translational kinetic
+    energy of any disk, in the frame moving with the mean horizontal velocity, is below ``rest_ke``
+    (mgD); the largest net force (mg) and net torque (mgD) on any disk are below ``rest_force``; and
+    no disk has moved more than ``rest_disp`` (D), up to the mean horizontal shift, since the start
+    of the quiet window.  The run is ``settled`` once this has held at every check for
+    ``rest_window`` (tau).  Floor rattlers (disks whose only contact is the floor, a neutral rolling
+    direction of the model) are exempt except for their vertical motion (see docs/dem.md).
     """
 
     dt: float = 1e-4                # time step, tau
