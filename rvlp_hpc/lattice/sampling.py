@@ -1,0 +1,176 @@
+"""Exact uniform sampling by unranking: a bijection between [0, total) and stable configurations.
+
+The order is the depth-first order of the transfer graph: rows from the floor up, and within one
+row the allowed row patterns in a fixed order (number of disks, then mask) in the frame of the
+canonical (rotation-reduced) boundary state. Unranking walks down, subtracting the subtree counts of
+the patterns it skips; ranking adds them up. Restricted to one height sum S, the subtree counts
+are the coefficients of the subtree histograms instead (stratified sampling).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from rvlp_hpc.errors import UserError
+from rvlp_hpc.lattice.counting import _transfer
+from rvlp_hpc.lattice.model import LatticeModel, rotate, rows_to_sites, sites_to_rows
+
+
+class Sampler:
+    """Exact ranking and unranking of the stable configurations of `model`."""
+
+    def __init__(self, model: LatticeModel, engine: str = "auto"):
+        self.model = model
+        self._tr = _transfer(model, engine)
+        self.total = int(self._tr.total(self._tr.empty, model.n, 0))
+        poly = self._tr.poly(self._tr.empty, model.n, 0)
+        self._hist = {s: int(c) for s, c in enumerate(poly) if c}
+
+    # -- whole population ------------------------------------------------------------------------
+    def count_height_sum(self, height_sum: int) -> int:
+        """Ω_L(S)."""
+        return self._hist.get(int(height_sum), 0)
+
+    def unrank(self, rank: int) -> np.ndarray:
+        rank = int(rank)
+        if not 0 <= rank < self.total:
+            raise UserError(f"lattice: rank {rank} outside [0, {self.total})")
+        return self._walk(rank, None)
+
+    def unrank_in_height_sum(self, height_sum: int, rank: int) -> np.ndarray:
+        """The configuration of rank `rank` among those with Σ j = height_sum."""
+        rank, height_sum = int(rank), int(height_sum)
+        pop = self.count_height_sum(height_sum)
+        if not 0 <= rank < pop:
+            raise UserError(f"lattice: rank {rank} outside [0, {pop}) for height sum {height_sum}")
+        return self._walk(rank, height_sum)
+
+    def _walk(self, rank: int, target):
+        tr, m = self._tr, self.model
+        w = m.columns
+        state, r, jc, t, rows = tr.empty, m.n, 0, 0, []
+        e = target
+        while r > 0:
+            jn = min(jc + 1, m.floor_rows)
+            for p, child, dt, d in tr.children(state, r, jc):
+                if e is None:
+                    c = tr.total(child, r - d, jn)
+                else:
+                    c = tr.coefficient(child, r - d, jn, e - (r - d))
+                if rank < c:
+                    break
+                rank -= c
+            else:  # pragma: no cover - the counts guarantee a child is found
+                raise AssertionError("unrank fell off the transfer graph")
+            rows.append(rotate(p, -t, w))
+            if e is not None:
+                e -= r - d
+            state, r, jc, t = child, r - d, jn, (t + dt) % w
+        return rows_to_sites(rows)
+
+    def rank(self, sites) -> int:
+        """Inverse of :meth:`unrank`; UserError if `sites` is not a stable configuration."""
+        return self._rank(sites, False)
+
+    def rank_in_height_sum(self, sites) -> int:
+        """Inverse of :meth:`unrank_in_height_sum` (its S is that of `sites`)."""
+        return self._rank(sites, True)
+
+    def _rank(self, sites, within_s: bool) -> int:
+        tr, m = self._tr, self.model
+        w = m.columns
+        s = np.asarray(sites, dtype=np.int64)
+        if s.ndim != 2 or s.shape != (m.n, 2):
+            raise UserError(f"lattice: a configuration must have shape ({m.n}, 2), got {s.shape}")
+        if (s[:, 0] < 0).any() or (s[:, 0] >= w).any() or (s[:, 1] < 0).any():
+            raise UserError("lattice: a site lies outside the lattice")
+        if len({(int(a), int(b)) for a, b in s}) != m.n:
+            raise UserError("lattice: two disks on the same site")
+        rows = sites_to_rows(s, m)
+        e = int(s[:, 1].sum()) if within_s else None
+        state, r, jc, t, rank = tr.empty, m.n, 0, 0, 0
+        for row in rows:
+            jn = min(jc + 1, m.floor_rows)
+            want = rotate(row, t, w)
+            for p, child, dt, d in tr.children(state, r, jc):
+                if p == want:
+                    break
+                rank += tr.total(child, r - d, jn) if e is None else \
+                    tr.coefficient(child, r - d, jn, e - (r - d))
+            else:
+                raise UserError("lattice: the configuration is not stable")
+            if e is not None:
+                e -= r - d
+            state, r, jc, t = child, r - d, jn, (t + dt) % w
+        return rank
+
+
+def uniform_int(rng: np.random.Generator, bound: int) -> int:
+    """Exactly uniform integer in [0, bound) for any Python int bound (rejection on 62-bit limbs)."""
+    bound = int(bound)
+    if bound <= 0:
+        raise ValueError("empty range")
+    if bound < 2**62:
+        return int(rng.integers(0, bound))
+    nbits = bound.bit_length()
+    limbs = -(-nbits // 62)
+    while True:
+        v = 0
+        for _ in range(limbs):
+            v = (v << 62) | int(rng.integers(0, 2**62))
+        v >>= limbs * 62 - nbits
+        if v < bound:
+            return v
+
+
+def distinct_uniform_ints(rng: np.random.Generator, bound: int, count: int) -> list[int]:
+    """`count` distinct integers drawn uniformly without replacement from [0, bound), sorted."""
+    bound, count = int(bound), int(count)
+    if count > bound:
+        raise UserError(f"lattice: cannot draw {count} distinct configurations from a population "
+                        f"of {bound}")
+    if bound < 2**31 and 4 * count >= bound:   # dense: a partial shuffle
+        return sorted(int(x) for x in rng.choice(bound, size=count, replace=False))
+    chosen: set[int] = set()
+    while len(chosen) < count:
+        chosen.add(uniform_int(rng, bound))
+    return sorted(chosen)
+
+
+def sample_starts(model: LatticeModel, count: int, seed: int, phi_min=None, phi_max=None,
+                  engine: str = "auto"):
+    """Uniform sample without replacement of `count` stable configurations, optionally restricted
+    to a φ window [phi_min, phi_max]. Returns (sampler, sites list, global ranks, design dict)."""
+    if not isinstance(count, (int, np.integer)) or count <= 0:
+        raise UserError(f"lattice: --count must be a positive integer, got {count!r}")
+    sampler = Sampler(model, engine)
+    hs = sorted(sampler._hist)
+    lo = -np.inf if phi_min is None else float(phi_min)
+    hi = np.inf if phi_max is None else float(phi_max)
+    if lo > hi:
+        raise UserError(f"lattice: empty phi window [{phi_min}, {phi_max}] (phi-min > phi-max)")
+    window = [s for s in hs if lo <= model.phi(s) <= hi]
+    if not window:
+        raise UserError(f"lattice: no stable configuration has phi in [{phi_min}, {phi_max}] "
+                        f"(the model spans phi {model.phi(hs[-1]):.4f} … {model.phi(hs[0]):.4f})")
+    pops = [sampler.count_height_sum(s) for s in window]
+    population = sum(pops)
+    if count > population:
+        raise UserError(f"lattice: --count {count} exceeds the {population} stable configurations "
+                        f"in the phi window")
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed))))
+    picks = distinct_uniform_ints(rng, population, count)
+    # window rank -> (S, rank within S): configurations of the window ordered by S, then rank in S
+    sites_list, ranks = [], []
+    cum = np.cumsum(np.array(pops, dtype=object))
+    k = 0
+    base = 0
+    for p in picks:
+        while p >= cum[k]:
+            base = int(cum[k])
+            k += 1
+        sites = sampler.unrank_in_height_sum(window[k], p - base)
+        sites_list.append(sites)
+        ranks.append(sampler.rank(sites))
+    design = {"seed": int(seed), "s_lo": [window[0]], "s_hi": [window[-1]],
+              "n_starts": [count], "population": [population]}
+    return sampler, sites_list, ranks, design
