@@ -1,0 +1,132 @@
+"""`rvlp grow`: grow a very loose stable pack, or (`--relax PACK`) relax one with the DEM.
+
+    rvlp grow --n 5000 --width 50 --seed 1 --out pack.h5 [--plot pack.png]
+    rvlp grow --relax pack.h5 --mu 2 [--plot relaxed.png]
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+from rvlp_hpc.errors import UserError
+
+
+def register(subparsers, name):
+    p = subparsers.add_parser(name, help="grow very loose stable packs by bridge growth (or --relax one)",
+                              description=__doc__.splitlines()[0])
+    g = p.add_argument_group("growth")
+    g.add_argument("--n", type=int, default=None, help="number of disks (> 0)")
+    g.add_argument("--width", type=float, default=50.0, help="box width in D, periodic (>= 2; default 50)")
+    g.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    g.add_argument("--p-bridge", type=float, default=0.5,
+                   help="probability that a move tries an n = 2 bridge (default 0.5)")
+    g.add_argument("--mu-max", type=float, default=math.inf,
+                   help="friction the moves may rely on (default inf: the paper's infinite friction)")
+    g.add_argument("--max-tries", type=int, default=50, help="bridge attempts per move (default 50)")
+    g.add_argument("--floor-margin", type=float, default=5.0, help="band starts this far above the floor (D)")
+    g.add_argument("--top-margin", type=float, default=3.0,
+                   help="band ends this far below the lowest point of the top surface (D)")
+    g.add_argument("--out", default=None, help="pack file to write (HDF5)")
+    r = p.add_argument_group("relaxation")
+    r.add_argument("--relax", metavar="PACK", default=None, help="relax this pack file with the DEM")
+    r.add_argument("--mu", type=float, default=None, help="DEM friction coefficient for --relax")
+    r.add_argument("--gamma-t", type=float, default=None,
+                   help="DEM tangential damping for --relax (default 50 = gamma_n)")
+    r.add_argument("--max-steps", type=int, default=None, help="DEM step limit for --relax")
+    p.add_argument("--plot", default=None, help="PNG to write (default: next to the pack file)")
+    p.add_argument("--no-plot", action="store_true", help="write no PNG")
+    p.add_argument("--force", action="store_true", help="overwrite an existing pack file / relaxed group")
+    p.set_defaults(func=run)
+
+
+def _png_path(args, default):
+    if args.no_plot:
+        return None
+    return args.plot or default
+
+
+def run(args) -> int:
+    if args.relax is not None:
+        return run_relax(args)
+    return run_grow(args)
+
+
+def run_grow(args) -> int:
+    from rvlp_hpc.growth.pack import band_limits, band_phi, grow, phi_h
+    from rvlp_hpc.growth.params import Band, GrowthParams
+    from rvlp_hpc.growth.store import write_pack
+
+    if args.mu is not None:
+        raise UserError("--mu belongs to --relax; for the growth use --mu-max")
+    if args.n is None:
+        raise UserError("--n is required (number of disks to grow), or use --relax PACK")
+    if args.out is None:
+        raise UserError("--out is required (the pack file to write)")
+    if os.path.exists(args.out) and not args.force:
+        raise UserError(f"{args.out} exists; refusing to overwrite it (pass --force to replace it)")
+    params = GrowthParams(n=args.n, width=args.width, p_bridge=args.p_bridge, mu_max=args.mu_max,
+                          max_tries=args.max_tries, seed=args.seed)
+    band = Band(floor_margin=args.floor_margin, top_margin=args.top_margin)
+    pack = grow(params)
+    lo, hi = band_limits(pack.positions, pack.width, band)
+    phi = band_phi(pack.positions, pack.width, lo, hi)
+    write_pack(args.out, pack, lo, hi, phi, band=band, overwrite=args.force)
+    print(f"grew {pack.n} disks in width {pack.width:g} D in {pack.wall_time:.2f} s "
+          f"(seed {params.seed}, p_bridge {params.p_bridge:g}, mu_max {params.mu_max:g})")
+    print(f"bridges: {pack.stats['bridges']} ({100 * pack.bridge_fraction:.1f}% of disks), "
+          f"n=1 moves: {pack.stats['moves_single']}")
+    print(f"phi = {phi:.4f} in the band {lo:.2f} <= y <= {hi:.2f} D   (phi_h = {phi_h(pack.positions, pack.width):.4f})")
+    print(f"wrote {args.out}")
+    png = _png_path(args, os.path.splitext(args.out)[0] + ".png")
+    if png:
+        from rvlp_hpc.growth.plot import plot_pack
+        plot_pack(png, pack.positions, pack.kind, pack.width, (lo, hi),
+                  f"grown pack: N = {pack.n}, W = {pack.width:g} D, seed {params.seed}, "
+                  f"φ = {phi:.4f} in the band", max_height=_view_height(pack))
+        print(f"wrote {png}")
+    return 0
+
+
+def _view_height(pack):
+    """Tall packs: picture the lowest part only (up to 4 widths high)."""
+    top = float(pack.positions[:, 1].max()) + 1
+    return None if top <= 4 * pack.width else 4 * pack.width
+
+
+def run_relax(args) -> int:
+    from rvlp_hpc.growth.relax import DEFAULT_GAMMA_T, relax
+    from rvlp_hpc.growth.store import read_pack, write_relaxed
+
+    if args.n is not None or args.out is not None:
+        raise UserError("--relax PACK takes no --n/--out: it relaxes an existing pack file in place")
+    if args.mu is None:
+        raise UserError("--relax needs --mu (the DEM friction coefficient)")
+    if not (math.isfinite(args.mu) and args.mu > 0):
+        raise UserError(f"--mu must be a finite number > 0, got {args.mu!r}")
+    pack, attrs = read_pack(args.relax)
+    from rvlp_hpc.dem import ContactModel, SettleParams
+    model = ContactModel(mu=args.mu, gamma_t=DEFAULT_GAMMA_T if args.gamma_t is None else args.gamma_t)
+    params = SettleParams() if args.max_steps is None else SettleParams(max_steps=args.max_steps)
+    band = (float(attrs["band_lo"]), float(attrs["band_hi"]))
+    print(f"relaxing {pack.n} disks (width {pack.width:g} D) with the DEM at mu = {args.mu:g} ...",
+          file=sys.stderr, flush=True)
+    res = relax(pack.positions, pack.width, args.mu, band, model=model, params=params)
+    group = write_relaxed(args.relax, res, overwrite=args.force)
+    print(f"status {res.status}{' (' + res.message + ')' if res.message else ''}: "
+          f"{res.steps} steps, {res.sim_time:.2f} tau, {res.wall_time:.1f} s, scene {res.scene}")
+    print(f"phi in the band {band[0]:.2f} <= y <= {band[1]:.2f} D: {res.phi_before:.4f} -> "
+          f"{res.phi_after:.4f}  (delta phi = {res.delta_phi:+.4f})")
+    print(f"mu_min = {res.mu_min:.4f} (max over contacts |F_t|/F_n), coordination {res.coordination:.3f}")
+    print(f"displacement: max {res.max_displacement:.3g} D, mean {res.mean_displacement:.3g} D, "
+          f"{100 * res.moved_fraction:.2f}% of disks moved > 0.1 D")
+    print(f"wrote {args.relax}:{group}")
+    png = _png_path(args, os.path.splitext(args.relax)[0] + f"_relaxed_mu_{args.mu:g}.png")
+    if png:
+        from rvlp_hpc.growth.plot import plot_before_after
+        plot_before_after(png, pack.positions, res.positions, pack.kind, pack.width, band,
+                          f"grown: φ = {res.phi_before:.4f}",
+                          f"relaxed, μ = {args.mu:g} ({res.status}): φ = {res.phi_after:.4f}, "
+                          f"μ_min = {res.mu_min:.3f}", max_height=_view_height(pack))
+        print(f"wrote {png}")
+    return 0 if res.status == "settled" else 1

@@ -1,0 +1,89 @@
+"""PNG pictures of packs: disks coloured by how they were placed, the measuring band, and (after a
+relaxation) the displacement."""
+from __future__ import annotations
+
+import numpy as np
+
+from rvlp_hpc.growth.kernels import KIND_ALPHA, KIND_BETA, KIND_FIRST, KIND_SINGLE
+
+COLOURS = {KIND_FIRST: "0.35", KIND_SINGLE: "0.82", KIND_ALPHA: "tab:red", KIND_BETA: "tab:blue"}
+LABELS = {KIND_SINGLE: "n = 1", KIND_ALPHA: "bridge α", KIND_BETA: "bridge β"}
+
+
+def _axes_pack(ax, positions, kind, width, band, title, edge=None):
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PatchCollection
+
+    x = positions[:, 0] % width
+    y = positions[:, 1]
+    patches, faces = [], []
+    for xi, yi, k in zip(x, y, kind):
+        for shift in ((-width,) if xi > width - 0.5 else ()) + (0.0,) + ((width,) if xi < 0.5 else ()):
+            patches.append(plt.Circle((xi + shift, yi), 0.5))
+            faces.append(COLOURS[int(k)])
+    pc = PatchCollection(patches, facecolors=faces, edgecolors=edge if edge is not None else "0.2",
+                         linewidths=0.3 if len(x) < 3000 else 0.0)
+    ax.add_collection(pc)
+    if band is not None:
+        for yy in band:
+            ax.axhline(yy, color="k", lw=1.2, ls="--")
+    ax.set_xlim(0, width)
+    ax.set_ylim(0, float(y.max()) + 1.0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x / D")
+    ax.set_ylabel("y / D")
+    ax.set_title(title, fontsize=9)
+    for k, lab in LABELS.items():
+        ax.plot([], [], "o", color=COLOURS[k], label=lab)
+    if band is not None:
+        ax.plot([], [], "k--", label="φ band")
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.9)
+
+
+def plot_pack(path, positions, kind, width, band=None, title="", max_height=None):
+    """One pack.  ``max_height``: show only y <= max_height (tall packs), None = all."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = float(positions[:, 1].max()) + 1 if max_height is None else max_height
+    fig_w = 8.0
+    fig_h = min(max(3.0, fig_w * h / width * 0.9 + 1.0), 14.0)
+    fig, ax = plt.subplots(figsize=(fig_w, fig_h))
+    _axes_pack(ax, positions, kind, width, band, title)
+    if max_height is not None:
+        ax.set_ylim(0, max_height)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def plot_before_after(path, before, after, kind, width, band, title_before, title_after, max_height=None):
+    """Grown and relaxed pack side by side; the relaxed panel colours disks by displacement."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PatchCollection
+
+    h = float(max(before[:, 1].max(), after[:, 1].max())) + 1 if max_height is None else max_height
+    fig_w = 12.0
+    fig_h = min(max(3.5, 0.5 * fig_w * h / width * 0.9 + 1.2), 14.0)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(fig_w, fig_h), sharey=True)
+    _axes_pack(a1, before, kind, width, band, title_before)
+    d = after - before
+    d[:, 0] -= width * np.round(d[:, 0] / width)
+    disp = np.hypot(d[:, 0], d[:, 1])
+    _axes_pack(a2, after, kind, width, band, title_after)
+    # outline disks that moved by more than 0.1 D
+    moved = disp > 0.1
+    if np.any(moved):
+        pc = PatchCollection([plt.Circle((xx % width, yy), 0.5) for xx, yy in after[moved]],
+                             facecolors="none", edgecolors="k", linewidths=0.9)
+        a2.add_collection(pc)
+        a2.plot([], [], "o", mfc="none", mec="k", label="moved > 0.1 D")
+        a2.legend(loc="upper right", fontsize=7, framealpha=0.9)
+    if max_height is not None:
+        a1.set_ylim(0, max_height)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)

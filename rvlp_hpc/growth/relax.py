@@ -1,0 +1,86 @@
+"""Relax a grown pack with the DEM (soft disks, gravity, finite mu) and measure what changed.
+
+The growth assumes hard disks; the DEM's disks are soft (kn = 2e5 mg/D) and their tangential forces
+start from zero, so the pack compacts slightly while the friction builds up (supplement).  We report
+the compaction in the same band the grown pack was measured in, and the minimum friction coefficient
+that holds the relaxed pack, mu_min = max over contacts |F_t| / F_n.
+
+Default contact model: the DEM's defaults except a tangential damping gamma_t = gamma_n.  Without
+tangential damping the tangential springs of a suddenly loaded pack ring, and bridges that statics
+(and a damped relaxation) find stable can be shaken loose; see docs/growth.md for the measurement.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rvlp_hpc.errors import UserError
+from rvlp_hpc.growth.pack import band_phi
+
+DEFAULT_GAMMA_T = 50.0
+
+
+@dataclass
+class RelaxResult:
+    mu: float
+    status: str
+    positions: np.ndarray
+    angles: np.ndarray
+    band: tuple
+    phi_before: float
+    phi_after: float
+    mu_min: float
+    max_displacement: float
+    mean_displacement: float
+    moved_fraction: float          # fraction of disks that moved more than 0.1 D
+    coordination: float
+    steps: int
+    sim_time: float
+    wall_time: float
+    scene: str
+    contacts_i: np.ndarray
+    contacts_j: np.ndarray
+    contacts_fn: np.ndarray
+    contacts_ft: np.ndarray
+    message: str = ""
+
+    @property
+    def delta_phi(self) -> float:
+        return self.phi_after - self.phi_before
+
+
+def periodic_displacement(a, b, width):
+    d = np.asarray(b, float) - np.asarray(a, float)
+    d[:, 0] -= width * np.round(d[:, 0] / width)
+    return np.hypot(d[:, 0], d[:, 1])
+
+
+def relax(positions, width: float, mu: float, band: tuple, *, model=None, params=None) -> RelaxResult:
+    """Settle ``positions`` with the DEM at friction ``mu``; phi before/after in ``band`` (lo, hi)."""
+    from rvlp_hpc.dem import ContactModel, SettleParams, settle
+
+    if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu <= 0:
+        raise UserError(f"mu must be a finite number > 0 for the relaxation, got {mu!r}")
+    if model is None:
+        model = ContactModel(mu=float(mu), gamma_t=DEFAULT_GAMMA_T)
+    if params is None:
+        params = SettleParams()
+    positions = np.asarray(positions, float)
+    lo, hi = band
+    res = settle(positions, model, width=float(width), params=params)
+    disp = periodic_displacement(positions, res.positions, width)
+    ok = np.all(np.isfinite(res.positions))
+    c = res.contacts
+    return RelaxResult(
+        mu=float(model.mu), status=res.status, positions=res.positions, angles=res.angles,
+        band=(float(lo), float(hi)), phi_before=band_phi(positions, width, lo, hi),
+        phi_after=band_phi(res.positions, width, lo, hi) if ok else math.nan,
+        mu_min=float(res.mu_min), max_displacement=float(np.max(disp)) if ok else math.nan,
+        mean_displacement=float(np.mean(disp)) if ok else math.nan,
+        moved_fraction=float(np.mean(disp > 0.1)) if ok else math.nan,
+        coordination=float(res.coordination), steps=int(res.steps), sim_time=float(res.sim_time),
+        wall_time=float(res.wall_time), scene=str(getattr(res, "scene", "")),
+        contacts_i=np.asarray(c.i), contacts_j=np.asarray(c.j), contacts_fn=np.asarray(c.fn),
+        contacts_ft=np.asarray(c.ft), message=str(getattr(res, "message", "")))
