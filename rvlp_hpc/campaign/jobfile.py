@@ -18,6 +18,7 @@ import hashlib
 import json
 import math
 import os
+import tempfile
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -71,8 +72,9 @@ def _dataclass_from(table: str, cls, data: dict, *, exclude=()):
         if isinstance(default, str) and not isinstance(value, str):
             raise UserError(f"{table}.{name} must be a string, got {_type_name(value)} ({value!r})")
         if isinstance(default, (int, float)) and not isinstance(default, bool):
+            kind = "an integer" if isinstance(default, int) else "a number"
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise UserError(f"{table}.{name} must be a number, got {_type_name(value)} ({value!r})")
+                raise UserError(f"{table}.{name} must be {kind}, got {_type_name(value)} ({value!r})")
             if isinstance(default, int) and isinstance(value, float):
                 raise UserError(f"{table}.{name} must be an integer, got {value!r}")
     try:
@@ -267,11 +269,10 @@ def check_run_directory(job: Job) -> str:
         raise UserError(f"run.directory {d}: {probe} is not a directory")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise UserError(f"run.directory {d} is not writable ({probe} denies write access)")
-    try:
-        if os.statvfs(probe).f_flag & os.ST_RDONLY:
-            raise UserError(f"run.directory {d} is on a read-only file system")
-    except OSError:
-        pass
+    try:   # os.access says yes to root everywhere: probe with an empty directory, removed at once
+        os.rmdir(tempfile.mkdtemp(prefix=".rvlp-probe-", dir=probe))
+    except OSError as exc:
+        raise UserError(f"run.directory {d} is not writable ({probe}: {exc.strerror})") from None
     if not d.exists() or not any(d.iterdir()):
         return "new"
     saved = d / "checkpoint" / "job.json"

@@ -9,8 +9,9 @@ import time
 from pathlib import Path
 
 STAGES = ("lattice", "starts", "sediment")
-STAGE_TITLES = {"lattice": "lattice count (prefix subtrees)", "starts": "lattice starts (strata)",
-                "sediment": "sedimentation (mu, batch of starts)"}
+STAGE_TITLES = {"lattice": "lattice count, units: prefix subtrees",
+                "starts": "lattice starts, units: strata",
+                "sediment": "sedimentation, units: sedimentations (one start at one mu)"}
 
 
 def fmt_duration(seconds) -> str:
@@ -92,7 +93,8 @@ class Progress:
         st = self.state["stages"].get(self.stage)
         if st is not None:
             rate = self.rate()
-            st.update(done=self.done, rate=rate,
+            st.update(done=self.done, rate=rate, elapsed_s=time.time() - self.t0,
+                      done_this_session=self.done - self.done0,
                       eta_s=(self.total - self.done) / rate if rate else None,
                       state="complete" if self.done >= self.total else "running")
         self.state["updated"] = time.time()

@@ -173,3 +173,12 @@ def reference(tmp_path_factory):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "mpio: campaign tests the mpio CI stage reruns with the mpio backend")
+
+
+def own_lines(stderr: str) -> list[str]:
+    """stderr lines written by rvlp. MPICH's mpiexec adds nothing; Open MPI's mpirun adds its
+    own box of lines about the non-zero exit code, which are not ours to suppress."""
+    lines = stderr.strip().splitlines()
+    if os.environ.get("RVLP_MPIEXEC", "").split()[:1] == ["mpirun"]:
+        lines = [ln for ln in lines if ln.startswith("rvlp")]
+    return lines

@@ -15,8 +15,8 @@ import pytest
 from rvlp_hpc.campaign.jobfile import load_job
 from rvlp_hpc.campaign.store import STATUS_CODE, result_fields
 
-from .conftest import (BACKEND, RVLP, assert_same_store, env_for, kill_all, mpiexec_cmd, rvlp_run,
-                       rvlp_run_killed_all, store_content, write_job)
+from .conftest import (BACKEND, RVLP, assert_same_store, env_for, kill_all, mpiexec_cmd, own_lines,
+                       rvlp_run, rvlp_run_killed_all, store_content, write_job)
 
 pytestmark = [pytest.mark.mpi, pytest.mark.mpio]
 
@@ -147,6 +147,8 @@ KILLS = [
 @pytest.mark.parametrize("point,nth,rank,everyone", KILLS,
                          ids=[f"{p}-{n}-rank{r}{'-all' if a else ''}" for p, n, r, a in KILLS])
 def test_kill_and_resume_gives_the_uninterrupted_store(tmp_path, reference, point, nth, rank, everyone):
+    if point == "store.published" and BACKEND != "shards":
+        pytest.skip("the mpio backend publishes nothing while running")
     job = write_job(tmp_path / "job.toml", "run")
     fault = f"{point}:{nth}:{rank}"
     if everyone:
@@ -161,7 +163,7 @@ def test_kill_and_resume_gives_the_uninterrupted_store(tmp_path, reference, poin
     assert "resuming campaign" in r.stdout
     assert_same_store(reference, tmp_path / "run" / "store.h5")
     if point.startswith("sediment") and nth >= 3:
-        done = int(r.stdout.split("[sediment] sedimentation (mu, batch of starts): 18 units, ")[1].split()[0])
+        done = int(r.stdout.split("(one start at one mu): 18 units, ")[1].split()[0])
         assert done >= 1       # committed results survived the kill: only units in flight are lost
 
 
@@ -188,23 +190,26 @@ def test_kill_everything_at_an_arbitrary_moment(tmp_path, reference):
 
 
 # -- corrupt and truncated shards ---------------------------------------------------------------
-@pytest.mark.skipif(BACKEND != "shards", reason="shards backend")
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "empty"])
 def test_corrupt_shard_is_reported_and_recomputed(tmp_path, reference, damage):
     shutil.copytree(reference.parent, tmp_path / "run")
-    shard = tmp_path / "run" / "shards" / "rank-0001.h5"
-    data = shard.read_bytes()
-    if damage == "truncate":
-        shard.write_bytes(data[: len(data) // 2])
-    elif damage == "garbage":
-        shard.write_bytes(data[:512] + bytes(len(data) - 1024) + data[-512:])
+    if BACKEND == "shards":
+        target, message = tmp_path / "run" / "shards" / "rank-0001.h5", \
+            "shard shards/rank-0001.h5 is truncated or corrupt"
     else:
-        shard.write_bytes(b"")
+        target, message = tmp_path / "run" / "store.h5", "store.h5 is truncated or corrupt"
+    data = target.read_bytes()
+    if damage == "truncate":
+        target.write_bytes(data[: len(data) // 2])
+    elif damage == "garbage":
+        target.write_bytes(data[:512] + bytes(len(data) - 1024) + data[-512:])
+    else:
+        target.write_bytes(b"")
     job = write_job(tmp_path / "job.toml", "run")
     r = rvlp_run(job, 2, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert "shard shards/rank-0001.h5 is truncated or corrupt" in r.stdout
-    assert list((tmp_path / "run" / "shards").glob("rank-0001.h5.corrupt-*"))
+    assert message in r.stdout
+    assert list(target.parent.glob(target.name + ".corrupt-*"))
     assert "18 already done" not in r.stdout            # its units were recomputed ...
     assert_same_store(reference, tmp_path / "run" / "store.h5")   # ... to the same results
 
@@ -223,7 +228,7 @@ def test_changed_job_is_refused_naming_the_keys(tmp_path, reference):
     r = subprocess.run(mpiexec_cmd() + ["-n", "2"] + RVLP + ["run", str(job)], cwd=tmp_path,
                        env=env_for(), capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
+    lines = own_lines(r.stderr)
     assert len(lines) == 1 and "dem.kn" in lines[0] and "dem.mu" in lines[0] and "design.seed" in lines[0]
     assert "Traceback" not in r.stderr
     assert digest(tmp_path / "run") == before

@@ -11,7 +11,7 @@ from rvlp_hpc.campaign.jobfile import compare, load_job, parse_job
 from rvlp_hpc.cli import main
 from rvlp_hpc.errors import UserError
 
-from .conftest import RVLP, env_for, mpiexec_cmd, write_job
+from .conftest import RVLP, env_for, mpiexec_cmd, own_lines, write_job
 
 GOOD = """\
 [run]
@@ -163,6 +163,7 @@ def test_good_job_values(tmp_path):
 
 
 @pytest.mark.mpi
+@pytest.mark.mpio
 @pytest.mark.parametrize("case", ["mu-negative", "unknown-key"])
 def test_bad_job_under_mpiexec_every_rank_exits_cleanly(tmp_path, case):
     import subprocess
@@ -172,7 +173,7 @@ def test_bad_job_under_mpiexec_every_rank_exits_cleanly(tmp_path, case):
     r = subprocess.run(mpiexec_cmd() + ["-n", "3"] + RVLP + ["run", str(job)], cwd=tmp_path,
                        env=env_for(), capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, (r.returncode, r.stderr)
-    lines = r.stderr.strip().splitlines()
+    lines = own_lines(r.stderr)
     assert len(lines) == 1 and lines[0].startswith("rvlp: error:"), r.stderr
     assert "Traceback" not in r.stderr and "Abort" not in r.stderr + r.stdout
     assert not (tmp_path / "runs").exists()

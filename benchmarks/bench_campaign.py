@@ -1,0 +1,143 @@
+"""Campaign scaling: sedimentation throughput with n = 1, 2, 3 MPI ranks (prints a markdown table).
+
+    .venv/bin/python benchmarks/bench_campaign.py [--starts-per-stratum 4] [--strata 10] [--ranks 1 2 3]
+
+One preparation run counts the lattice and draws the starts (N = 20, K = 5, the demo's physics);
+then, for each n, the same set of sedimentations (every start at mu = 0.2 and 1.0) runs from that
+checkpoint with `mpiexec -n n rvlp run`, and the sedimentation stage's wall time is read from the
+run's checkpoint/progress.json. The stores are compared as well: identical content for every n.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+JOB = """\
+[run]
+directory = "{directory}"
+backend = "shards"
+checkpoint_interval = 30.0
+progress_interval = 30.0
+batch_size = 1
+prefix_depth = 3
+[lattice]
+n = 20
+resolution = 5
+[design]
+seed = 4
+strata = {strata}
+starts_per_stratum = {starts}
+[dem]
+mu = [0.2, 1.0]
+"""
+
+
+def run(job: Path, ranks: int, cwd: Path):
+    """Wall time and CPU time (user + sys of all ranks) of `mpiexec -n ranks rvlp run job`."""
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    cmd = [str(BIN / "mpiexec"), "-n", str(ranks), str(BIN / "rvlp"), "run", str(job)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.time()
+    r = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    wall = time.time() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if r.returncode:
+        sys.exit(f"bench: {' '.join(cmd)} failed:\n{r.stderr}")
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def busy_seconds(run_dir: Path):
+    """Per rank: the summed DEM wall time of the rows its shard holds."""
+    out = []
+    for shard in sorted((run_dir / "shards").glob("rank-*.h5")):
+        with h5py.File(shard, "r") as f:
+            out.append(sum(float(np.sum(g["wall_time"][:int(g.attrs["rows"])])) for g in f["results"].values()))
+    return out
+
+
+def load_average():
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return float("nan")
+
+
+def results(store: Path):
+    with h5py.File(store, "r") as f:
+        out = {}
+        for g in f["results"]:
+            ids = f[f"results/{g}/start_id"][()]
+            o = np.argsort(ids)
+            out[g] = (ids[o], f[f"results/{g}/positions"][()][o], f[f"results/{g}/steps"][()][o])
+        return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--strata", type=int, default=10)
+    ap.add_argument("--starts-per-stratum", type=int, default=4)
+    ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--workdir", default=str(ROOT / "benchmarks" / "out" / "campaign"))
+    args = ap.parse_args()
+    work = Path(args.workdir)
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    prep = work / "prep.toml"
+    prep.write_text(JOB.format(directory="prep", strata=args.strata, starts=args.starts_per_stratum)
+                    .replace("mu = [0.2, 1.0]", "mu = [0.2]").replace("starts_per_stratum", "starts_per_stratum"))
+    # preparation: lattice + starts (+ a throw-away sedimentation pass that also warms the JIT cache)
+    t_prep = run(prep, 2, work)[0]
+    rows, ref = [], None
+    for n in args.ranks:
+        d = work / f"n{n}"
+        (d / "checkpoint").mkdir(parents=True)
+        for name in ("lattice.json", "static.h5", "starts"):
+            src = work / "prep" / "checkpoint" / name
+            (shutil.copytree if src.is_dir() else shutil.copy)(src, d / "checkpoint" / name)
+        job = work / f"n{n}.toml"
+        job.write_text(JOB.format(directory=f"n{n}", strata=args.strata, starts=args.starts_per_stratum))
+        # resume-from-checkpoint: job.json of the same campaign, no sedimentation results yet
+        from rvlp_hpc.campaign.jobfile import load_job
+        j = load_job(job)
+        (d / "checkpoint" / "job.json").write_text(json.dumps(
+            {"content": j.content(), "campaign_id": j.campaign_id(), "backend": "shards", "sessions": 1}))
+        load = load_average()
+        wall, cpu = run(job, n, work)
+        busy = busy_seconds(d)
+        st = json.loads((d / "checkpoint" / "progress.json").read_text())["stages"]["sediment"]
+        res = results(d / "store.h5")
+        if ref is None:
+            ref = res
+        same = all(np.array_equal(ref[g][0], res[g][0]) and np.array_equal(ref[g][1], res[g][1])
+                   and np.array_equal(ref[g][2], res[g][2]) for g in ref)
+        rows.append((n, st["done_this_session"], st["elapsed_s"], wall, cpu, busy, load, same))
+    base = rows[0][1] / rows[0][2]
+    print(f"Machine: {platform.node()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+          f"preparation run (lattice count + starts + warm-up) {t_prep:.0f} s\n")
+    print("| ranks | sedimentations | stage wall time (s) | throughput (sed/s) | speed-up vs 1 rank | "
+          "DEM busy per rank (% of stage) | CPU s (all ranks, whole run) | whole run (s) | "
+          "load avg before | store identical to n=1 |")
+    print("|---:|---:|---:|---:|---:|---|---:|---:|---:|:---:|")
+    for n, done, el, wall, cpu, busy, load, same in rows:
+        thr = done / el
+        util = ", ".join(f"{100 * b / el:.0f}" for b in busy)
+        print(f"| {n} | {done} | {el:.1f} | {thr:.3f} | {thr / base:.2f}x | {util} | {cpu:.0f} | {wall:.1f} | "
+              f"{load:.1f} | {'yes' if same else 'NO'} |")
+
+
+if __name__ == "__main__":
+    main()
