@@ -24,6 +24,37 @@ class Sampler:
         self.total = int(self._tr.total(self._tr.empty, model.n, 0))
         poly = self._tr.poly(self._tr.empty, model.n, 0)
         self._hist = {s: int(c) for s, c in enumerate(poly) if c}
+        # Compiled tables with exact int64 counts: unranking in Numba (else exact Python ints).
+        tables = getattr(self._tr, "sampling_tables", None)
+        self._tables = tables() if tables else None
+        self._maxrows = model.floor_rows + model.n * model.resolution + 1
+
+    @property
+    def compiled(self) -> bool:
+        """True if (un)ranking runs in compiled code (counts below 2^62)."""
+        return self._tables is not None
+
+    def unrank_many(self, ranks, height_sum=None) -> np.ndarray:
+        """(m, n, 2) sites of many ranks at once (in one S if `height_sum` is given)."""
+        ranks = [int(r) for r in ranks]
+        pop = self.total if height_sum is None else self.count_height_sum(height_sum)
+        for r in ranks:
+            if not 0 <= r < pop:
+                raise UserError(f"lattice: rank {r} outside [0, {pop})")
+        if self._tables is None:
+            if height_sum is None:
+                return np.stack([self._walk(r, None) for r in ranks]) if ranks else \
+                    np.zeros((0, self.model.n, 2), np.int64)
+            return np.stack([self._walk(r, int(height_sum)) for r in ranks]) if ranks else \
+                np.zeros((0, self.model.n, 2), np.int64)
+        from rvlp_hpc.lattice.kernels import unrank_many
+        out = np.zeros((len(ranks), self.model.n, 2), dtype=np.int64)
+        tgt = np.full(len(ranks), -1 if height_sum is None else int(height_sum), dtype=np.int64)
+        err = unrank_many(np.array(ranks, dtype=np.int64), tgt, self.model.n, self.model.columns,
+                          self._maxrows, *self._tables, out)
+        if err:  # pragma: no cover - the counts guarantee a path
+            raise AssertionError(f"compiled unrank failed at rank {ranks[err - 1]}")
+        return out
 
     # -- whole population ------------------------------------------------------------------------
     def count_height_sum(self, height_sum: int) -> int:
@@ -34,6 +65,8 @@ class Sampler:
         rank = int(rank)
         if not 0 <= rank < self.total:
             raise UserError(f"lattice: rank {rank} outside [0, {self.total})")
+        if self._tables is not None:
+            return self.unrank_many([rank])[0]
         return self._walk(rank, None)
 
     def unrank_in_height_sum(self, height_sum: int, rank: int) -> np.ndarray:
@@ -42,6 +75,8 @@ class Sampler:
         pop = self.count_height_sum(height_sum)
         if not 0 <= rank < pop:
             raise UserError(f"lattice: rank {rank} outside [0, {pop}) for height sum {height_sum}")
+        if self._tables is not None:
+            return self.unrank_many([rank], height_sum)[0]
         return self._walk(rank, height_sum)
 
     def _walk(self, rank: int, target):
@@ -86,6 +121,13 @@ class Sampler:
         if len({(int(a), int(b)) for a, b in s}) != m.n:
             raise UserError("lattice: two disks on the same site")
         rows = sites_to_rows(s, m)
+        if self._tables is not None:
+            from rvlp_hpc.lattice.kernels import rank_one
+            arr = np.array(rows, dtype=np.int64)
+            r = rank_one(arr, len(arr), within_s, m.n, w, *self._tables)
+            if r < 0:
+                raise UserError("lattice: the configuration is not stable")
+            return int(r)
         e = int(s[:, 1].sum()) if within_s else None
         state, r, jc, t, rank = tr.empty, m.n, 0, 0, 0
         for row in rows:
@@ -160,7 +202,7 @@ def sample_starts(model: LatticeModel, count: int, seed: int, phi_min=None, phi_
     rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed))))
     picks = distinct_uniform_ints(rng, population, count)
     # window rank -> (S, rank within S): configurations of the window ordered by S, then rank in S
-    sites_list, ranks = [], []
+    by_s: dict[int, list[int]] = {}
     cum = np.cumsum(np.array(pops, dtype=object))
     k = 0
     base = 0
@@ -168,9 +210,12 @@ def sample_starts(model: LatticeModel, count: int, seed: int, phi_min=None, phi_
         while p >= cum[k]:
             base = int(cum[k])
             k += 1
-        sites = sampler.unrank_in_height_sum(window[k], p - base)
-        sites_list.append(sites)
-        ranks.append(sampler.rank(sites))
+        by_s.setdefault(window[k], []).append(p - base)
+    sites_list, ranks = [], []
+    for hs, rs in by_s.items():
+        for sites in sampler.unrank_many(rs, hs):
+            sites_list.append(sites)
+            ranks.append(sampler.rank(sites))
     design = {"seed": int(seed), "s_lo": [window[0]], "s_hi": [window[-1]],
               "n_starts": [count], "population": [population]}
     return sampler, sites_list, ranks, design
