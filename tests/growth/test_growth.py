@@ -1,0 +1,155 @@
+"""The growth: geometry, bookkeeping, reproducibility, the band, against brute force and analytics."""
+import math
+
+import numpy as np
+import pytest
+
+from rvlp_hpc.errors import UserError
+from rvlp_hpc.growth import Band, GrowthParams, band_limits, band_phi, grow, phi_h
+from rvlp_hpc.growth.kernels import FLOOR, KIND_ALPHA, KIND_BETA, KIND_SINGLE
+from rvlp_hpc.growth.pack import surface_profile
+from rvlp_hpc.growth.statics import bridge_required_mu, support_required_mu
+
+
+def pair_distances(pos, width):
+    dx = pos[:, None, 0] - pos[None, :, 0]
+    dx -= width * np.round(dx / width)
+    d = np.hypot(dx, pos[:, None, 1] - pos[None, :, 1])
+    np.fill_diagonal(d, np.inf)
+    return d
+
+
+def image_near(p, q, width):
+    d = q[0] - p[0]
+    return np.array([p[0] + d - width * np.round(d / width), q[1]])
+
+
+@pytest.fixture(scope="module")
+def loose():
+    return grow(GrowthParams(n=1500, width=15.5, p_bridge=0.6, seed=7))
+
+
+def test_pure_n1_growth_is_the_triangular_crystal():
+    """p_bridge = 0 on a floor of integer width: lowest-first growth fills rows of touching disks,
+    phi = pi / (2 sqrt 3) in the band."""
+    pack = grow(GrowthParams(n=20 * 30, width=20, p_bridge=0.0, seed=3))
+    lo, hi = band_limits(pack.positions, 20.0, Band(floor_margin=2, top_margin=2))
+    assert band_phi(pack.positions, 20.0, lo, hi) == pytest.approx(math.pi / (2 * math.sqrt(3)), rel=2e-3)
+    rows = np.round((pack.positions[:, 1] - 0.5) / (math.sqrt(3) / 2), 6)
+    assert np.allclose(rows, np.round(rows), atol=1e-6)
+    assert np.all(np.bincount(np.round(rows).astype(int)) == 20)
+
+
+def test_no_overlaps_and_every_disk_touches_its_supports(loose):
+    pos, w = loose.positions, loose.width
+    d = pair_distances(pos, w)
+    assert d.min() > 1 - 1e-8
+    assert np.all(pos[:, 1] >= 0.5 - 1e-12)
+    assert np.all((pos[:, 0] >= 0) & (pos[:, 0] < w))
+    for i in range(1, loose.n):
+        for s in loose.supports[i]:
+            if s == FLOOR:
+                assert pos[i, 1] == pytest.approx(0.5, abs=1e-12)
+            else:
+                assert d[i, s] == pytest.approx(1.0, abs=1e-8)
+
+
+def test_recorded_friction_is_recomputed_independently(loose):
+    """Each move's required mu, recomputed here from the final positions, matches the record;
+    every bridge alpha/beta pair is recorded consistently."""
+    pos, w = loose.positions, loose.width
+    for i in np.flatnonzero(loose.kind == KIND_SINGLE):
+        s1, s2 = loose.supports[i]
+        p = pos[i]
+        a = image_near(p, pos[s1], w)
+        if s2 == FLOOR:
+            mu = support_required_mu(*p, *a, False, 0.0, 0.0, True, 2 / 7)
+        else:
+            mu = support_required_mu(*p, *a, False, *image_near(p, pos[s2], w), False, 2 / 7)
+        assert mu == pytest.approx(loose.mu_required[i], rel=1e-9, abs=1e-12)
+        assert mu < math.inf
+    for i in np.flatnonzero(loose.kind == KIND_ALPHA):
+        assert loose.kind[i + 1] == KIND_BETA and loose.supports[i, 1] == i + 1
+        assert loose.supports[i + 1, 0] == i
+        al = pos[i]
+        a = image_near(al, pos[loose.supports[i, 0]], w)
+        be = image_near(al, pos[i + 1], w)
+        b_id = loose.supports[i + 1, 1]
+        b = (0.0, 0.0) if b_id == FLOOR else image_near(be, pos[b_id], w)
+        mu = bridge_required_mu(*a, *al, *be, *b, b_id == FLOOR)
+        assert mu == pytest.approx(loose.mu_required[i], rel=1e-9, abs=1e-12) and mu < math.inf
+
+
+def test_seeded_and_reproducible():
+    p = GrowthParams(n=800, width=12, p_bridge=0.5, seed=11)
+    a, b = grow(p), grow(p)
+    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.kind, b.kind)
+    c = grow(GrowthParams(n=800, width=12, p_bridge=0.5, seed=12))
+    assert not np.array_equal(a.positions, c.positions)
+
+
+def test_mu_max_is_respected():
+    pack = grow(GrowthParams(n=1000, width=12, p_bridge=0.7, mu_max=0.5, seed=2))
+    assert pack.mu_required.max() <= 0.5 + 1e-12
+    assert pack.stats["bridges"] > 50
+
+
+@pytest.mark.parametrize("width", [2.0, 2.5, 3.7, 4.0, 5.3])
+def test_narrow_boxes_periodic_seam(width):
+    """Widths where a disk sees several images of a neighbour within 2 D: still no overlaps."""
+    pack = grow(GrowthParams(n=300, width=width, p_bridge=0.5, seed=5))
+    assert pair_distances(pack.positions, width).min() > 1 - 1e-8
+    # distances through the seam to other images too
+    pos = pack.positions
+    for s in (-1, 1):
+        dx = pos[:, None, 0] - pos[None, :, 0] + s * width
+        d = np.hypot(dx, pos[:, None, 1] - pos[None, :, 1])
+        assert d.min() > 1 - 1e-8
+
+
+def test_bridges_lower_phi():
+    """More bridges, looser packs; all below the triangular crystal."""
+    phis = []
+    for p in (0.0, 0.3, 0.9):
+        pk = grow(GrowthParams(n=3000, width=30, p_bridge=p, seed=1))
+        phis.append(band_phi(pk.positions, 30, *band_limits(pk.positions, 30)))
+    assert phis[0] == pytest.approx(math.pi / (2 * math.sqrt(3)), rel=2e-3)
+    assert phis[0] > phis[1] > phis[2]
+
+
+def test_band_phi_exact_slab_area():
+    w = 4.0
+    one = np.array([[1.0, 3.0]])
+    assert band_phi(one, w, 2.0, 4.0) == pytest.approx(math.pi / 4 / (w * 2.0))
+    assert band_phi(one, w, 3.0, 4.0) == pytest.approx(math.pi / 8 / (w * 1.0))
+    # slab cutting a chord at u = 0.5 radius above the centre: segment area formula
+    r = 0.5
+    u = 0.25
+    seg = r * r * math.acos(u / r) - u * math.sqrt(r * r - u * u)
+    assert band_phi(one, w, 3.0 + u, 5.0) == pytest.approx(seg / (w * (2.0 - u)))
+    # a crystal band: phi = pi/(2 sqrt 3) for a band of whole row periods
+    pos = np.array([[i + 0.5 * (j % 2), 0.5 + j * math.sqrt(3) / 2] for j in range(40) for i in range(10)])
+    lo = 0.5 + 5 * math.sqrt(3) / 2
+    assert band_phi(pos, 10.0, lo, lo + 20 * math.sqrt(3) / 2) == pytest.approx(math.pi / (2 * math.sqrt(3)), rel=1e-12)
+
+
+def test_surface_and_phi_h():
+    pos = np.array([[0.5, 0.5], [1.5, 2.5], [2.5, 0.5], [3.5, 0.5]])
+    _, top = surface_profile(pos, 4.0)
+    assert top.max() == 3.0 and top.min() == 1.0
+    assert phi_h(pos, 4.0) == pytest.approx(4 * math.pi / 4 / (4 * 2 * 1.0))
+
+
+def test_impossible_band_and_bad_params():
+    pack = grow(GrowthParams(n=30, width=10, p_bridge=0.5, seed=1))
+    with pytest.raises(UserError, match="impossible measuring band"):
+        band_limits(pack.positions, 10.0, Band())
+    with pytest.raises(UserError, match="impossible measuring band"):
+        band_phi(pack.positions, 10.0, 3.0, 2.0)
+    for kw, msg in [({"n": 0}, "n must be"), ({"n": -5}, "n must be"), ({"width": 1.5}, "width must be"),
+                    ({"p_bridge": 1.5}, "p_bridge"), ({"mu_max": -1}, "mu_max"), ({"max_tries": 0}, "max_tries"),
+                    ({"width": math.nan}, "width must be finite"), ({"n": 2.5}, "integer")]:
+        with pytest.raises(UserError, match=msg):
+            GrowthParams(**kw)
+    with pytest.raises(UserError, match="top_margin"):
+        Band(top_margin=-1)
