@@ -118,9 +118,9 @@ def steps_distribution(count):
         pass
 
 
-REST = {"strict": dict(rest_ke=1e-10, rest_force=1e-3, rest_disp=1e-4, rest_window=0.5),
+REST = {"strict": dict(rest_ke=1e-6, rest_force=2e-3, rest_disp=5e-4, rest_window=2.0),
         "default": {},
-        "loose": dict(rest_ke=1e-4, rest_force=5e-2, rest_disp=1e-2, rest_window=0.1)}
+        "loose": dict(rest_ke=1e-4, rest_force=3e-2, rest_disp=1e-2, rest_window=0.25)}
 
 
 def speed_error(count, mu=1.0):

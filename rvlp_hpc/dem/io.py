@@ -29,7 +29,8 @@ from rvlp_hpc.errors import UserError
 FORMAT = "rvlp-dem-minimum"
 UNITS = "length D (disk diameter), mass m (disk mass), g = 1, time tau = sqrt(D/g), force mg"
 SCALARS = ("phi", "steps", "sim_time", "wall_time", "mu_min", "coordination", "max_force_residual",
-           "max_torque_residual", "sliding_fraction", "rattlers")
+           "max_torque_residual", "sliding_fraction", "rattlers", "instant_force_residual",
+           "instant_torque_residual")
 
 
 def _h5():

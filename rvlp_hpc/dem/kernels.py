@@ -428,7 +428,9 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
 
     ``rec`` (R, n, 6) receives (x, y, vx, vy, omega, theta) after every ``rec_every`` steps, until
     full (pass shape (0, n, 6) for none; x is not wrapped in the record).
-    Returns (status, reason, steps, pi, pj, hx, hy, fx, fy, tq, n_rebuilds).
+    Returns (status, reason, steps, pi, pj, hx, hy, fx, fy, tq, n_rebuilds, mfx, mfy, mtq), the
+    last three the net forces and torques averaged over the final quiet window (when settled;
+    rattlers' horizontal force and torque excluded).
     """
     n = x.shape[0]
     fx = np.zeros(n)
@@ -449,6 +451,9 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
     free = np.ones(n, np.bool_)
     xw = x.copy()
     yw = y.copy()
+    sfx = np.zeros(n)
+    sfy = np.zeros(n)
+    stq = np.zeros(n)
     rest_disp2 = rest_disp * rest_disp
     step = 0
     status = STATUS_STEP_LIMIT
@@ -551,14 +556,9 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                     k = 0.5 * vy[i] * vy[i]
                     if k > ke:
                         ke = k
-                    if abs(fy[i]) > fmax:
-                        fmax = abs(fy[i])
                     continue
                 if k > ke:
                     ke = k
-                f = max(math.sqrt(fx[i] * fx[i] + fy[i] * fy[i]), abs(tq[i]))
-                if f > fmax:
-                    fmax = f
                 ddx = x[i] - xw[i]
                 if ddx > hw:
                     ddx -= width
@@ -577,16 +577,44 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                 status = STATUS_UNSTABLE
                 reason = REASON_ENERGY
                 break
-            if ke < rest_ke and fmax < rest_force and quiet > 0 and moved < rest_disp2:
+            # forces are judged by their mean over the quiet window: with gamma_t = 0 the tangential
+            # springs ring (undamped, ~0.015 tau period) long after the positions are at rest
+            if ke < rest_ke and quiet > 0 and moved < rest_disp2:
                 quiet += 1
+                for i in range(n):
+                    if free[i] and y[i] < 0.5:
+                        sfy[i] += fy[i]
+                    else:
+                        sfx[i] += fx[i]
+                        sfy[i] += fy[i]
+                        stq[i] += tq[i]
                 if quiet > window_checks:
-                    status = STATUS_SETTLED
-                    break
-            elif ke < rest_ke and fmax < rest_force:
+                    fmax = 0.0
+                    for i in range(n):
+                        f = max(math.sqrt(sfx[i] * sfx[i] + sfy[i] * sfy[i]), abs(stq[i])) / quiet
+                        if f > fmax:
+                            fmax = f
+                    if fmax < rest_force:
+                        status = STATUS_SETTLED
+                        for i in range(n):
+                            sfx[i] /= quiet
+                            sfy[i] /= quiet
+                            stq[i] /= quiet
+                        break
+                    quiet = 0      # balanced on average it is not: start a new window
+            elif ke < rest_ke:
                 quiet = 1          # start of a quiet window: displacements are measured from here
                 xw[:] = x
                 yw[:] = y
+                for i in range(n):
+                    sfx[i] = 0.0 if (free[i] and y[i] < 0.5) else fx[i]
+                    sfy[i] = fy[i]
+                    stq[i] = 0.0 if (free[i] and y[i] < 0.5) else tq[i]
             else:
                 quiet = 0
     wrap_x(x, width)
-    return status, reason, step, pi, pj, hx, hy, fx, fy, tq, rebuilds
+    if status != STATUS_SETTLED:
+        sfx[:] = np.nan
+        sfy[:] = np.nan
+        stq[:] = np.nan
+    return status, reason, step, pi, pj, hx, hy, fx, fy, tq, rebuilds, sfx, sfy, stq

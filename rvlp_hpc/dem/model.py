@@ -107,18 +107,18 @@ class SettleParams:
 
     Rest criterion, evaluated every ``check_interval`` steps: the largest translational kinetic
     energy of any disk, in the frame moving with the mean horizontal velocity, is below ``rest_ke``
-    (mgD); the largest net force (mg) and net torque (mgD) on any disk are below ``rest_force``; and
-    no disk has moved more than ``rest_disp`` (D), up to the mean horizontal shift, since the start
-    of the quiet window.  The run is ``settled`` once this has held at every check for
-    ``rest_window`` (tau).  Floor rattlers (disks whose only contact is the floor, a neutral rolling
+    (mgD), and no disk has moved more than ``rest_disp`` (D), up to the mean horizontal shift, since
+    the start of the quiet window.  Once this has held at every check for ``rest_window`` (tau),
+    the run is ``settled`` if the net force (mg) and torque (mgD) of every disk, averaged over the
+    checks of the window, are below ``rest_force`` (else a new window starts).  Floor rattlers (disks whose only contact is the floor, a neutral rolling
     direction of the model) are exempt except for their vertical motion (see docs/dem.md).
     """
 
     dt: float = 1e-4                # time step, tau
-    rest_ke: float = 1e-6           # kinetic energy per disk (max over disks), mgD
+    rest_ke: float = 1e-5           # kinetic energy per disk (max over disks), mgD
     rest_force: float = 1e-2        # net force (mg) and torque (mgD) per disk, max over disks
-    rest_disp: float = 1e-3         # D, max displacement of any disk during the quiet window
-    rest_window: float = 0.25       # tau the rest criterion must hold for
+    rest_disp: float = 2e-3         # D, max displacement of any disk during the quiet window
+    rest_window: float = 1.0        # tau the rest criterion must hold for
     check_interval: int = 25        # steps between rest / stability checks
     max_steps: int = 2_000_000      # step limit -> status "step_limit"
     max_overlap: float = 0.05       # D; an overlap beyond this during the run -> "unstable"

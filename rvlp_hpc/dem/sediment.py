@@ -43,10 +43,14 @@ class SettleResult:
     contacts: Contacts
     mu_min: float
     coordination: float            # mean contacts per disk, floor contacts included
-    max_force_residual: float      # max over disks of |net force| / mg
+    max_force_residual: float      # max over disks of |net force| / mg, averaged over the rest window
     sliding_fraction: float        # fraction of contacts at the Coulomb cap
     max_torque_residual: float = 0.0     # max over disks of |net torque| / (mg D)
     rattlers: int = 0              # floor rattlers: disks whose only contact is the floor
+    instant_force_residual: float = 0.0  # the same at the final step (includes spring ringing)
+    instant_torque_residual: float = 0.0
+    forces: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))   # net force per disk, final step
+    torques: np.ndarray = field(default_factory=lambda: np.zeros(0))
     contact_numbers: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     velocities: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     omegas: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -148,13 +152,14 @@ def _integrate(state, model, params, *, rest, max_steps, rec, rec_every):
         K.compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, *args, params.dt, False)
         message = (f"dt = {params.dt:g} tau is above the stability limit {limit:.3g} tau of a "
                    f"contact with kn = {model.kn:g} mg/D, gamma_n = {model.gamma_n:g}")
-        return K.STATUS_UNSTABLE, message, 0, pi, pj, hx, hy, fh, fx, fy, tq, 0, scene, args
-    status, reason, steps, pi, pj, hx, hy, fx, fy, tq, rebuilds = K.run(
+        nan = np.full(n, np.nan)
+        return K.STATUS_UNSTABLE, message, 0, pi, pj, hx, hy, fh, fx, fy, tq, 0, scene, args, (nan, nan, nan)
+    status, reason, steps, pi, pj, hx, hy, fx, fy, tq, rebuilds, mfx, mfy, mtq = K.run(
         x, y, th, vx, vy, om, pi, pj, hx, hy, fh, *args,
         params.dt, max_steps, params.check_interval, params.rest_ke if rest else -1.0, params.rest_force,
         params.rest_disp, params.window_checks, params.max_overlap, params.energy_tol, params.skin, use_cells, rec, rec_every)
     message = REASONS[reason] if status == K.STATUS_UNSTABLE else ""
-    return status, message, steps, pi, pj, hx, hy, fh, fx, fy, tq, rebuilds, scene, args
+    return status, message, steps, pi, pj, hx, hy, fh, fx, fy, tq, rebuilds, scene, args, (mfx, mfy, mtq)
 
 
 def settle(positions, model: ContactModel, *, width: float = 4.0, params: SettleParams = SettleParams(),
@@ -174,7 +179,7 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
     x, y, th, vx, vy, om, width = state
     n = x.shape[0]
     t0 = time.perf_counter()
-    status, message, steps, pi, pj, hx, hy, fh, fx, fy, tq, rebuilds, scene, args = _integrate(
+    status, message, steps, pi, pj, hx, hy, fh, fx, fy, tq, rebuilds, scene, args, means = _integrate(
         state, model, params, rest=True, max_steps=params.max_steps, rec=np.zeros((0, n, 6)), rec_every=1)
     wall = time.perf_counter() - t0
 
@@ -196,6 +201,14 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
         rattler = (numbers == 1) & np.isin(np.arange(n), contacts.i[contacts.j < 0])
     fres = np.where(rattler, np.abs(fy), np.hypot(fx, fy))
     tres = np.where(rattler, 0.0, np.abs(tq))
+    # the residual of the state: net forces averaged over the final quiet window (the undamped
+    # tangential springs, gamma_t = 0, ring at ~0.05 mg around it); instantaneous values are kept too
+    mfx, mfy, mtq = means
+    if status == K.STATUS_SETTLED:
+        mres = float(np.max(np.where(rattler, np.abs(mfy), np.hypot(mfx, mfy))))
+        mtres = float(np.max(np.where(rattler, 0.0, np.abs(mtq))))
+    else:
+        mres, mtres = float(np.max(fres)), float(np.max(tres))
     sliding = 0.0
     if len(contacts) and model.frictional:
         cap = model.mu * contacts.fn
@@ -203,8 +216,10 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
     return SettleResult(
         positions=positions_out, angles=th, status=STATUS_NAMES[status], phi=phi, steps=int(steps),
         sim_time=steps * params.dt, wall_time=wall, contacts=contacts, mu_min=mu_min_of(contacts),
-        coordination=float(numbers.mean()), max_force_residual=float(np.max(fres)),
-        sliding_fraction=sliding, max_torque_residual=float(np.max(tres)), rattlers=int(rattler.sum()),
+        coordination=float(numbers.mean()), max_force_residual=mres,
+        sliding_fraction=sliding, max_torque_residual=mtres, rattlers=int(rattler.sum()),
+        instant_force_residual=float(np.max(fres)), instant_torque_residual=float(np.max(tres)),
+        forces=np.column_stack([fx, fy]), torques=tq.copy(),
         contact_numbers=numbers, velocities=np.column_stack([vx, vy]), omegas=om, message=message,
         width=width, scene=scene, rebuilds=int(rebuilds))
 

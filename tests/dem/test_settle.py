@@ -28,7 +28,10 @@ def test_settled_pile_is_in_equilibrium_and_stays(mu):
     fc = res.contacts.fn[:, None] * res.contacts.normal + res.contacts.ft[:, None] * t
     np.add.at(f, res.contacts.i, fc)
     np.add.at(f, res.contacts.j[res.contacts.j >= 0], -fc[res.contacts.j >= 0])
-    assert np.max(np.hypot(*f.T)) < 1e-2
+    # the contact list explains the net forces (up to damping with full- vs half-step velocities)
+    assert np.allclose(f, res.forces, atol=1e-3)
+    assert np.max(np.hypot(*f.T)) < 0.25                  # instantaneous (tangential springs ring)
+    assert res.max_force_residual < 1e-2                  # averaged over the final rest window
     assert np.all(res.contacts.fn >= 0)
     assert np.all(np.abs(res.contacts.ft) <= mu * res.contacts.fn * (1 + 1e-12) + 1e-300)
     if mu == 0.0:
