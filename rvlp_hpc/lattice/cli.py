@@ -159,10 +159,11 @@ def cmd_plot(args) -> int:
     n_max = args.n if args.n_max is None else args.n_max
     if n_max < 1:
         raise UserError(f"lattice: --n-max must be positive, got {n_max}")
+    from rvlp_hpc.lattice.counting import totals_by_n
     hist = count(model, engine=args.engine)
     plot_omega(hist, args.out_omega)
-    models = [replace(model, n=k) for k in range(1, n_max + 1)]
-    totals = [count(m, engine=args.engine).total for m in models]
-    plot_totals(models, totals, args.out_totals)
+    big = replace(model, n=n_max)
+    totals = totals_by_n(big, engine=args.engine)
+    plot_totals([replace(model, n=k) for k in range(1, n_max + 1)], totals, args.out_totals)
     print(f"wrote {args.out_omega} and {args.out_totals}")
     return 0

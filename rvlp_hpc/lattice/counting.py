@@ -114,6 +114,13 @@ def count(model: LatticeModel, engine: str = "auto") -> Histogram:
     return Histogram.from_poly(model, poly, 0, time.perf_counter() - t0)
 
 
+def totals_by_n(model: LatticeModel, engine: str = "auto") -> list[int]:
+    """Total number of stable configurations for N = 1 … model.n (one transfer run: the root's
+    histograms for every number of disks)."""
+    tr = _transfer(model, engine)
+    return [int(tr.total(tr.empty, r, 0)) for r in range(1, model.n + 1)]
+
+
 def prefixes(model: LatticeModel, depth: int, engine: str = "auto") -> list[Prefix]:
     """All prefixes of `depth` rows with a non-zero subtree, in rank order. Disjoint and covering:
     Σ count_subtree(model, p) over the list == count(model)."""

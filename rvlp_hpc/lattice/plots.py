@@ -47,6 +47,11 @@ def plot_totals(models: list[LatticeModel], totals: list[int], path) -> None:
                     label=rf"fit $\propto e^{{{b:.3f}N}}$ (×{math.exp(b):.2f} per disk)")
         ax.legend()
     m = models[0]
+    if m.resolution == 5 and m.width == 4 and len(ns) >= 20:
+        i20 = int(np.nonzero(ns == 20)[0][0])
+        ax.semilogy([20], [tot[i20]], "o", mfc="none", mec="k", ms=9,
+                    label=f"N=20: {int(totals[i20]):,} (paper: slightly more than $10^9$)")
+        ax.legend(fontsize=8)
     ax.set_xlabel("N (disks)")
     ax.set_ylabel("number of lattice-stable configurations")
     ax.set_title(f"K={m.resolution}, " + r"$\tau$" + f"={m.tau}, width={m.width}D")
@@ -64,7 +69,7 @@ def show_configuration(model: LatticeModel, sites, path, disk: int | None = None
     k, w = model.resolution, model.columns
     sites = np.asarray(sites)
     pos = model.positions(sites)
-    top = float(pos[:, 1].max()) + 0.7
+    top = float(pos[:, 1].max()) + (1.6 if disk is not None else 0.7)   # room for the legend
     fig, ax = plt.subplots(figsize=(5.2, max(3.0, 5.2 * top / model.width)))
     for x, y in pos:
         for shift in (-model.width, 0, model.width):   # periodic images at the seams
@@ -81,8 +86,8 @@ def show_configuration(model: LatticeModel, sites, path, disk: int | None = None
             xs = [((i0 + dx) % w) / k for dx, dy in marks if j0 + dy >= 0]
             ys = [0.5 + (j0 + dy) / k for dx, dy in marks if j0 + dy >= 0]
             ax.plot(xs, ys, "x" if label == "excluded" else "o", ms=3 if label == "excluded" else 5,
-                    color=color, label=f"{label} sites of disk {disk}", alpha=0.8)
-        ax.legend(loc="upper right", fontsize=7)
+                    color=color, label=f"{label} sites", alpha=0.8)
+        ax.legend(loc="upper center", fontsize=7, ncol=3, handletextpad=0.2, columnspacing=0.8)
     ax.axhline(0, color="k", lw=2)
     ax.set_xlim(0, model.width)
     ax.set_ylim(-0.1, top)

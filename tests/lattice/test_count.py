@@ -90,3 +90,10 @@ def test_prefixes_are_picklable_and_bad_prefix_rejected():
         count_subtree(m, Prefix(rows=(0b11,), n_disks=2, height_sum=0))   # overlapping disks
     with pytest.raises(UserError):
         prefixes(m, -1)
+
+
+def test_totals_by_n_equal_separate_counts(engine):
+    from rvlp_hpc.lattice.counting import totals_by_n
+    m = LatticeModel(n=9, resolution=6)
+    assert totals_by_n(m, engine=engine) == [count(LatticeModel(n=k, resolution=6)).total
+                                             for k in range(1, 10)]
