@@ -300,7 +300,11 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng):
             continue
 
         done = False
-        if placed + 2 <= n and p_bridge > 0.0 and rng.random() < p_bridge:
+        # the floor row is completed by n = 1 moves (no bridge from a floor position): a disk on
+        # the floor rolls freely unless its neighbours jam it, so the floor row must be a touching
+        # chain for the pack above it to be rigid
+        on_floor = cs2[slot] == FLOOR
+        if placed + 2 <= n and p_bridge > 0.0 and not on_floor and rng.random() < p_bridge:
             # n = 2: a bridge hung from A, one of the candidate's supports
             a1 = cs1[slot]
             a2 = cs2[slot]

@@ -37,7 +37,8 @@ def _axes_pack(ax, positions, kind, width, band, title, edge=None):
         ax.plot([], [], "o", color=COLOURS[k], label=lab)
     if band is not None:
         ax.plot([], [], "k--", label="φ band")
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.9)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.04 if len(x) > 3000 else -0.12), ncol=4,
+              fontsize=7, frameon=False)
 
 
 def plot_pack(path, positions, kind, width, band=None, title="", max_height=None):
@@ -81,7 +82,8 @@ def plot_before_after(path, before, after, kind, width, band, title_before, titl
                              facecolors="none", edgecolors="k", linewidths=0.9)
         a2.add_collection(pc)
         a2.plot([], [], "o", mfc="none", mec="k", label="moved > 0.1 D")
-        a2.legend(loc="upper right", fontsize=7, framealpha=0.9)
+        a2.legend(loc="upper center", bbox_to_anchor=(0.5, -0.04 if len(after) > 3000 else -0.12),
+                  ncol=5, fontsize=7, frameon=False)
     if max_height is not None:
         a1.set_ylim(0, max_height)
     fig.tight_layout()
