@@ -102,12 +102,17 @@ def sampling(repeat, quick):
     t0 = time.perf_counter()
     sb = Sampler(big, engine="compiled")
     setup = time.perf_counter() - t0
-    nb = 100 if quick else 300
+    nb = 20_000 if quick else 100_000
     from rvlp_hpc.lattice.sampling import uniform_int
     rb = [uniform_int(rng, sb.total) for _ in range(nb)]
-    sec, _ = best_of(lambda: [sb.unrank(r) for r in rb], 1)
-    print(f"| 60 | 5 | unrank, total {float(sb.total):.2e} > 2^63 (Python ints) | {nb} | "
-          f"{sec:.3f} | {nb / sec:,.0f} | {setup:.2f} |")
+    sec, _ = best_of(lambda: sb.unrank_many(rb), repeat)
+    print(f"| 60 | 5 | unrank_many, total {float(sb.total):.2e} > 2^63 (two 62-bit limbs) | {nb} "
+          f"| {sec:.3f} | {nb / sec:,.0f} | {setup:.2f} |")
+    sb._tables = None   # the exact Python-integer walk (used beyond 2^124)
+    few_b = rb[:200]
+    sec, _ = best_of(lambda: [sb.unrank(r) for r in few_b], 1)
+    print(f"| 60 | 5 | Python-integer walk (fallback beyond 2^124) | {len(few_b)} | {sec:.3f} | "
+          f"{len(few_b) / sec:,.0f} | — |")
     print()
 
 

@@ -220,13 +220,29 @@ class CompiledTransfer:
                         int(self.e_rot[e]), d))
         return tuple(out)
 
-    # -- fast sampling (int64 exact only) -----------------------------------------------------
+    # -- fast sampling: exact two-limb counts (totals < 2^124) --------------------------------
     def sampling_tables(self):
-        """Arrays for kernels.unrank_many / rank_one, or None if counts exceed int64."""
-        if not self.int64_exact or self.r_keep > 0:
+        """Arrays for kernels.unrank_many / rank_one, or None if the counts need more than two
+        62-bit limbs or the table does not fit in memory (then sampling uses Python integers)."""
+        if hasattr(self, "_tables"):
+            return self._tables
+        self._tables = None
+        bound = float(self.ftot.max()) * (1 + 1e-9) + 1
+        if bound * 2 >= 2.0**124:
             return None
-        if not hasattr(self, "_tables"):
-            self._tables = (self.e_start, self.e_count, self.e_child, self.e_pat, self.e_rot,
-                            self.pats, self.pat_d, np.ascontiguousarray(self.tot[:, :, 0]),
-                            np.ascontiguousarray(self.vals[:, 0]), self.lo, self.ln, self.off)
+        off, size, r_keep = self._layout(1)
+        if r_keep > 0 and self._keep_all is not True:
+            self._keep_all = True
+            off, size, r_keep = self._layout(1)
+            if size * 16 > MAX_BYTES:
+                return None
+        vals = np.zeros((max(size, 1), 2), dtype=np.int64)
+        tot = np.zeros((len(self.mind), self.n + 1, 2), dtype=np.int64)
+        kr.limb_dp(self.n, self.mind, self.order, self.e_start, self.e_count, self.e_child,
+                   self.e_pat, self.pat_d, self.lo, self.ln, off, vals, tot)
+        root = int(tot[0, self.n, 1]) * 2**62 + int(tot[0, self.n, 0])
+        if root != self.total(self.empty, self.n, 0):   # pragma: no cover - would be a bug
+            raise AssertionError("two-limb table disagrees with the CRT count")
+        self._tables = (self.e_start, self.e_count, self.e_child, self.e_pat, self.e_rot,
+                        self.pats, self.pat_d, tot, vals, self.lo, self.ln, off)
         return self._tables

@@ -357,7 +357,59 @@ def transfer_dp(n, mind, order, e_start, e_count, e_child, e_pat, pat_d, lo, ln,
     return 0
 
 
-# -- sampling (int64 counts: only used when the grand total is below primes[0]) -------------------
+# -- sampling: exact counts in two base-2^62 limbs (value = hi·2^62 + lo), totals < 2^124 ----------
+LIMB = np.int64(1) << 62
+
+
+@njit(cache=True)
+def limb_dp(n, mind, order, e_start, e_count, e_child, e_pat, pat_d, lo, ln, off, vals, tot):
+    """The recursion of transfer_dp in exact two-limb integers: vals[., 0] = lo, vals[., 1] = hi.
+    Needs every layer in memory (off from a keep-all layout)."""
+    nn = mind.shape[0]
+    for r in range(n + 1):
+        for idx in range(nn):
+            v = order[idx]
+            if mind[v] > n - r or ln[v, r] == 0:
+                continue
+            o = off[v, r]
+            L = ln[v, r]
+            for x in range(L):
+                vals[o + x, 0] = 0
+                vals[o + x, 1] = 0
+            if r == 0:
+                vals[o, 0] = 1
+            else:
+                for e in range(e_start[v], e_start[v] + e_count[v]):
+                    d = pat_d[e_pat[e]]
+                    if d > r:
+                        break
+                    c = e_child[e]
+                    lc = ln[c, r - d]
+                    if lc == 0:
+                        continue
+                    oc = off[c, r - d]
+                    sh = r - d + lo[c, r - d] - lo[v, r]
+                    for x in range(lc):
+                        a = vals[o + sh + x, 0] + vals[oc + x, 0]
+                        h = vals[o + sh + x, 1] + vals[oc + x, 1]
+                        if a >= LIMB:
+                            a -= LIMB
+                            h += 1
+                        vals[o + sh + x, 0] = a
+                        vals[o + sh + x, 1] = h
+            a = np.int64(0)
+            h = np.int64(0)
+            for x in range(L):
+                a += vals[o + x, 0]
+                h += vals[o + x, 1]
+                if a >= LIMB:
+                    a -= LIMB
+                    h += 1
+            tot[v, r, 0] = a
+            tot[v, r, 1] = h
+    return 0
+
+
 @njit(cache=True)
 def _rows_to_sites(rows, nrows, w, out):
     m = 0
@@ -371,14 +423,28 @@ def _rows_to_sites(rows, nrows, w, out):
     return m
 
 
+@njit(cache=True, inline="always")
+def _count_of(c, rr, tgt, tot, vals, lo, ln, off):
+    """(lo, hi) limbs of the count of child c with rr disks; if tgt ≥ 0 only the completions
+    that give the parent the height-sum offset tgt (child offset tgt - rr)."""
+    if tgt < 0:
+        return tot[c, rr, 0], tot[c, rr, 1]
+    x = tgt - rr - lo[c, rr]
+    if 0 <= x < ln[c, rr]:
+        return vals[off[c, rr] + x, 0], vals[off[c, rr] + x, 1]
+    return np.int64(0), np.int64(0)
+
+
 @njit(cache=True)
-def unrank_many(ranks, targets, n, w, maxrows, e_start, e_count, e_child, e_pat, e_rot, pats, pat_d,
-                tot, vals, lo, ln, off, out):
-    """out[q] <- the configuration of rank ranks[q]; if targets[q] ≥ 0 the rank is among the
-    configurations with height sum targets[q] (stratified). Returns 0, or q+1 on a failure."""
+def unrank_many(ranks, targets, n, w, maxrows, e_start, e_count, e_child, e_pat, e_rot, pats,
+                pat_d, tot, vals, lo, ln, off, out):
+    """out[q] <- the configuration of rank (ranks[q, 1]·2^62 + ranks[q, 0]); if targets[q] ≥ 0 the
+    rank is among the configurations with height sum targets[q] (stratified). Returns 0, or q+1
+    on a failure."""
     rows = np.zeros(maxrows, dtype=np.int64)
     for q in range(ranks.shape[0]):
-        rank = ranks[q]
+        rl = ranks[q, 0]
+        rh = ranks[q, 1]
         tgt = targets[q]
         v = 0
         r = n
@@ -390,16 +456,15 @@ def unrank_many(ranks, targets, n, w, maxrows, e_start, e_count, e_child, e_pat,
                 d = pat_d[e_pat[e]]
                 if d > r:
                     break
-                c = e_child[e]
-                if tgt < 0:
-                    cnt = tot[c, r - d]
-                else:
-                    x = tgt - (r - d) - lo[c, r - d]
-                    cnt = vals[off[c, r - d] + x] if 0 <= x < ln[c, r - d] else 0
-                if rank < cnt:
+                cl, ch = _count_of(e_child[e], r - d, tgt, tot, vals, lo, ln, off)
+                if rh < ch or (rh == ch and rl < cl):
                     found = e
                     break
-                rank -= cnt
+                rl -= cl
+                rh -= ch
+                if rl < 0:
+                    rl += LIMB
+                    rh -= 1
             if found < 0 or j >= maxrows:
                 return q + 1
             p = e_pat[found]
@@ -418,11 +483,12 @@ def unrank_many(ranks, targets, n, w, maxrows, e_start, e_count, e_child, e_pat,
 @njit(cache=True)
 def rank_one(rows, nrows, within, n, w, e_start, e_count, e_child, e_pat, e_rot, pats, pat_d,
              tot, vals, lo, ln, off):
-    """Rank of the configuration given by its row masks; -1 if it is not stable."""
+    """Rank (lo, hi limbs) of the configuration given by its row masks; hi = -1 if unstable."""
     v = 0
     r = n
     t = 0
-    rank = np.int64(0)
+    al = np.int64(0)
+    ah = np.int64(0)
     tgt = np.int64(-1)
     if within:
         tgt = 0
@@ -444,15 +510,14 @@ def rank_one(rows, nrows, within, n, w, e_start, e_count, e_child, e_pat, e_rot,
             if pats[p] == want:
                 found = e
                 break
-            c = e_child[e]
-            if tgt < 0:
-                rank += tot[c, r - d]
-            else:
-                x = tgt - (r - d) - lo[c, r - d]
-                if 0 <= x < ln[c, r - d]:
-                    rank += vals[off[c, r - d] + x]
+            cl, ch = _count_of(e_child[e], r - d, tgt, tot, vals, lo, ln, off)
+            al += cl
+            ah += ch
+            if al >= LIMB:
+                al -= LIMB
+                ah += 1
         if found < 0:
-            return -1
+            return np.int64(0), np.int64(-1)
         d = pat_d[e_pat[found]]
         if tgt >= 0:
             tgt -= r - d
@@ -460,5 +525,5 @@ def rank_one(rows, nrows, within, n, w, e_start, e_count, e_child, e_pat, e_rot,
         v = e_child[found]
         r -= d
     if r != 0:
-        return -1
-    return rank
+        return np.int64(0), np.int64(-1)
+    return al, ah

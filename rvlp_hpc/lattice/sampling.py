@@ -24,23 +24,32 @@ class Sampler:
         self.total = int(self._tr.total(self._tr.empty, model.n, 0))
         poly = self._tr.poly(self._tr.empty, model.n, 0)
         self._hist = {s: int(c) for s, c in enumerate(poly) if c}
-        # Compiled tables with exact int64 counts: unranking in Numba (else exact Python ints).
+        # Compiled tables with exact two-limb counts: unranking in Numba (else Python ints).
         tables = getattr(self._tr, "sampling_tables", None)
         self._tables = tables() if tables else None
         self._maxrows = model.floor_rows + model.n * model.resolution + 1
 
     @property
     def compiled(self) -> bool:
-        """True if (un)ranking runs in compiled code (counts below 2^62)."""
+        """True if (un)ranking runs in compiled code (counts below 2^124)."""
         return self._tables is not None
 
     def unrank_many(self, ranks, height_sum=None) -> np.ndarray:
         """(m, n, 2) sites of many ranks at once (in one S if `height_sum` is given)."""
-        ranks = [int(r) for r in ranks]
         pop = self.total if height_sum is None else self.count_height_sum(height_sum)
-        for r in ranks:
-            if not 0 <= r < pop:
-                raise UserError(f"lattice: rank {r} outside [0, {pop})")
+        if isinstance(ranks, np.ndarray) and ranks.dtype.kind in "iu" and self._tables is not None:
+            ranks = ranks.astype(np.int64).reshape(-1)
+            bad = (ranks < 0) | (ranks >= pop)
+            if bad.any():
+                raise UserError(f"lattice: rank {int(ranks[bad][0])} outside [0, {pop})")
+            limbs = np.stack([ranks & (2**62 - 1), ranks >> 62], axis=1)
+        else:
+            ranks = [int(r) for r in ranks]
+            for r in ranks:
+                if not 0 <= r < pop:
+                    raise UserError(f"lattice: rank {r} outside [0, {pop})")
+            limbs = np.array([(r & (2**62 - 1), r >> 62) for r in ranks],
+                             dtype=np.int64).reshape(-1, 2)
         if self._tables is None:
             if height_sum is None:
                 return np.stack([self._walk(r, None) for r in ranks]) if ranks else \
@@ -50,10 +59,10 @@ class Sampler:
         from rvlp_hpc.lattice.kernels import unrank_many
         out = np.zeros((len(ranks), self.model.n, 2), dtype=np.int64)
         tgt = np.full(len(ranks), -1 if height_sum is None else int(height_sum), dtype=np.int64)
-        err = unrank_many(np.array(ranks, dtype=np.int64), tgt, self.model.n, self.model.columns,
+        err = unrank_many(limbs, tgt, self.model.n, self.model.columns,
                           self._maxrows, *self._tables, out)
         if err:  # pragma: no cover - the counts guarantee a path
-            raise AssertionError(f"compiled unrank failed at rank {ranks[err - 1]}")
+            raise AssertionError(f"compiled unrank failed at rank {int(ranks[err - 1])}")
         return out
 
     # -- whole population ------------------------------------------------------------------------
@@ -124,10 +133,10 @@ class Sampler:
         if self._tables is not None:
             from rvlp_hpc.lattice.kernels import rank_one
             arr = np.array(rows, dtype=np.int64)
-            r = rank_one(arr, len(arr), within_s, m.n, w, *self._tables)
-            if r < 0:
+            lo, hi = rank_one(arr, len(arr), within_s, m.n, w, *self._tables)
+            if hi < 0:
                 raise UserError("lattice: the configuration is not stable")
-            return int(r)
+            return int(hi) * 2**62 + int(lo)
         e = int(s[:, 1].sum()) if within_s else None
         state, r, jc, t, rank = tr.empty, m.n, 0, 0, 0
         for row in rows:

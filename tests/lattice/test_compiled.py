@@ -67,12 +67,24 @@ def test_rank_order_identical_between_engines():
         assert (a.unrank_in_height_sum(hs, int(r)) == b.unrank_in_height_sum(hs, int(r))).all()
 
 
-def test_big_model_sampling_with_python_integers():
+def test_big_model_sampling_two_limbs_and_python_integers():
     s = Sampler(BIG, engine="compiled")
-    assert not s.compiled and s.total > 2**64
-    for r in (0, s.total // 3, s.total - 1, 2**70 + 12345):
-        c = s.unrank(r)
+    ref = Sampler(BIG, engine="reference")
+    assert s.compiled and s.total == ref.total > 2**64        # two 62-bit limbs in Numba
+    ranks = [0, s.total // 3, s.total - 1, 2**70 + 12345, 2**62 - 1, 2**62, 2**62 + 1]
+    confs = s.unrank_many(ranks)
+    for r, c in zip(ranks, confs):
         assert is_stable(c, BIG) and s.rank(c) == r
+        assert (ref.unrank(r) == c).all()
+    hs = int(max(s._hist, key=s._hist.get))
+    for r in (0, s.count_height_sum(hs) - 1, s.count_height_sum(hs) // 7):
+        c = s.unrank_in_height_sum(hs, r)
+        assert (ref.unrank_in_height_sum(hs, r) == c).all() and s.rank_in_height_sum(c) == r
+    # the Python-integer walk over the compiled engine (used beyond 2^124) gives the same
+    s._tables = None
+    assert not s.compiled
+    for r, c in zip(ranks, confs):
+        assert (s.unrank(r) == c).all() and s.rank(c) == r
 
 
 def test_compiled_batch_unrank_is_consistent():
