@@ -27,12 +27,13 @@ from rvlp_hpc import __version__
 from rvlp_hpc.campaign import faults
 from rvlp_hpc.campaign.executor import WorkQueue, sleepy_barrier, sleepy_bcast
 from rvlp_hpc.campaign.jobfile import Job, compare
+from rvlp_hpc.campaign.helper import LocalWorker
 from rvlp_hpc.campaign.progress import Log, Progress, write_json_atomic
 from rvlp_hpc.campaign.store import (FORMAT, FORMAT_VERSION, STATUS_CODE, UNITS, fixed_strings,
                                      make_backend, resolve_backend_name)
+from rvlp_hpc.campaign.units import UnitRunner, _uniform_below, draw_ranks  # noqa: F401 (re-exported)
 from rvlp_hpc.errors import UserError
 
-STARTS_STREAM = 1      # spawn_key[0] of the starts' random streams
 
 
 def git_revision() -> str:
@@ -69,36 +70,6 @@ def make_strata(height_sum, counts, n_strata: int):
     return strata
 
 
-def _uniform_below(rng: np.random.Generator, n: int) -> int:
-    """Exactly uniform integer in [0, n) for any Python int n (rejection on 62-bit limbs)."""
-    if n <= 2 ** 62:
-        return int(rng.integers(n))
-    bits = n.bit_length()
-    while True:
-        r, got = 0, 0
-        while got < bits:
-            r = (r << 62) | int(rng.integers(2 ** 62))
-            got += 62
-        r >>= got - bits
-        if r < n:
-            return r
-
-
-def draw_ranks(seed: int, stratum: int, population: int, n_draws: int) -> list[int]:
-    """n_draws distinct indices in [0, population), uniform without replacement, prefix-stable:
-    the first m draws are the same for every n_draws >= m."""
-    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(STARTS_STREAM, stratum))))
-    seen, out = set(), []
-    if n_draws > population:
-        raise ValueError("more draws than the population")
-    while len(out) < n_draws:
-        r = _uniform_below(rng, population)
-        if r not in seen:
-            seen.add(r)
-            out.append(r)
-    return out
-
-
 def start_order(n_starts: list[int]) -> list[tuple[int, int]]:
     """(draw, stratum) of start ids 0, 1, ...: draw-major, so that more starts per stratum only
     appends ids."""
@@ -114,7 +85,8 @@ class Campaign:
         self.ck = self.run_dir / "checkpoint"
         self.model = job.lattice
         self._prefixes = None
-        self._sampler = None
+        self.runner = UnitRunner(job, self.rank)
+        self.local = None            # rank 0's local worker process (only with other ranks)
         self.log = Log(self.run_dir / "log.txt") if self.rank == 0 else (lambda msg: None)
         self.coordinated = False     # True when every rank knows about the error being raised
 
@@ -134,9 +106,15 @@ class Campaign:
                 raise UserError(err)
             return 2
         t0 = time.time()
-        hist = self.stage_lattice()
-        self.stage_starts(hist)
-        self.stage_sediment()
+        if self.rank == 0 and self.size > 1 and os.environ.get("RVLP_RANK0_WORKER", "1") != "0":
+            self.local = LocalWorker(self.job)
+        try:
+            hist = self.stage_lattice()
+            self.stage_starts(hist)
+            self.stage_sediment()
+        finally:
+            if self.local is not None:
+                self.local.stop()
         if self.rank == 0:
             self.progress.finish(True)
             self.log(f"campaign complete in {time.time() - t0:.1f} s this session ({self.size} ranks); "
@@ -197,19 +175,20 @@ class Campaign:
             self._prefixes = prefixes(self.model, self.job.run.prefix_depth)
         return self._prefixes
 
-    def _count_unit(self, index: int):
-        from rvlp_hpc.lattice import count_subtree
-        h = count_subtree(self.model, self.prefixes()[index])
-        faults.point("lattice.unit", self.rank)
-        return index, [int(s) for s in h.height_sum], [str(int(c)) for c in h.count]
-
     def stage_lattice(self):
         path = self.ck / "lattice.json"
         units = []
         if self.rank == 0:
-            n_pref = len(self.prefixes())
             try:
                 saved = json.loads(path.read_text())
+            except (OSError, ValueError):
+                saved = {}
+            if not isinstance(saved, dict):
+                saved = {}
+            # a finished count needs no prefixes (building them costs seconds for N = 20)
+            n_pref = saved["n_prefixes"] if saved.get("complete") and len(saved.get("done", ())) == \
+                saved.get("n_prefixes") else len(self.prefixes())
+            try:
                 if saved.get("n_prefixes") != n_pref or saved.get("depth") != self.job.run.prefix_depth:
                     raise ValueError
                 done = {int(k): v for k, v in saved["done"].items()}
@@ -217,11 +196,13 @@ class Campaign:
                 if path.exists():
                     self.log("WARNING: checkpoint/lattice.json unreadable; recounting the lattice")
                 done = {}
-            units = [i for i in range(n_pref) if i not in done]
+            # rank 0 enumerates the prefixes and hands the subtrees out
+            units = [(i, self.prefixes()[i]) for i in range(n_pref) if i not in done]
             self.progress.begin("lattice", n_pref, len(done))
 
             def save():
                 write_json_atomic(path, {"n_prefixes": n_pref, "depth": self.job.run.prefix_depth,
+                                         "complete": len(done) == n_pref,
                                          "done": {str(k): v for k, v in sorted(done.items())}})
                 faults.point("checkpoint.lattice_saved", self.rank)
 
@@ -229,8 +210,10 @@ class Campaign:
                 if self._checkpoint_due():
                     save()
 
-        with WorkQueue(self.comm, poll=poll if self.rank == 0 else None) as pool:
-            for _, (index, hs, counts) in pool.map(self._count_unit, units):
+        if self.local is not None:
+            self.local.begin("lattice")
+        with WorkQueue(self.comm, poll=poll if self.rank == 0 else None, local=self.local) as pool:
+            for _, (index, hs, counts) in pool.map(self.runner.count, units):
                 done[index] = [hs, counts]
                 self.progress.advance()
         if self.rank != 0:
@@ -248,32 +231,6 @@ class Campaign:
         return hist
 
     # -- stage 2: stratified exact sampling of the starts ----------------------------------------
-    def sampler(self):
-        if self._sampler is None:
-            from rvlp_hpc.lattice import Sampler
-            self._sampler = Sampler(self.model)
-        return self._sampler
-
-    def _starts_unit(self, unit):
-        k, s_lo, s_hi, population, n_draws = unit
-        sampler = self.sampler()
-        ranks = draw_ranks(self.job.design.seed, k, population, n_draws)
-        sums = list(range(s_lo, s_hi + 1))
-        cum, acc = [], 0
-        for s in sums:
-            acc += sampler.count_height_sum(s)
-            cum.append(acc)
-        if acc != population:
-            raise RuntimeError(f"stratum {k}: Sampler counts {acc} configurations, the histogram {population}")
-        rows = []
-        for r in ranks:
-            i = next(i for i, c in enumerate(cum) if r < c)
-            r_in = r - (cum[i - 1] if i else 0)
-            sites = np.asarray(sampler.unrank_in_height_sum(sums[i], r_in), dtype=np.int64)
-            rows.append((str(int(sampler.rank(sites))), sums[i], sites))
-        faults.point("starts.unit", self.rank)
-        return k, n_draws, rows
-
     def stage_starts(self, hist):
         design = self.job.design
         units = []
@@ -295,8 +252,10 @@ class Campaign:
             units = [(k, lo, hi, pop, n_starts[k]) for k, (lo, hi, pop) in enumerate(strata) if k not in done]
             self.progress.begin("starts", len(strata), len(done))
 
-        with WorkQueue(self.comm) as pool:
-            for _, (k, n, rows) in pool.map(self._starts_unit, units):
+        if self.local is not None:
+            self.local.begin("starts")
+        with WorkQueue(self.comm, local=self.local) as pool:
+            for _, (k, n, rows) in pool.map(self.runner.draw, units):
                 lo, hi, pop = strata[k]
                 d = {"s_lo": lo, "s_hi": hi, "population": str(pop), "n": n,
                      "rank": [r for r, _, _ in rows], "height_sum": [s for _, s, _ in rows],
@@ -374,33 +333,11 @@ class Campaign:
         os.replace(tmp, static)
 
     # -- stage 3: sedimentation ---------------------------------------------------------------
-    def _load_starts(self):
-        with h5py.File(self.ck / "static.h5", "r") as f:
-            return f["starts/positions"][()], f["starts/phi_lattice"][()]
-
-    def _sediment_unit(self, unit):
-        from rvlp_hpc.dem import settle
-        mu, ids = unit
-        model = self.job.contact_for(mu)
-        acks = []
-        for sid in ids:
-            faults.point("sediment.start", self.rank)
-            res = settle(self.start_pos[sid], model, width=float(self.model.width), params=self.job.settle)
-            row = {"start_id": sid, "status": STATUS_CODE[res.status], "phi": res.phi,
-                   "phi_lattice": self.start_phi[sid], "positions": res.positions, "angles": res.angles,
-                   "steps": res.steps, "sim_time": res.sim_time, "wall_time": res.wall_time,
-                   "mu_min": res.mu_min, "coordination": res.coordination,
-                   "max_force_residual": res.max_force_residual, "sliding_fraction": res.sliding_fraction}
-            acks.append(self.backend.write(mu, row))
-            faults.point("sediment.committed", self.rank)
-        return mu, ids, acks
-
     def stage_sediment(self):
         job = self.job
-        self.start_pos, self.start_phi = self._load_starts()
-        planned = self.start_pos.shape[0]
+        with h5py.File(self.ck / "static.h5", "r") as f:
+            planned = f["starts/start_id"].shape[0]
         backend = make_backend(self.backend_name, self.run_dir, self.comm, self.model.n, log=self.log)
-        self.backend = backend
         units, err = [], None
         if self.rank == 0:
             try:
@@ -428,7 +365,14 @@ class Campaign:
                 raise UserError(err)
             raise SystemExit(2)
         sleepy_barrier(self.comm)
-        backend.open(job.mus)
+        # Every rank writes its own results: the MPI ranks through `backend`; rank 0's local
+        # worker into rank 0's shard (shards) or, for mpio, through rank 0's `backend`.
+        if self.local is None:
+            self.runner.begin_sediment(self.run_dir, job.mus, backend)     # opens the writer
+        else:
+            if backend.name == "mpio":
+                backend.open(job.mus)      # collective; rank 0 writes its local worker's rows
+            self.local.begin("sediment", (str(self.run_dir), list(job.mus), backend.name == "shards"))
         counts = {"settled": 0, "step_limit": 0, "unstable": 0}
 
         def poll():
@@ -438,12 +382,17 @@ class Campaign:
                 faults.point("store.published", self.rank)
 
         try:
-            with WorkQueue(self.comm, poll=poll if self.rank == 0 else None) as pool:
-                for _, (mu, ids, acks) in pool.map(self._sediment_unit, units):
-                    for ack in acks:
-                        if ack is not None:
-                            backend.note(ack)
+            with WorkQueue(self.comm, poll=poll if self.rank == 0 else None, local=self.local) as pool:
+                for _, (mu, ids, out) in pool.map(self.runner.sediment, units):
+                    for kind, item in out:
+                        if kind == "row":          # computed by rank 0's local worker (mpio)
+                            backend.write(mu, item)
+                            faults.point("sediment.committed", self.rank)
+                        elif item is not None:
+                            backend.note(item)
                     self.progress.advance(len(ids))
+            if self.local is not None:
+                self.local.end()                   # rank 0's shard closed
         finally:
             backend.close()
         sleepy_barrier(self.comm)
@@ -457,5 +406,4 @@ class Campaign:
                         counts[name] += int(np.sum(st == code))
                     if st.shape[0] != planned:
                         raise RuntimeError(f"store holds {st.shape[0]} rows for mu={mu}, planned {planned}")
-            self.log(f"[sediment] store: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
-
+            self.log("[sediment] store: " + ", ".join(f"{v} {k}" for k, v in counts.items()))

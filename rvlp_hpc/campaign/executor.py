@@ -1,15 +1,16 @@
 """A dynamic work-queue executor over MPI ranks, read like mpi4py.futures.
 
-    with WorkQueue(comm) as pool:
+    with WorkQueue(comm, local=LocalWorker(job)) as pool:
         for unit, result in pool.map(fn, units):   # on rank 0: results as they complete
             ...                                    # on other ranks: yields nothing
 
-Every rank, rank 0 included, computes units: with `mpiexec -n 2` on 2 cores neither core idles.
 Rank 0 owns the queue. It hands each worker `prefetch` units up front and one more per result,
-so a worker always holds its next unit while rank 0 is busy computing; between its own units
-rank 0 drains the results that arrived (non-blocking probes). Nobody busy-waits: when a rank has
-nothing to compute it polls with a growing sleep (MPICH's blocking receive spins a core, which on a
-machine with more ranks than cores would steal it from a computing rank).
+so a worker always holds its next unit. Rank 0's own core computes too, through `local` (a
+child process, see helper.py), while the MPI process only dispatches: it answers within a few
+milliseconds however long a unit takes. Nobody busy-waits: a process with nothing to do polls
+with a growing sleep (MPICH's blocking receive spins a core, which on a machine with more ranks
+than cores would steal it from a computing rank). Without `local` (one rank, or by choice) rank 0
+computes units itself between non-blocking checks.
 
 `fn` must be deterministic in its unit; results therefore do not depend on which rank ran it.
 """
@@ -61,11 +62,12 @@ def sleepy_bcast(comm, obj, root=0):
 class WorkQueue:
     """Dynamic executor over all ranks of `comm` (see module docstring)."""
 
-    def __init__(self, comm, *, prefetch: int = 2, poll=None):
+    def __init__(self, comm, *, prefetch: int = 2, poll=None, local=None):
         self.comm = comm
         self.rank, self.size = comm.Get_rank(), comm.Get_size()
         self.prefetch = max(1, int(prefetch))
-        self.poll = poll            # optional callable run on rank 0 between units (progress, checkpoints)
+        self.poll = poll            # optional callable run on rank 0 between checks (progress, checkpoints)
+        self.local = local          # rank 0's local worker (submit/results), or None
 
     def __enter__(self):
         return self
@@ -89,6 +91,7 @@ class WorkQueue:
         from mpi4py import MPI
         queue = deque(units)
         in_flight = {r: deque() for r in range(1, self.size)}
+        local_in_flight = deque()
         stopped = set()
 
         def hand_out(worker):
@@ -100,6 +103,12 @@ class WorkQueue:
                 self.comm.send(_STOP, dest=worker, tag=TASK)
                 stopped.add(worker)
 
+        def feed_local():
+            while self.local is not None and queue and len(local_in_flight) < self.prefetch:
+                unit = queue.popleft()
+                local_in_flight.append(unit)
+                self.local.submit(unit)
+
         def drain():
             status, got = MPI.Status(), []
             while self.comm.Iprobe(source=MPI.ANY_SOURCE, tag=RESULT, status=status):
@@ -107,6 +116,10 @@ class WorkQueue:
                 result = self.comm.recv(source=worker, tag=RESULT)
                 got.append((in_flight[worker].popleft(), result))
                 hand_out(worker)
+            if self.local is not None:
+                for result in self.local.results():
+                    got.append((local_in_flight.popleft(), result))
+                feed_local()
             return got
 
         for worker in range(1, self.size):
@@ -114,22 +127,34 @@ class WorkQueue:
                 hand_out(worker)
                 if worker in stopped:
                     break
-        # Rank 0 keeps a fair share: with more ranks it computes less and serves more.
-        while queue:
-            yield from drain()
+        feed_local()
+        if self.local is None:      # rank 0 computes between non-blocking checks
+            while queue:
+                yield from drain()
+                if self.poll:
+                    self.poll()
+                if not queue:
+                    break
+                unit = queue.popleft()
+                yield unit, fn(unit)
+
+        def busy():
+            return queue or local_in_flight or any(in_flight.values()) or len(stopped) < self.size - 1
+
+        while busy():
+            got = sleepy_wait(lambda: drain() or (self.poll is not None and self._poll_due()) or not busy())
+            if isinstance(got, list):
+                yield from got
             if self.poll:
                 self.poll()
-            if not queue:
-                break
-            unit = queue.popleft()
-            yield unit, fn(unit)
-        while any(in_flight.values()) or len(stopped) < self.size - 1:
-            got = sleepy_wait(drain)
-            yield from got
-            if self.poll:
-                self.poll()
-        for worker in range(1, self.size):   # workers stop on their own STOP messages
-            assert not in_flight[worker]
+
+    def _poll_due(self):
+        """Wake the dispatcher every 0.5 s for the poll callback even when nothing arrives."""
+        now = time.monotonic()
+        if now - getattr(self, "_last_poll", 0.0) >= 0.5:
+            self._last_poll = now
+            return True
+        return False
 
     # -- ranks > 0 ---------------------------------------------------------------------------------
     def _work(self, fn):

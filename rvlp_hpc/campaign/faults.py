@@ -17,6 +17,7 @@ import signal
 
 _SPEC = None
 _COUNTS: dict[str, int] = {}
+KILL_PARENT = False     # set in rank 0's local worker process: rank 0 dies with it
 
 
 def _spec():
@@ -41,4 +42,6 @@ def point(name: str, rank: int) -> None:
                 with open(marker, "w") as fh:
                     fh.write(f"{name} {os.getpid()}\n")
             os.kill(os.getpid(), signal.SIGSTOP)
+        if KILL_PARENT:
+            os.kill(os.getppid(), signal.SIGKILL)
         os.kill(os.getpid(), signal.SIGKILL)

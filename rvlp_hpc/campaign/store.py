@@ -92,9 +92,9 @@ class StoreBackend:
 
     name = "?"
 
-    def __init__(self, run_dir: Path, comm, n_disks: int, log=print):
+    def __init__(self, run_dir: Path, comm, n_disks: int, log=print, rank=None):
         self.run_dir, self.comm, self.n, self.log = Path(run_dir), comm, n_disks, log
-        self.rank = comm.Get_rank()
+        self.rank = comm.Get_rank() if comm is not None else int(rank)
         self.fields = result_fields(n_disks)
 
     @property
@@ -190,7 +190,8 @@ class ShardsBackend(StoreBackend):
     def open(self, mus):
         path = self.shard_path(self.rank)
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.file = h5py.File(path, "a")
+        # no HDF5 file lock: readers of store.h5 may read the committed rows while the run goes on
+        self.file = h5py.File(path, "a", locking=False)
         self.file.attrs["format"] = FORMAT + "-shard"
         results = self.file.require_group("results")
         self.groups = {}

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from rvlp_hpc.campaign.campaign import _uniform_below, draw_ranks, make_strata, start_order
+from rvlp_hpc.campaign.campaign import make_strata, start_order
+from rvlp_hpc.campaign.units import _uniform_below, draw_ranks
 
 
 def test_strata_partition_the_support_and_sum_the_populations():

@@ -1,0 +1,128 @@
+"""The computations of the work units, independent of MPI: run by every rank, and by rank 0's
+local worker process (helper.py)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from rvlp_hpc.campaign import faults
+from rvlp_hpc.campaign.store import STATUS_CODE, ShardsBackend
+
+STARTS_STREAM = 1      # spawn_key[0] of the starts' random streams
+
+
+def _uniform_below(rng: np.random.Generator, n: int) -> int:
+    """Exactly uniform integer in [0, n) for any Python int n (rejection on 62-bit limbs)."""
+    if n <= 2 ** 62:
+        return int(rng.integers(n))
+    bits = n.bit_length()
+    while True:
+        r, got = 0, 0
+        while got < bits:
+            r = (r << 62) | int(rng.integers(2 ** 62))
+            got += 62
+        r >>= got - bits
+        if r < n:
+            return r
+
+
+def draw_ranks(seed: int, stratum: int, population: int, n_draws: int) -> list[int]:
+    """n_draws distinct indices in [0, population), uniform without replacement, prefix-stable:
+    the first m draws are the same for every n_draws >= m."""
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(STARTS_STREAM, stratum))))
+    seen, out = set(), []
+    if n_draws > population:
+        raise ValueError("more draws than the population")
+    while len(out) < n_draws:
+        r = _uniform_below(rng, population)
+        if r not in seen:
+            seen.add(r)
+            out.append(r)
+    return out
+
+
+class UnitRunner:
+    """fn(unit) of each stage. `rank` names the shard this process writes (rank 0's helper: 0)."""
+
+    def __init__(self, job, rank: int):
+        self.job, self.rank, self.model = job, rank, job.lattice
+        self._sampler = None
+        self.writer = None
+
+    def function(self, stage: str):
+        return {"lattice": self.count, "starts": self.draw, "sediment": self.sediment}[stage]
+
+    # -- stage 1 ---------------------------------------------------------------------------------
+    def count(self, unit):
+        from rvlp_hpc.lattice import count_subtree
+        index, prefix = unit
+        h = count_subtree(self.model, prefix)
+        faults.point("lattice.unit", self.rank)
+        return index, [int(s) for s in h.height_sum], [str(int(c)) for c in h.count]
+
+    # -- stage 2 ---------------------------------------------------------------------------------
+    def sampler(self):
+        if self._sampler is None:
+            from rvlp_hpc.lattice import Sampler
+            self._sampler = Sampler(self.model)
+        return self._sampler
+
+    def draw(self, unit):
+        k, s_lo, s_hi, population, n_draws = unit
+        sampler = self.sampler()
+        ranks = draw_ranks(self.job.design.seed, k, population, n_draws)
+        sums = list(range(s_lo, s_hi + 1))
+        cum, acc = [], 0
+        for s in sums:
+            acc += int(sampler.count_height_sum(s))
+            cum.append(acc)
+        if acc != population:
+            raise RuntimeError(f"stratum {k}: Sampler counts {acc} configurations, the histogram {population}")
+        rows = []
+        for r in ranks:
+            i = next(i for i, c in enumerate(cum) if r < c)
+            r_in = r - (cum[i - 1] if i else 0)
+            sites = np.asarray(sampler.unrank_in_height_sum(sums[i], r_in), dtype=np.int64)
+            rows.append((str(int(sampler.rank(sites))), sums[i], sites))
+        faults.point("starts.unit", self.rank)
+        return k, n_draws, rows
+
+    # -- stage 3 ---------------------------------------------------------------------------------
+    def begin_sediment(self, run_dir, mus, backend=None):
+        """Load the starts; `backend` is this process's store writer (None: return the rows)."""
+        with h5py.File(Path(run_dir) / "checkpoint" / "static.h5", "r") as f:
+            self.start_pos = f["starts/positions"][()]
+            self.start_phi = f["starts/phi_lattice"][()]
+        self.writer = backend
+        if backend is not None:
+            backend.open(mus)
+
+    def open_own_shard(self, run_dir, mus):
+        self.begin_sediment(run_dir, mus, ShardsBackend(run_dir, None, self.model.n, rank=self.rank))
+
+    def end_sediment(self):
+        if self.writer is not None:
+            self.writer.close()
+
+    def sediment(self, unit):
+        """Settle each start of the unit; write each row (or return them if there is no writer)."""
+        from rvlp_hpc.dem import settle
+        mu, ids = unit
+        model = self.job.contact_for(mu)
+        out = []
+        for sid in ids:
+            faults.point("sediment.start", self.rank)
+            res = settle(self.start_pos[sid], model, width=float(self.model.width), params=self.job.settle)
+            row = {"start_id": sid, "status": STATUS_CODE[res.status], "phi": res.phi,
+                   "phi_lattice": self.start_phi[sid], "positions": res.positions, "angles": res.angles,
+                   "steps": res.steps, "sim_time": res.sim_time, "wall_time": res.wall_time,
+                   "mu_min": res.mu_min, "coordination": res.coordination,
+                   "max_force_residual": res.max_force_residual, "sliding_fraction": res.sliding_fraction}
+            if self.writer is None:
+                out.append(("row", row))
+            else:
+                out.append(("ack", self.writer.write(mu, row)))
+                faults.point("sediment.committed", self.rank)
+        return mu, ids, out
