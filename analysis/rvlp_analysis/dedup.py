@@ -1,0 +1,219 @@
+"""Deduplication of energy minima with tolerance delta (default D/5), periodic in x.
+
+Definitions (the paper's footnote, made precise)
+-------------------------------------------------
+Two minima A and B (each N disk centres) are *the same state*, A ~ B, if every disk of A has a disk
+of B at distance < delta and every disk of B has a disk of A at distance < delta, distances being
+periodic in x with period `width` (strict inequality, as in the footnote: (x-x')^2+(y-y')^2 < delta^2).
+
+"~" is reflexive and symmetric but not transitive (A ~ B ~ C does not imply A ~ C). We define the
+*distinct states* as the connected components of the graph whose vertices are the minima and whose
+edges join every pair with A ~ B (single linkage). This is independent of the order of the minima
+and of the algorithm, so a fast search and an all-pairs brute force give identical labels.
+
+Algorithm (exact)
+-----------------
+1. Invariant. For a configuration whose disks are pairwise >= 2*delta apart ("regular"; every DEM
+   minimum is, as disks overlap by ~1e-5 D), A ~ B implies a bijection b = f(a) with |a - f(a)| <
+   delta (two disks of A cannot share a partner). Then the sorted heights sort(y_A), sort(y_B)
+   differ by < delta in every component (the N-dimensional signature).
+2. Candidate pairs by spatial hashing of the signature: a k-d tree (scipy cKDTree, Chebyshev
+   metric) on `hash_dims` of its components returns every pair within delta there (a superset).
+   (Periodic-x invariants such as sorted distances to a point were tried and rejected: order
+   statistics of x are too concentrated to discriminate at delta = D/5.)
+3. Filter: all N signature components must differ by < delta (vectorised, progressive).
+4. Exact test of the survivors: vectorised N x N periodic disk matching.
+5. Irregular configurations (two disks < 2*delta apart: not a physical minimum, but legal input)
+   are compared with every other configuration by the exact test, so the result stays exact.
+6. Connected components of the verified edges (scipy.sparse.csgraph).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .errors import AnalysisError
+
+DELTA = 0.2  # D/5, the paper's tolerance
+
+
+@dataclass
+class DedupResult:
+    labels: np.ndarray          # (n,) int64: state index of each minimum, 0..n_states-1, by first appearance
+    n_states: int
+    edges: np.ndarray           # (E, 2) int64: verified pairs i < j with A_i ~ A_j
+    n_candidates: int           # pairs that reached the exact disk matching
+    n_irregular: int            # configurations compared by brute force (disks closer than 2 delta)
+
+    def multiplicity(self) -> np.ndarray:
+        """Number of minima in the state of each minimum."""
+        return np.bincount(self.labels, minlength=self.n_states)[self.labels]
+
+
+def _check(positions, width, delta):
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim != 3 or p.shape[-1] != 2:
+        raise AnalysisError(f"positions must have shape (n_minima, n_disks, 2), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise AnalysisError("positions contain NaN or infinite values")
+    if not (np.isfinite(width) and width > 0):
+        raise AnalysisError(f"width must be positive, got {width}")
+    if not (np.isfinite(delta) and 0 < delta < width / 2):
+        raise AnalysisError(f"delta must be in (0, width/2), got {delta}")
+    p = p.copy()
+    p[..., 0] = np.mod(p[..., 0], width)
+    return p
+
+
+def _pdist2(dx, dy, width):
+    dx = np.abs(dx)
+    dx = np.minimum(dx, width - dx)
+    return dx * dx + dy * dy
+
+
+def same_state(a, b, width: float = 4.0, delta: float = DELTA) -> bool:
+    """The definition, for one pair (reference implementation, plain loops over disks)."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    d2 = _pdist2(np.mod(a[:, None, 0], width) - np.mod(b[None, :, 0], width),
+                 a[:, None, 1] - b[None, :, 1], width)
+    close = d2 < delta * delta
+    return bool(close.any(axis=1).all() and close.any(axis=0).all())
+
+
+def match_pairs(p, i, j, width, delta, chunk=4096):
+    """Vectorised exact test A_i ~ A_j for arrays of pair indices (p already wrapped in x)."""
+    out = np.empty(len(i), dtype=bool)
+    d2max = delta * delta
+    for s in range(0, len(i), chunk):
+        a = p[i[s:s + chunk]]
+        b = p[j[s:s + chunk]]
+        close = _pdist2(a[:, :, None, 0] - b[:, None, :, 0], a[:, :, None, 1] - b[:, None, :, 1],
+                        width) < d2max
+        out[s:s + chunk] = close.any(axis=2).all(axis=1) & close.any(axis=1).all(axis=1)
+    return out
+
+
+def _components(n, edges):
+    if len(edges) == 0:
+        return np.arange(n, dtype=np.int64), n
+    g = coo_matrix((np.ones(len(edges), np.int8), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    k, lab = connected_components(g, directed=False)
+    # relabel by first appearance so that labels do not depend on the algorithm
+    first = np.full(k, n, dtype=np.int64)
+    np.minimum.at(first, lab, np.arange(n))
+    order = np.argsort(first, kind="stable")
+    rank = np.empty(k, dtype=np.int64)
+    rank[order] = np.arange(k)
+    return rank[lab], k
+
+
+def brute_force(positions, width: float = 4.0, delta: float = DELTA, chunk=4096) -> DedupResult:
+    """All-pairs reference: O(n^2) exact tests. For validation and small sets only."""
+    p = _check(positions, width, delta)
+    n = len(p)
+    i, j = np.triu_indices(n, k=1)
+    ok = match_pairs(p, i.astype(np.int64), j.astype(np.int64), width, delta, chunk)
+    edges = np.stack([i[ok], j[ok]], axis=1).astype(np.int64)
+    labels, k = _components(n, edges)
+    return DedupResult(labels, k, edges, len(i), n)
+
+
+def min_pair_distance(p, width):
+    """Smallest periodic disk-disk distance inside each configuration, (n,)."""
+    n, m, _ = p.shape
+    out = np.full(n, np.inf)
+    for s in range(0, n, 65536):
+        q = p[s:s + 65536]
+        d2 = _pdist2(q[:, :, None, 0] - q[:, None, :, 0], q[:, :, None, 1] - q[:, None, :, 1], width)
+        d2[:, np.arange(m), np.arange(m)] = np.inf
+        out[s:s + 65536] = np.sqrt(d2.reshape(len(q), -1).min(axis=1)) if m > 1 else np.inf
+    return out
+
+
+def signature(p):
+    """(n, N) sorted y of each configuration: for regular configurations A ~ B implies
+    |sort(y_A) - sort(y_B)| < delta in every component (a bijection moves each disk by < delta)."""
+    return np.sort(p[..., 1], axis=1)
+
+
+def _hash_dims(sig, k):
+    """k components of the signature to hash on: spread out over the ranks, largest spread first.
+
+    Neighbouring order statistics are strongly correlated, so every other rank from the top
+    (where configurations differ most) discriminates better than the k most spread-out ranks."""
+    m = sig.shape[1]
+    ranks = list(range(m - 1, -1, -2)) + list(range(m - 2, -1, -2))
+    return np.array(ranks[:min(k, m)], dtype=np.int64)
+
+
+def _candidate_pairs(sig, delta, hash_dims):
+    """All pairs (i < j) whose hashed signature components all differ by <= delta.
+
+    A k-d tree (scipy cKDTree, Chebyshev metric) on `hash_dims` components: the spatial hash of
+    the signature. Returns a superset of the pairs with A ~ B (regular configurations)."""
+    if len(sig) < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    dims = _hash_dims(sig, hash_dims)
+    tree = cKDTree(sig[:, dims], leafsize=32, balanced_tree=False, compact_nodes=False)
+    pairs = tree.query_pairs(delta, p=np.inf, output_type="ndarray").astype(np.int64)
+    return pairs[:, 0], pairs[:, 1]
+
+
+def _filter_signature(sig, i, j, delta, chunk=1 << 18):
+    """Keep pairs whose full signatures differ by < delta in every component (progressively:
+    each component prunes the survivors of the previous one)."""
+    keep_i, keep_j = [], []
+    order = np.arange(sig.shape[1])[::-1]
+    for s in range(0, len(i), chunk):
+        a, b = i[s:s + chunk], j[s:s + chunk]
+        for c in order:
+            ok = np.abs(sig[a, c] - sig[b, c]) < delta
+            a, b = a[ok], b[ok]
+        keep_i.append(a)
+        keep_j.append(b)
+    if not keep_i:
+        return i[:0], j[:0]
+    return np.concatenate(keep_i), np.concatenate(keep_j)
+
+
+def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *,
+                hash_dims: int = 6) -> DedupResult:
+    """Distinct states (connected components of "~") of minima `positions` (n, N, 2), in D.
+
+    Exact: identical labels to `brute_force`. See the module docstring for the algorithm.
+    """
+    p = _check(positions, width, delta)
+    n = len(p)
+    if n == 0:
+        return DedupResult(np.zeros(0, np.int64), 0, np.zeros((0, 2), np.int64), 0, 0)
+    regular = min_pair_distance(p, width) >= 2 * delta
+    reg = np.nonzero(regular)[0]
+    irr = np.nonzero(~regular)[0]
+    edges = []
+    n_cand = 0
+    if len(reg) > 1:
+        sig = signature(p[reg])
+        ci, cj = _candidate_pairs(sig, delta, hash_dims)
+        ci, cj = _filter_signature(sig, ci, cj, delta)
+        ci, cj = reg[ci], reg[cj]
+        n_cand += len(ci)
+        ok = match_pairs(p, ci, cj, width, delta)
+        edges.append(np.stack([ci[ok], cj[ok]], axis=1))
+    # irregular configurations: exact test against everything (each unordered pair once)
+    for a in irr:
+        others = np.nonzero(regular | (np.arange(n) > a))[0]
+        others = others[others != a]
+        ai = np.full(len(others), a, dtype=np.int64)
+        n_cand += len(others)
+        ok = match_pairs(p, ai, others, width, delta)
+        e = np.stack([ai[ok], others[ok]], axis=1)
+        edges.append(np.sort(e, axis=1))
+    edges = np.concatenate(edges) if edges else np.zeros((0, 2), np.int64)
+    edges = np.unique(edges.astype(np.int64), axis=0) if len(edges) else edges.reshape(0, 2).astype(np.int64)
+    labels, k = _components(n, edges)
+    return DedupResult(labels, k, edges, n_cand, len(irr))

@@ -1,0 +1,302 @@
+"""Read and validate a campaign store (docs/store-format.md, format version 1).
+
+Everything the analysis uses comes through `open_store`, which checks the layout and refuses
+anything that is not a consistent rvlp store with an `AnalysisError` naming the problem. A partial
+campaign (`complete = False`, or fewer rows than `planned` for a mu) is accepted and reported in
+`Store.warnings`.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import AnalysisError
+
+FORMAT = "rvlp-store"
+FORMAT_VERSION = 1
+STATUS_SETTLED = 0
+
+
+@dataclass
+class Lattice:
+    n: int
+    resolution: int
+    tau: float
+    width: float
+    floor_rows: int
+    total: int                 # exact number of lattice-stable configurations
+    height_sum: np.ndarray     # int64 [M]
+    phi: np.ndarray            # float64 [M]
+    count: np.ndarray          # float64 [M], Omega_L(S)
+    count_exact: list          # Python ints [M]
+
+
+@dataclass
+class Design:
+    kind: str
+    seed: int
+    stratum: np.ndarray
+    s_lo: np.ndarray
+    s_hi: np.ndarray
+    n_starts: np.ndarray
+    population: np.ndarray     # float64 [K]
+
+
+@dataclass
+class Starts:
+    start_id: np.ndarray       # int64 [S], 0..S-1
+    stratum: np.ndarray        # int64 [S]
+    height_sum: np.ndarray     # int64 [S]
+    phi_lattice: np.ndarray    # float64 [S]
+
+
+@dataclass
+class MuResults:
+    mu: float
+    planned: int
+    group: str
+    start_id: np.ndarray       # sorted
+    status: np.ndarray
+    phi: np.ndarray
+    phi_lattice: np.ndarray
+    positions: np.ndarray      # (R, N, 2)
+    extra: dict                # coordination, mu_min, ... (whatever of them is present)
+
+    @property
+    def settled(self) -> np.ndarray:
+        return self.status == STATUS_SETTLED
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.start_id)
+
+
+@dataclass
+class Store:
+    path: str
+    complete: bool
+    campaign_id: str
+    job_toml: str
+    attrs: dict
+    lattice: Lattice
+    design: Design
+    starts: Starts
+    results: dict              # mu (float) -> MuResults, increasing mu
+    width: float
+    warnings: list = field(default_factory=list)
+
+    @property
+    def mus(self) -> list:
+        return sorted(self.results)
+
+
+def _attr(obj, name, where, kind=None):
+    if name not in obj.attrs:
+        raise AnalysisError(f"{where} has no attribute '{name}'")
+    v = obj.attrs[name]
+    if isinstance(v, bytes):
+        v = v.decode()
+    if isinstance(v, np.ndarray) and v.shape == ():
+        v = v[()]
+    if kind is not None:
+        try:
+            v = kind(v)
+        except (TypeError, ValueError):
+            raise AnalysisError(f"{where} attribute '{name}' is not a {kind.__name__}: {v!r}") from None
+    return v
+
+
+def _ds(group, name, where, ndim=1, dtype_kind=None, length=None):
+    if name not in group:
+        raise AnalysisError(f"store {where} has no dataset '{name}'")
+    obj = group[name]
+    import h5py
+    if not isinstance(obj, h5py.Dataset):
+        raise AnalysisError(f"store {where}/{name} is not a dataset")
+    try:
+        a = obj[()]
+    except Exception as exc:  # h5py raises OSError/KeyError/... on damaged data
+        raise AnalysisError(f"store {where}/{name} cannot be read ({exc.__class__.__name__}: "
+                            f"{str(exc).splitlines()[0] if str(exc) else 'corrupt'})") from None
+    if a.ndim != ndim:
+        raise AnalysisError(f"store {where}/{name} has {a.ndim} dimensions, expected {ndim}")
+    if length is not None and a.shape[0] != length:
+        raise AnalysisError(f"store {where}/{name} has {a.shape[0]} rows, expected {length}")
+    if dtype_kind == "str":
+        a = [x.decode() if isinstance(x, bytes) else str(x) for x in a]
+    elif dtype_kind == "int":
+        if a.dtype.kind not in "iu":
+            raise AnalysisError(f"store {where}/{name} has dtype {a.dtype}, expected integers")
+        a = a.astype(np.int64)
+    elif dtype_kind == "float":
+        if a.dtype.kind not in "iuf":
+            raise AnalysisError(f"store {where}/{name} has dtype {a.dtype}, expected numbers")
+        a = a.astype(np.float64)
+    return a
+
+
+def _group(f, name):
+    import h5py
+    if name not in f or not isinstance(f[name], h5py.Group):
+        raise AnalysisError(f"store has no group '/{name}' (not a complete rvlp store?)")
+    return f[name]
+
+
+def open_store(path, *, load_positions: bool = True) -> Store:
+    """Open `path` (a store.h5 or a run directory containing one) and validate it."""
+    import h5py
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        path = os.path.join(path, "store.h5")
+    if not os.path.exists(path):
+        raise AnalysisError(f"{path}: no such file")
+    if not h5py.is_hdf5(path):
+        raise AnalysisError(f"{path} is not an HDF5 file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise AnalysisError(f"{path} cannot be opened as HDF5 (truncated or corrupt): "
+                            f"{str(exc).splitlines()[0]}") from None
+    try:
+        with f:
+            return _read(f, path, load_positions)
+    except AnalysisError as exc:
+        raise AnalysisError(f"{path}: {exc}") from None
+    except (OSError, KeyError, RuntimeError, ValueError) as exc:
+        raise AnalysisError(f"{path}: store cannot be read (truncated or corrupt): "
+                            f"{exc.__class__.__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+
+
+def _read(f, path, load_positions) -> Store:
+    fmt = f.attrs.get("format")
+    if isinstance(fmt, bytes):
+        fmt = fmt.decode()
+    if fmt != FORMAT:
+        raise AnalysisError(f"not an rvlp campaign store (root attribute format = {fmt!r}, "
+                            f"expected {FORMAT!r})")
+    version = _attr(f, "format_version", "store root", int)
+    if version != FORMAT_VERSION:
+        raise AnalysisError(f"store format_version {version} is not supported (this reader: {FORMAT_VERSION})")
+    warnings = []
+    complete = bool(f.attrs.get("complete", False))
+    attrs = {k: (v.decode() if isinstance(v, bytes) else (v.item() if isinstance(v, np.generic) else v))
+             for k, v in f.attrs.items()}
+
+    g = _group(f, "lattice")
+    hs = _ds(g, "height_sum", "/lattice", dtype_kind="int")
+    m = len(hs)
+    if m == 0:
+        raise AnalysisError("store /lattice is empty")
+    if np.any(np.diff(hs) <= 0):
+        raise AnalysisError("store /lattice/height_sum is not strictly increasing")
+    count_exact = [int(c) for c in _ds(g, "count_exact", "/lattice", dtype_kind="str", length=m)] \
+        if "count_exact" in g else None
+    count = _ds(g, "count", "/lattice", dtype_kind="float", length=m)
+    if count_exact is None:
+        count_exact = [int(round(c)) for c in count]
+    if np.any(count < 0):
+        raise AnalysisError("store /lattice/count has negative entries")
+    try:
+        total = int(_attr(g, "total", "/lattice", str))
+    except ValueError:
+        raise AnalysisError("store /lattice attribute 'total' is not an integer") from None
+    if total != sum(count_exact):
+        raise AnalysisError(f"store /lattice: total {total} != sum of count_exact {sum(count_exact)}")
+    lattice = Lattice(
+        n=_attr(g, "n", "/lattice", int), resolution=_attr(g, "resolution", "/lattice", int),
+        tau=_attr(g, "tau", "/lattice", float), width=_attr(g, "width", "/lattice", float),
+        floor_rows=_attr(g, "floor_rows", "/lattice", int), total=total, height_sum=hs,
+        phi=_ds(g, "phi", "/lattice", dtype_kind="float", length=m), count=count,
+        count_exact=count_exact)
+
+    g = _group(f, "design")
+    k = len(_ds(g, "stratum", "/design", dtype_kind="int"))
+    design = Design(
+        kind=str(_attr(g, "kind", "/design", str)), seed=int(g.attrs.get("seed", -1)),
+        stratum=_ds(g, "stratum", "/design", dtype_kind="int", length=k),
+        s_lo=_ds(g, "s_lo", "/design", dtype_kind="int", length=k),
+        s_hi=_ds(g, "s_hi", "/design", dtype_kind="int", length=k),
+        n_starts=_ds(g, "n_starts", "/design", dtype_kind="int", length=k),
+        population=_ds(g, "population", "/design", dtype_kind="float", length=k))
+    if design.kind != "stratified-height-sum":
+        raise AnalysisError(f"store /design kind {design.kind!r} is not supported")
+    if k == 0:
+        raise AnalysisError("store /design has no strata")
+    if not np.array_equal(design.stratum, np.arange(k)):
+        raise AnalysisError("store /design/stratum is not 0..K-1")
+    if np.any(design.n_starts < 0) or np.any(design.n_starts > design.population):
+        raise AnalysisError("store /design: n_starts must be between 0 and population")
+
+    g = _group(f, "starts")
+    s = len(_ds(g, "start_id", "/starts", dtype_kind="int"))
+    starts = Starts(
+        start_id=_ds(g, "start_id", "/starts", dtype_kind="int", length=s),
+        stratum=_ds(g, "stratum", "/starts", dtype_kind="int", length=s),
+        height_sum=_ds(g, "height_sum", "/starts", dtype_kind="int", length=s),
+        phi_lattice=_ds(g, "phi_lattice", "/starts", dtype_kind="float", length=s))
+    if not np.array_equal(starts.start_id, np.arange(s)):
+        raise AnalysisError("store /starts/start_id is not 0..S-1 (duplicate or missing start ids)")
+    if s and (starts.stratum.min() < 0 or starts.stratum.max() >= k):
+        raise AnalysisError("store /starts/stratum refers to a stratum not in /design")
+    per = np.bincount(starts.stratum, minlength=k)
+    if np.any(per > design.n_starts):
+        raise AnalysisError("store /starts has more starts in a stratum than /design/n_starts")
+    lo, hi = design.s_lo[starts.stratum], design.s_hi[starts.stratum]
+    if np.any((starts.height_sum < lo) | (starts.height_sum > hi)):
+        raise AnalysisError("store /starts/height_sum lies outside its stratum's [s_lo, s_hi]")
+    if np.any(per < design.n_starts):
+        warnings.append(f"/starts holds {per.sum()} of the {design.n_starts.sum()} designed starts")
+
+    width = float(f["dem"].attrs.get("width", lattice.width)) if "dem" in f else lattice.width
+
+    g = _group(f, "results")
+    results = {}
+    for name in g:
+        rg = g[name]
+        where = f"/results/{name}"
+        if not name.startswith("mu_"):
+            raise AnalysisError(f"store {where}: unexpected group (expected mu_<value>)")
+        mu = _attr(rg, "mu", where, float)
+        planned = _attr(rg, "planned", where, int)
+        sid = _ds(rg, "start_id", where, dtype_kind="int")
+        r = len(sid)
+        uniq, cnt = np.unique(sid, return_counts=True)
+        if np.any(cnt > 1):
+            raise AnalysisError(f"store is corrupt: start_id {int(uniq[cnt > 1][0])} appears "
+                                f"{int(cnt[cnt > 1][0])} times in {where}")
+        if r and (sid.min() < 0 or sid.max() >= s):
+            raise AnalysisError(f"store {where}/start_id refers to starts not in /starts")
+        order = np.argsort(sid, kind="stable")
+        status = _ds(rg, "status", where, dtype_kind="int", length=r)[order]
+        phi = _ds(rg, "phi", where, dtype_kind="float", length=r)[order]
+        phil = _ds(rg, "phi_lattice", where, dtype_kind="float", length=r)[order] \
+            if "phi_lattice" in rg else starts.phi_lattice[sid[order]]
+        if load_positions:
+            pos = _ds(rg, "positions", where, ndim=3, dtype_kind="float", length=r)[order]
+            if pos.shape[1:] != (lattice.n, 2):
+                raise AnalysisError(f"store {where}/positions has shape {pos.shape}, expected "
+                                    f"(R, {lattice.n}, 2)")
+        else:
+            pos = np.zeros((r, 0, 2))
+        ok = status == STATUS_SETTLED
+        if np.any(~np.isfinite(phi[ok])) or (load_positions and np.any(~np.isfinite(pos[ok]))):
+            raise AnalysisError(f"store {where}: settled rows with NaN/inf phi or positions")
+        if np.any(ok & ((phi <= 0) | (phi >= 1))):
+            raise AnalysisError(f"store {where}: settled rows with phi outside (0, 1)")
+        extra = {}
+        for key in ("coordination", "mu_min", "max_force_residual", "sliding_fraction", "steps",
+                    "sim_time", "wall_time"):
+            if key in rg:
+                extra[key] = _ds(rg, key, where, dtype_kind="float", length=r)[order]
+        if r < planned:
+            warnings.append(f"partial campaign: mu = {mu:g} has {r} of {planned} planned runs")
+        results[mu] = MuResults(mu, planned, name, sid[order], status, phi, phil, pos, extra)
+    if not results:
+        raise AnalysisError("store has no /results/mu_* groups yet (campaign not started?)")
+    if not complete:
+        warnings.insert(0, "campaign is not complete (store attribute complete = false): "
+                           "analysing the runs stored so far")
+    return Store(path, complete, str(attrs.get("campaign_id", "")), str(attrs.get("job_toml", "")),
+                 attrs, lattice, design, starts, dict(sorted(results.items())), width, warnings)
