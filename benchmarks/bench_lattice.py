@@ -30,8 +30,10 @@ def best_of(fn, repeat):
     best, out = float("inf"), None
     for _ in range(repeat):
         t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
+        val = fn()
+        sec = time.perf_counter() - t0
+        if sec < best:
+            best, out = sec, val
     return best, out
 
 
@@ -50,13 +52,15 @@ def compile_seconds() -> float:
 
 def counting(cases, repeat, ref_cases):
     print("### Exact counting (compiled engine)\n")
-    print("| N | K | total (exact) | graph nodes | edges | graph s | total s | target s | "
+    print("| N | K | total (exact) | graph nodes | edges | graph s | count s (graph + DP + CRT) | target s | "
           "reference (Python) s | same as reference |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for n, k in cases:
         m = LatticeModel(n=n, resolution=k)
-        sec, ct = best_of(lambda: CompiledTransfer(m, keep_all=False), repeat)
-        poly = ct.poly(ct.empty, n, 0)
+        def run():   # what count(model) does, without its per-process cache
+            ct = CompiledTransfer(m)
+            return ct, ct.poly(ct.empty, n, 0)
+        sec, (ct, poly) = best_of(run, repeat)
         tot = sum(poly)
         ref_s, same = "—", "—"
         if (n, k) in ref_cases:

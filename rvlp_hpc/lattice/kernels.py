@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-EMPTY = -1
 
 
 @njit(cache=True, inline="always")

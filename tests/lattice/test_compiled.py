@@ -3,7 +3,7 @@ identical rank order, stratified sampling in compiled code."""
 import numpy as np
 import pytest
 
-from rvlp_hpc.lattice import LatticeModel, Sampler, count, count_subtree, prefixes
+from rvlp_hpc.lattice import LatticeModel, Sampler, count, prefixes
 from rvlp_hpc.lattice.brute import is_stable
 from rvlp_hpc.lattice.compiled import PRIMES, CompiledTransfer, crt
 from rvlp_hpc.lattice.reference import ReferenceTransfer

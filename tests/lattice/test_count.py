@@ -4,7 +4,6 @@ import pytest
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.lattice import LatticeModel, count, count_subtree, prefixes
 from rvlp_hpc.lattice.brute import brute_histogram
-from rvlp_hpc.lattice.reference import ReferenceTransfer
 
 _BRUTE = {}
 
@@ -20,7 +19,7 @@ CASES = [LatticeModel(n=n) for n in (1, 2, 3, 4)] + [
     LatticeModel(n=n, resolution=7) for n in (1, 2, 3)] + [
     LatticeModel(n=3, resolution=4, tau=0.0), LatticeModel(n=3, tau=0.95),
     LatticeModel(n=3, width=2), LatticeModel(n=3, width=3), LatticeModel(n=3, floor_rows=1),
-    LatticeModel(n=3, floor_rows=6), LatticeModel(n=4, resolution=3, width=3)]
+    LatticeModel(n=3, floor_rows=4), LatticeModel(n=4, resolution=3, width=3)]
 
 
 @pytest.mark.parametrize("model", CASES, ids=lambda m: f"n{m.n}K{m.resolution}t{m.tau}"
@@ -61,8 +60,8 @@ def test_two_disks_analytic_k5():
 
 def test_n20_k5_total_reference_equals_compiled():
     m = LatticeModel()
-    ref = ReferenceTransfer(m).histogram()
-    assert count(m).as_dict() == ref
+    ref = count(m, engine="reference").as_dict()      # cached: shared with the sampling tests
+    assert count(m, engine="compiled").as_dict() == ref
     assert sum(ref.values()) == 944783200   # regression value of these rules (see docs/lattice.md)
 
 
