@@ -126,55 +126,77 @@ REST = {"strict": dict(rest_ke=1e-6, rest_force=2e-3, rest_disp=5e-4, rest_windo
 def speed_error(count, mu=1.0):
     print(f"\n### Speed against error (mu = {mu}, {count} deposition starts, N = 20)\n")
     print("Reference: dt = 0.5e-4 tau, kn = 2e5, strict rest criterion. Same state: every disk within "
-          "D/5 of the reference final state (minimum image).\n")
-    print("| dt (tau) | kn (mg/D) | rest | CPU s / sedimentation | mean steps | mean abs dphi_f | same state | not settled |")
-    print("|---|---|---|---|---|---|---|---|")
+          "D/5 of the reference final state (minimum image). Bias: mean phi_f minus the reference mean "
+          "(paired, +- its standard error). The first row is the chaos floor: the reference settings "
+          "with every start shifted by 1e-9 D in y.\n")
+    print("| dt (tau) | kn (mg/D) | rest | CPU s / sedimentation | mean steps | mean abs dphi_f | bias of mean phi_f | same state | not settled |")
+    print("|---|---|---|---|---|---|---|---|---|")
     starts = deposition_starts(count, 20, seed=77)
     m0 = ContactModel(mu=mu)
     settle(starts[0], m0)
     ref = [settle(s, m0, params=SettleParams(dt=0.5e-4, **REST["strict"])) for s in starts]
     rows = []
-    for kn in (2e5, 2e4):
-        for dt in (0.5e-4, 1e-4, 2e-4, 4e-4):
-            for rest in ("strict", "default", "loose"):
-                m = ContactModel(mu=mu, kn=kn)
-                p = SettleParams(dt=dt, **REST[rest])
-                t0 = time.process_time()
-                res = [settle(s, m, params=p) for s in starts]
-                t = (time.process_time() - t0) / count
-                ok = [a.status == "settled" and b.status == "settled" for a, b in zip(res, ref)]
-                dphi = np.mean([abs(a.phi - b.phi) for a, b, k in zip(res, ref, ok) if k])
-                same = np.mean([np.max(periodic_displacement(a.positions, b.positions, 4.0)) < 0.2
-                                for a, b, k in zip(res, ref, ok) if k])
-                bad = sum(a.status != "settled" for a in res)
-                steps = np.mean([a.steps for a in res])
-                rows.append((dt, kn, rest, t, dphi, same))
-                print(f"| {dt:g} | {kn:g} | {rest} | {t:.3f} | {steps:.3g} | {dphi:.2e} | {same:.2f} | {bad} |")
+    settings = [("floor", 0.5e-4, 2e5, "strict")] + [
+        (None, dt, kn, rest) for kn in (2e5, 2e4) for dt in (0.5e-4, 1e-4, 2e-4, 4e-4)
+        for rest in ("strict", "default", "loose")]
+    for tag, dt, kn, rest in settings:
+        m = ContactModel(mu=mu, kn=kn)
+        p = SettleParams(dt=dt, **REST[rest])
+        use = starts + np.array([0.0, 1e-9]) if tag == "floor" else starts
+        t0 = time.process_time()
+        res = [settle(s, m, params=p) for s in use]
+        t = (time.process_time() - t0) / count
+        ok = [a.status == "settled" and b.status == "settled" for a, b in zip(res, ref)]
+        d = np.array([a.phi - b.phi for a, b, k in zip(res, ref, ok) if k])
+        dphi = np.mean(np.abs(d))
+        bias, err = d.mean(), d.std(ddof=1) / np.sqrt(len(d))
+        same = np.mean([np.max(periodic_displacement(a.positions, b.positions, 4.0)) < 0.2
+                        for a, b, k in zip(res, ref, ok) if k])
+        bad = sum(a.status != "settled" for a in res)
+        steps = np.mean([a.steps for a in res])
+        label = "strict, starts +1e-9 D" if tag == "floor" else rest
+        if tag is None:
+            rows.append((dt, kn, rest, t, dphi, same, bias, err))
+        else:
+            floor = (dphi, same)
+        print(f"| {dt:g} | {kn:g} | {label} | {t:.3f} | {steps:.3g} | {dphi:.2e} | {bias:+.4f} +- {err:.4f} | "
+              f"{same:.2f} | {bad} |")
     try:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+        fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
         marks = {"strict": "o", "default": "s", "loose": "^"}
         for kn, color in ((2e5, "C0"), (2e4, "C1")):
             for rest, mk in marks.items():
                 sel = [r for r in rows if r[1] == kn and r[2] == rest]
                 t = [r[3] for r in sel]
-                axes[0].plot(t, [max(r[4], 1e-7) for r in sel], mk + "-", color=color,
-                             label=f"kn={kn:g}, {rest}")
-                axes[1].plot(t, [r[5] for r in sel], mk + "-", color=color)
+                lab = f"kn={kn:g}, rest {rest}"
+                axes[0].plot(t, [max(r[4], 1e-7) for r in sel], mk, color=color, mfc="none", label=lab)
+                axes[1].plot(t, [r[5] for r in sel], mk, color=color, mfc="none")
+                axes[2].errorbar(t, [r[6] for r in sel], yerr=[r[7] for r in sel], fmt=mk, color=color,
+                                 mfc="none", capsize=2)
                 for r in sel:
-                    axes[0].annotate(f"{r[0] * 1e4:g}", (r[3], max(r[4], 1e-7)), fontsize=7)
-        axes[0].set_xscale("log")
+                    axes[0].annotate(f"{r[0] * 1e4:g}", (r[3], max(r[4], 1e-7)), fontsize=7,
+                                     xytext=(3, 3), textcoords="offset points")
+        axes[0].axhline(floor[0], color="k", linestyle="--", linewidth=0.8,
+                        label="chaos floor (starts +1e-9 D)")
+        axes[1].axhline(floor[1], color="k", linestyle="--", linewidth=0.8)
+        axes[2].axhline(0.0, color="k", linewidth=0.6)
+        from matplotlib.ticker import NullFormatter
+        for ax in axes:
+            ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
+            ax.set_xlabel("CPU s per sedimentation")
         axes[0].set_yscale("log")
-        axes[0].set_xlabel("CPU s per sedimentation")
-        axes[0].set_ylabel("mean |phi_f - phi_f(ref)|")
-        axes[0].set_title("labels: dt / 1e-4 tau")
+        axes[0].set_ylabel("mean |phi_f - phi_f(ref)| per start")
+        axes[0].set_title("per-start error (labels: dt / 1e-4 tau)", fontsize=9)
         axes[0].legend(fontsize=7)
-        axes[1].set_xscale("log")
-        axes[1].set_xlabel("CPU s per sedimentation")
         axes[1].set_ylabel("fraction in the same state (D/5)")
         axes[1].set_ylim(0, 1.05)
+        axes[1].set_title("same final state as the reference", fontsize=9)
+        axes[2].set_ylabel("mean phi_f - reference mean (+- s.e.)")
+        axes[2].set_title("bias of the phi_f distribution", fontsize=9)
         fig.suptitle(f"DEM speed against error, mu = {mu}, N = 20, {count} starts")
         fig.tight_layout()
         fig.savefig(os.path.join(FIG, "dem_speed_error.png"), dpi=120)
