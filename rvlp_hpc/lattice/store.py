@@ -77,9 +77,12 @@ def write_starts_group(h5file, model: LatticeModel, sites_list, ranks, strata=No
     g.create_dataset("positions", data=pos.astype(np.float64))
 
 
-def write_starts(path, model: LatticeModel, sites_list, ranks, *, histogram: Histogram,
-                 strata=None, design: dict | None = None, overwrite: bool = False) -> None:
+def write_starts(path, model: LatticeModel, sites_list, ranks, *,
+                 histogram: Histogram | None = None, strata=None, design: dict | None = None,
+                 overwrite: bool = False) -> None:
     """Write a starts file (root attrs, `/lattice`, `/design` if given, `/starts`) atomically.
+    `histogram` defaults to count(model); `design` holds the keyword arguments of
+    write_design_group (seed, s_lo, s_hi, n_starts, population).
 
     Refuses to replace an existing file unless `overwrite`; writes to a temporary name first so
     that an interrupted write never leaves a truncated file under `path`."""
@@ -87,6 +90,9 @@ def write_starts(path, model: LatticeModel, sites_list, ranks, *, histogram: His
     path = os.fspath(path)
     if os.path.exists(path) and not overwrite:
         raise UserError(f"lattice: {path} exists; refusing to overwrite it (use --force)")
+    if histogram is None:
+        from rvlp_hpc.lattice.counting import count
+        histogram = count(model)
     if histogram.model != model:
         raise ValueError("histogram of a different model")
     tmp = f"{path}.tmp-{os.getpid()}"

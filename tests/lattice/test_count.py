@@ -96,3 +96,11 @@ def test_totals_by_n_equal_separate_counts(engine):
     m = LatticeModel(n=9, resolution=6)
     assert totals_by_n(m, engine=engine) == [count(LatticeModel(n=k, resolution=6)).total
                                              for k in range(1, 10)]
+
+
+def test_n20_prefix_subtrees_add_up():
+    m = LatticeModel(n=20)
+    ps = prefixes(m, 3)
+    assert len(ps) == len({p.rows for p in ps})
+    total = sum(count_subtree(m, p).total for p in ps)
+    assert total == count(m).total

@@ -118,3 +118,54 @@ def test_big_uniform_ints_are_uniform_and_in_range():
     d = distinct_uniform_ints(rng, 10, 10)
     assert d == list(range(10))
     assert len(set(distinct_uniform_ints(rng, 2**80, 500))) == 500
+
+
+def test_n20_samples_follow_the_exact_distributions():
+    """Chi-square of unranked samples (N = 20) against exact probabilities from the counts: the
+    height sum S (Ω_L(S)/total) and the occupation of row 0 (from the 1-row prefix subtrees)."""
+    from rvlp_hpc.lattice import count_subtree, prefixes
+    m = LatticeModel(n=20)
+    s = Sampler(m)
+    h = count(m)
+    rng = np.random.default_rng(77)
+    n_draw = 40_000
+
+    def s_pvalue(confs):
+        hs = confs[:, :, 1].sum(axis=1)
+        p = np.array([float(c) for c in h.count]) / h.total
+        # bins of S with expected count >= 20, the tails merged
+        edges = [0]
+        acc = 0.0
+        for i, q in enumerate(p):
+            acc += q
+            if acc * n_draw >= 20:
+                edges.append(i + 1)
+                acc = 0.0
+        edges[-1] = len(p)
+        idx = np.searchsorted(h.height_sum, hs)
+        obs = np.add.reduceat(np.bincount(idx, minlength=len(p)), edges[:-1])
+        exp = np.add.reduceat(p, edges[:-1]) * n_draw
+        return stats.chisquare(obs, exp).pvalue
+
+    uniform = s.unrank_many(rng.integers(0, s.total, n_draw))
+    assert s_pvalue(uniform) > 1e-3
+    # power 1: a sampler tilted by 10 % per standard deviation of S (rejection) is rejected
+    more = s.unrank_many(rng.integers(0, s.total, 3 * n_draw))
+    z = more[:, :, 1].sum(axis=1).astype(float)
+    z = np.clip((z - z.mean()) / z.std(), -3, 3)
+    tilted = more[rng.random(len(z)) < (1 + 0.1 * z) / 1.3][:n_draw]
+    assert len(tilted) == n_draw and s_pvalue(tilted) < 1e-6
+    # power 2: the classic stratification bug (S uniform over its support, then uniform in S)
+    sv = rng.choice(h.height_sum, n_draw)
+    wrong = np.stack([s.unrank_in_height_sum(int(v), int(rng.integers(0, s.count_height_sum(v))))
+                      for v in sv[:2000]])
+    assert s_pvalue(np.concatenate([wrong, uniform[2000:]])) < 1e-6
+
+    # row 0: number of disks, exact probabilities from the subtrees of the 1-row prefixes
+    exp = np.zeros(m.width + 1)
+    for p in prefixes(m, 1):
+        exp[bin(p.rows[0]).count("1")] += count_subtree(m, p).total
+    exp = exp / h.total
+    obs = np.bincount((uniform[:, :, 1] == 0).sum(axis=1), minlength=m.width + 1)
+    keep = exp * n_draw >= 5
+    assert stats.chisquare(obs[keep], exp[keep] / exp[keep].sum() * obs[keep].sum()).pvalue > 1e-3
