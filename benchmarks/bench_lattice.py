@@ -60,7 +60,7 @@ def counting(cases, repeat, ref_cases):
         def run():   # what count(model) does, without its per-process cache
             ct = CompiledTransfer(m)
             return ct, ct.poly(ct.empty, n, 0)
-        sec, (ct, poly) = best_of(run, repeat)
+        sec, (ct, poly) = best_of(run, repeat if n * k <= 300 else 1)
         tot = sum(poly)
         ref_s, same = "—", "—"
         if (n, k) in ref_cases:
@@ -134,7 +134,7 @@ def main():
         cases = [(20, 5), (20, 8), (60, 5)]
     else:
         cases = [(20, 4), (20, 5), (20, 6), (20, 7), (20, 8), (20, 9), (20, 10),
-                 (30, 5), (40, 5), (60, 5), (60, 4), (60, 6), (40, 8)]
+                 (30, 5), (40, 5), (60, 5), (60, 4), (60, 6), (40, 8), (60, 8), (60, 10)]
     counting(cases, args.repeat, ref_cases={(20, 5), (20, 6)} if not args.quick else {(20, 5)})
     sampling(args.repeat, args.quick)
     print(f"load average {os.getloadavg()[0]:.2f} at the end")

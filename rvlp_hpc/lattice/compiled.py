@@ -46,7 +46,8 @@ def _primes_below(bound: int, count: int) -> list[int]:
 
 # Moduli: the largest primes below 2^62, so that a + b < 2^63 for residues a, b.
 PRIMES = _primes_below(2**62, 8)
-MAX_BYTES = 3 * 2**30      # keep every layer in memory below this, else only the top layers
+MAX_BYTES = 3 * 2**30      # counting: keep every layer in memory below this, else the top layers
+SAMPLER_MAX_BYTES = 8 * 2**30   # sampling: the two-limb table of every layer
 
 
 def crt(residues: np.ndarray, primes) -> list[int]:
@@ -230,12 +231,12 @@ class CompiledTransfer:
         bound = float(self.ftot.max()) * (1 + 1e-9) + 1
         if bound * 2 >= 2.0**124:
             return None
-        off, size, r_keep = self._layout(1)
-        if r_keep > 0 and self._keep_all is not True:
-            self._keep_all = True
-            off, size, r_keep = self._layout(1)
-            if size * 16 > MAX_BYTES:
-                return None
+        keep = self._keep_all
+        self._keep_all = True
+        off, size, _ = self._layout(1)
+        self._keep_all = keep
+        if size * 16 > SAMPLER_MAX_BYTES:
+            return None
         vals = np.zeros((max(size, 1), 2), dtype=np.int64)
         tot = np.zeros((len(self.mind), self.n + 1, 2), dtype=np.int64)
         kr.limb_dp(self.n, self.mind, self.order, self.e_start, self.e_count, self.e_child,
