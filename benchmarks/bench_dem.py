@@ -1,6 +1,8 @@
 """DEM benchmarks: throughput vs LAMMPS, steps per sedimentation, speed against error, phi_f vs LAMMPS.
 
     .venv/bin/python benchmarks/bench_dem.py [--starts 50] [--lammps-starts 100] [--parts all]
+    .venv/bin/rvlp lattice sample --count 200 --seed 5 --out lattice_starts.h5
+    .venv/bin/python benchmarks/bench_dem.py --parts steps --starts 200 --starts-file lattice_starts.h5
 
 Prints markdown tables (paste into docs/benchmarks.md) and writes docs/figures/dem_speed_error.png
 and docs/figures/dem_steps.png.  Times are CPU seconds of this process (time.process_time), which
@@ -72,11 +74,18 @@ def throughput():
             print(f"| {name} | {n} | {mu} | {steps} | {r:.3g} | {l:.3g} | {r / l:.2f} |")
 
 
-def steps_distribution(count):
-    print(f"\n### Steps per sedimentation at the defaults ({count} deposition starts, N = 20)\n")
+def steps_distribution(count, starts_file=None):
+    if starts_file:
+        from rvlp_hpc.dem.io import read_starts
+        starts = read_starts(starts_file)[0][:count]
+        count = len(starts)
+        kind = f"lattice starts from {os.path.basename(starts_file)}"
+    else:
+        starts = deposition_starts(count, 20, seed=2024)
+        kind = "deposition starts"
+    print(f"\n### Steps per sedimentation at the defaults ({count} {kind}, N = 20)\n")
     print("| mu | settled | step_limit | unstable | mean steps | median | p90 | max | CPU s / sedimentation | phi_f mean |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    starts = deposition_starts(count, 20, seed=2024)
     settle(starts[0], ContactModel(mu=0.5))
     all_steps = {}
     total_cpu = 0.0
@@ -110,10 +119,10 @@ def steps_distribution(count):
         ax.set_xscale("log")
         ax.set_xlabel("steps per sedimentation (dt = 1e-4 tau)")
         ax.set_ylabel("count")
-        ax.set_title(f"N = 20, {count} deposition starts, default rest criterion")
+        ax.set_title(f"N = 20, {count} {kind}, default rest criterion", fontsize=9)
         ax.legend()
         fig.tight_layout()
-        fig.savefig(os.path.join(FIG, "dem_steps.png"), dpi=120)
+        fig.savefig(os.path.join(FIG, "dem_steps_lattice.png" if starts_file else "dem_steps.png"), dpi=120)
     except ImportError:
         pass
 
@@ -234,6 +243,8 @@ def main(argv=None):
     ap.add_argument("--starts", type=int, default=50)
     ap.add_argument("--lammps-starts", type=int, default=100)
     ap.add_argument("--parts", default="all", help="comma list of throughput,steps,error,lammps")
+    ap.add_argument("--starts-file", default=None,
+                    help="for 'steps': take the starts from this file's /starts (e.g. rvlp lattice sample)")
     a = ap.parse_args(argv)
     parts = {"throughput", "steps", "error", "lammps"} if a.parts == "all" else set(a.parts.split(","))
     os.makedirs(FIG, exist_ok=True)
@@ -243,7 +254,7 @@ def main(argv=None):
     if "throughput" in parts:
         throughput()
     if "steps" in parts:
-        steps_distribution(a.starts)
+        steps_distribution(a.starts, a.starts_file)
     if "error" in parts:
         speed_error(max(10, a.starts // 2))
     if "lammps" in parts:
