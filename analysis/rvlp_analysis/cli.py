@@ -1,0 +1,206 @@
+"""`rvlp-analyze`: post-hoc analysis of rvlp-hpc campaign stores.
+
+  rvlp-analyze report RUN_DIR                      figures, summary.json, report.md in RUN_DIR/analysis/
+  rvlp-analyze tapping --entropy paper --dphi 0.05 [--json]
+  rvlp-analyze tapping --entropy RUN_DIR [--mu MU] --dphi 0.05 [--json]
+  rvlp-analyze eos --entropy paper|RUN_DIR [--json]
+  rvlp-analyze dedup RUN_DIR [--mu MU] [--json]    distinct states per mu
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import warnings
+
+import numpy as np
+
+from . import __version__
+from .errors import AnalysisError, AnalysisWarning
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        self.exit(2, f"rvlp-analyze: error: {message}\n")
+
+
+def _positive(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (np.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return v
+
+
+def _count(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def _models(args):
+    """{"label": model} for tapping: the paper's fit, or a run's measured S (and its fit)."""
+    from . import entropy as ent
+    from .report import entropy_from_run, measured_entropy
+    if args.entropy == "paper":
+        return "paper", ent.PAPER, ent.PAPER
+    if not os.path.isdir(args.entropy):
+        raise AnalysisError(f"--entropy must be 'paper' or a run directory, got {args.entropy!r}")
+    store, mu, est, fit = entropy_from_run(args.entropy, args.mu, bin_width=args.bin_width)
+    return f"{args.entropy} (mu = {mu:g})", measured_entropy(est, store.lattice.n, store.width), \
+        (fit.model if fit is not None else None)
+
+
+def cmd_report(args):
+    from .report import run_report
+    s = run_report(args.run_dir, bin_width=args.bin_width, n_boot=args.bootstrap, seed=args.seed,
+                   mus=args.mu, force=args.force)
+    out = os.path.join(args.run_dir, "analysis")
+    if args.json:
+        print(json.dumps({k: v for k, v in s.items() if k != "omega"}, indent=1))
+    else:
+        for m, p, ci, nd in zip(s["mu"], s["phi_rlp"], s["phi_rlp_ci"], s["n_distinct"]):
+            ps = "fit failed" if p is None else f"phi_rlp = {p:.4f} [{ci[0]:.4f}, {ci[1]:.4f}]"
+            print(f"mu = {m:g}: {nd} distinct states, {ps}")
+        print(f"wrote {out}/report.md, summary.json and {len(s['figures'])} figures")
+    return 0
+
+
+def cmd_tapping(args):
+    from . import tapping as tap
+    label, model, _ = _models(args)
+    seq = tap.tap_sequence(model, args.dphi, phi0=args.phi0, n_taps=args.n_taps)
+    steady = tap.steady_state(model, args.dphi)
+    if args.json:
+        print(json.dumps({"entropy": label, "dphi": args.dphi, "steady_phi": steady,
+                          "sequence": seq.tolist()}))
+    else:
+        print(f"entropy: {label}; dphi = {args.dphi:g}; steady state phi = {steady:.6f}")
+        print("taps: " + " ".join(f"{x:.4f}" for x in seq))
+    return 0
+
+
+def cmd_eos(args):
+    from . import entropy as ent
+    label, _, model = _models(args)
+    if model is None:
+        raise AnalysisError(f"the entropy of {args.entropy} could not be fitted: no equation of state")
+    a, b = model.support
+    u = np.linspace(-1, 1, args.points + 2)[1:-1]
+    phi = a + (b - a) * 0.5 * (1 + np.sin(0.5 * np.pi * u))
+    beta = ent.beta_conf(model, phi, args.convention)
+    p0 = ent.beta_zero(model)
+    if args.json:
+        print(json.dumps({"entropy": label, "model": model.params(), "convention": args.convention,
+                          "phi": phi.tolist(), "beta_conf": beta.tolist(), "phi_beta_zero": p0}))
+    else:
+        print(f"entropy: {label}; beta_conf = 0 at phi = {p0:.6f}")
+        for x, y in zip(phi[:: max(1, len(phi) // 20)], beta[:: max(1, len(phi) // 20)]):
+            print(f"{x:.5f} {y: .5g}")
+    return 0
+
+
+def cmd_dedup(args):
+    from .dedup import deduplicate
+    from .store import open_store
+    store = open_store(args.run_dir)
+    for w in store.warnings:
+        warnings.warn(w, AnalysisWarning)
+    mus = store.mus if args.mu is None else [args.mu]
+    out = {}
+    for m in mus:
+        if m not in store.results:
+            raise AnalysisError(f"store has no results for mu = {m:g}")
+        r = store.results[m]
+        ok = r.settled
+        res = deduplicate(r.positions[ok], store.width, args.delta)
+        out[repr(m)] = {"settled": int(ok.sum()), "distinct": res.n_states,
+                        "largest_state": int(np.bincount(res.labels).max()) if res.n_states else 0}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"mu = {k}: {v['settled']} settled minima, {v['distinct']} distinct states "
+                  f"(largest: {v['largest_state']} minima)")
+    return 0
+
+
+def build_parser():
+    p = _Parser(prog="rvlp-analyze", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"rvlp-analysis {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    r = sub.add_parser("report", help="analyse a run directory into RUN_DIR/analysis/")
+    r.add_argument("run_dir", metavar="RUN_DIR")
+    r.add_argument("--bin-width", type=_positive, default=0.01, help="phi bin width (default 0.01)")
+    r.add_argument("--bootstrap", type=_count, default=200, help="bootstrap replicates (default 200)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--mu", type=float, action="append", help="analyse only this mu (repeatable)")
+    r.add_argument("--force", action="store_true", help="overwrite an analysis of another campaign")
+    r.add_argument("--json", action="store_true", help="print summary.json (without tables)")
+    r.set_defaults(func=cmd_report)
+
+    for name, func, helptext in (("tapping", cmd_tapping, "tap sequence and steady state (Eq. 2)"),
+                                 ("eos", cmd_eos, "equation of state beta_conf(phi)")):
+        t = sub.add_parser(name, help=helptext)
+        t.add_argument("--entropy", default="paper",
+                       help="'paper' (the supplement's fit) or a RUN_DIR (its measured S)")
+        t.add_argument("--mu", type=float, default=None, help="mu of the run's entropy (default: largest)")
+        t.add_argument("--bin-width", type=_positive, default=0.01)
+        t.add_argument("--json", action="store_true")
+        if name == "tapping":
+            t.add_argument("--dphi", type=_positive, required=True, help="tap intensity delta phi")
+            t.add_argument("--n-taps", type=_count, default=60)
+            t.add_argument("--phi0", type=_positive, default=None, help="initial phi (default phi_rvlp)")
+        else:
+            t.add_argument("--points", type=_count, default=200)
+            t.add_argument("--convention", choices=["paper", "derived"], default="paper",
+                           help="dphi/dE: the supplement's -16 phi^2/(N^2 pi) or the derived -32 (see docs)")
+        t.set_defaults(func=func)
+
+    d = sub.add_parser("dedup", help="count distinct states (delta = D/5) per mu")
+    d.add_argument("run_dir", metavar="RUN_DIR")
+    d.add_argument("--mu", type=float, default=None)
+    d.add_argument("--delta", type=_positive, default=0.2)
+    d.add_argument("--json", action="store_true")
+    d.set_defaults(func=cmd_dedup)
+    return p
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"rvlp-analyze: warning: {message}", file=sys.stderr)
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    old = warnings.showwarning
+    warnings.showwarning = _show_warning
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", AnalysisWarning)
+            warnings.showwarning = _show_warning
+            return int(args.func(args) or 0)
+    except AnalysisError as exc:
+        print(f"rvlp-analyze: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rvlp-analyze: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        warnings.showwarning = old
+
+
+if __name__ == "__main__":
+    sys.exit(main())
