@@ -26,7 +26,12 @@ def phi_of(p: GrowthParams):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--figure", default=None, help="also write a PNG of phi against N and the mix")
+    ap.add_argument("--relax", action="store_true", help="only the small DEM relaxation table")
     args = ap.parse_args()
+    if args.relax:
+        relax_table()
+        return
     t0 = time.perf_counter()
     grow(GrowthParams(n=50, width=5, seed=0))
     print(f"machine: {platform.node()} {platform.processor() or platform.machine()}, "
@@ -44,6 +49,7 @@ def main():
         print(f"| {n} | {w} | {min(times):.3f} | {n / min(times):.3g} | {band_phi(pk.positions, w, lo, hi):.4f} |")
 
     print("\n### phi against N (p_bridge 0.5, width = max(8, round(sqrt(N) / 2)))\n")
+    fig_n, fig_p = [], []
     print("| N | width | seeds | phi (band) mean | std. error | band height (D) | bridge fraction |")
     print("|---|---|---|---|---|---|---|")
     for n in (100, 300, 1000, 3000, 10**4, 3 * 10**4, 10**5):
@@ -57,6 +63,7 @@ def main():
             bf.append(pk.bridge_fraction)
         se = np.std(phis, ddof=1) / math.sqrt(seeds)
         print(f"| {n} | {w} | {seeds} | {np.mean(phis):.4f} | {se:.4f} | {np.mean(bh):.1f} | {np.mean(bf):.3f} |")
+        fig_n.append((n, np.mean(phis), se))
 
     print("\n### phi against the n = 1 / n = 2 mix (N = 10^4, width 100)\n")
     print("| p_bridge | seeds | bridge fraction of disks | phi (band) mean | std. error |")
@@ -70,6 +77,7 @@ def main():
             bf.append(pk.bridge_fraction)
         se = np.std(phis, ddof=1) / math.sqrt(seeds)
         print(f"| {p} | {seeds} | {np.mean(bf):.3f} | {np.mean(phis):.4f} | {se:.4f} |")
+        fig_p.append((p, np.mean(bf), np.mean(phis), se))
 
     print("\n### phi against the friction the moves may use (N = 10^4, width 100, p_bridge 0.5)\n")
     print("| mu_max | bridge fraction | phi (band) | rejected as unstable / bridge attempts |")
@@ -78,6 +86,58 @@ def main():
         pk, phi, _, _ = phi_of(GrowthParams(n=10**4, width=100, mu_max=mu, seed=1))
         print(f"| {mu} | {pk.bridge_fraction:.3f} | {phi:.4f} | "
               f"{pk.stats['rejected_unstable']} / {pk.stats['bridge_attempts']} |")
+
+    if args.figure:
+        plot(args.figure, np.array(fig_n), np.array(fig_p))
+
+
+def relax_table():
+    """Grown packs of 300 disks relaxed with the DEM: compaction, mu_min, what moved."""
+    from rvlp_hpc.dem import ContactModel, SettleParams
+    from rvlp_hpc.growth.relax import relax
+
+    print("### DEM relaxation of small grown packs (N 300, width 10, seed 4, band margins 2 D)\n")
+    print("| p_bridge | mu | gamma_n / gamma_t | status | phi grown -> relaxed | delta phi | mu_min | "
+          "moved > 0.1 D | bridges intact | wall (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    band = Band(floor_margin=2, top_margin=2)
+    for p, w, mu, gn, gt in [(0.0, 10.3, 10.0, 50, 50), (0.5, 10.0, 2.0, 50, 50), (0.5, 10.0, 10.0, 50, 50),
+                             (0.5, 10.0, 10.0, 500, 500)]:
+        pk = grow(GrowthParams(n=300, width=w, p_bridge=p, seed=4))
+        lo, hi = band_limits(pk.positions, w, band)
+        r = relax(pk.positions, w, mu, (lo, hi), model=ContactModel(mu=mu, gamma_n=gn, gamma_t=gt),
+                  params=SettleParams(max_steps=300000), kind=pk.kind, top_margin=2.0)
+        print(f"| {p} | {mu:g} | {gn:g} / {gt:g} | {r.status} | {r.phi_before:.4f} -> {r.phi_after:.4f} | "
+              f"{r.delta_phi:+.4f} | {r.mu_min:.3f} | {100 * r.moved_fraction:.0f} % | "
+              f"{100 * r.bridges_intact:.0f} % | {r.wall_time:.0f} |")
+
+
+def plot(path, fig_n, fig_p):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    a.errorbar(fig_n[:, 0], fig_n[:, 1], yerr=fig_n[:, 2], fmt="o-", capsize=3, label="grown, p_bridge = 0.5")
+    for y, lab, st in ((0.772, "φ_rlp ≈ 0.772 (paper)", "--"), (0.746, "paper's pack, 0.746", ":")):
+        a.axhline(y, color="0.4", ls=st, lw=1, label=lab)
+    a.set_xscale("log")
+    a.set_xlabel("N (width = max(8, √N / 2) D)")
+    a.set_ylabel("φ in the band")
+    a.set_title("φ against N", fontsize=10)
+    a.legend(fontsize=8)
+    b.errorbar(fig_p[:, 1], fig_p[:, 2], yerr=fig_p[:, 3], fmt="s-", capsize=3, color="tab:red", label="N = 10^4, width 100")
+    for p_, f_, y_ in zip(fig_p[:, 0], fig_p[:, 1], fig_p[:, 2]):
+        b.annotate(f"p={p_:g}", (f_, y_), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    b.axhline(np.pi / (2 * np.sqrt(3)), color="0.4", ls="-.", lw=1, label="triangular crystal π/(2√3)")
+    b.axhline(0.772, color="0.4", ls="--", lw=1, label="φ_rlp ≈ 0.772 (paper)")
+    b.set_xlabel("fraction of disks placed in bridges (n = 2)")
+    b.set_ylabel("φ in the band")
+    b.set_title("φ against the n = 1 / n = 2 mix", fontsize=10)
+    b.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -109,9 +109,12 @@ def run_relax(args) -> int:
     model = ContactModel(mu=args.mu, gamma_t=DEFAULT_GAMMA_T if args.gamma_t is None else args.gamma_t)
     params = SettleParams() if args.max_steps is None else SettleParams(max_steps=args.max_steps)
     band = (float(attrs["band_lo"]), float(attrs["band_hi"]))
+    top_margin = float(attrs.get("band_top_margin", 3.0))
     print(f"relaxing {pack.n} disks (width {pack.width:g} D) with the DEM at mu = {args.mu:g} ...",
           file=sys.stderr, flush=True)
-    res = relax(pack.positions, pack.width, args.mu, band, model=model, params=params)
+    res = relax(pack.positions, pack.width, args.mu, band, model=model, params=params, kind=pack.kind,
+                top_margin=top_margin)
+    band = res.band
     group = write_relaxed(args.relax, res, overwrite=args.force)
     print(f"status {res.status}{' (' + res.message + ')' if res.message else ''}: "
           f"{res.steps} steps, {res.sim_time:.2f} tau, {res.wall_time:.1f} s, scene {res.scene}")
@@ -119,7 +122,8 @@ def run_relax(args) -> int:
           f"{res.phi_after:.4f}  (delta phi = {res.delta_phi:+.4f})")
     print(f"mu_min = {res.mu_min:.4f} (max over contacts |F_t|/F_n), coordination {res.coordination:.3f}")
     print(f"displacement: max {res.max_displacement:.3g} D, mean {res.mean_displacement:.3g} D, "
-          f"{100 * res.moved_fraction:.2f}% of disks moved > 0.1 D")
+          f"{100 * res.moved_fraction:.2f}% of disks moved > 0.1 D; "
+          f"{100 * res.bridges_intact:.1f}% of the bridges keep their alpha-beta contact")
     print(f"wrote {args.relax}:{group}")
     png = _png_path(args, os.path.splitext(args.relax)[0] + f"_relaxed_mu_{args.mu:g}.png")
     if png:

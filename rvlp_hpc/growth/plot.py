@@ -55,7 +55,7 @@ def plot_pack(path, positions, kind, width, band=None, title="", max_height=None
     if max_height is not None:
         ax.set_ylim(0, max_height)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
@@ -84,8 +84,7 @@ def plot_before_after(path, before, after, kind, width, band, title_before, titl
         a2.plot([], [], "o", mfc="none", mec="k", label="moved > 0.1 D")
         a2.legend(loc="upper center", bbox_to_anchor=(0.5, -0.04 if len(after) > 3000 else -0.12),
                   ncol=5, fontsize=7, frameon=False)
-    if max_height is not None:
-        a1.set_ylim(0, max_height)
+    a1.set_ylim(0, h)          # shared y axis: show the taller of the two packs
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    fig.savefig(path, dpi=100)
     plt.close(fig)

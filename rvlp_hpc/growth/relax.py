@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rvlp_hpc.errors import UserError
-from rvlp_hpc.growth.pack import band_phi
+from rvlp_hpc.growth.pack import band_phi, surface_profile
 
 DEFAULT_GAMMA_T = 50.0
 
@@ -45,6 +45,7 @@ class RelaxResult:
     contacts_fn: np.ndarray
     contacts_ft: np.ndarray
     message: str = ""
+    bridges_intact: float = math.nan   # fraction of grown bridges whose alpha-beta contact survives
 
     @property
     def delta_phi(self) -> float:
@@ -57,8 +58,38 @@ def periodic_displacement(a, b, width):
     return np.hypot(d[:, 0], d[:, 1])
 
 
-def relax(positions, width: float, mu: float, band: tuple, *, model=None, params=None) -> RelaxResult:
-    """Settle ``positions`` with the DEM at friction ``mu``; phi before/after in ``band`` (lo, hi)."""
+def bridge_contacts_intact(positions, kind, width, tol=1e-4) -> float:
+    """Fraction of the bridges (alpha = kind 2 followed by its beta) still touching (d < 1 + tol)."""
+    from rvlp_hpc.growth.kernels import KIND_ALPHA
+    a = np.flatnonzero(np.asarray(kind) == KIND_ALPHA)
+    if a.size == 0:
+        return math.nan
+    d = periodic_displacement(positions[a], positions[a + 1], width)
+    return float(np.mean(d < 1 + tol))
+
+
+def common_band(before, after, width, band, top_margin=3.0):
+    """The band both packs fill: the grown pack's (lo, hi), lowered to top_margin below the lowest
+    point of the relaxed pack's top surface if the pack sank (a band reaching above the relaxed
+    surface would count empty space as pores)."""
+    lo, hi = band
+    _, top = surface_profile(after, width)
+    return float(lo), float(min(hi, top.min() - top_margin))
+
+
+def compaction(before, after, width, band, top_margin=3.0):
+    """(lo, hi, phi_before, phi_after) in the common band; NaNs if it is empty."""
+    lo, hi = common_band(before, after, width, band, top_margin)
+    if not hi > lo:
+        return lo, hi, math.nan, math.nan
+    return lo, hi, band_phi(before, width, lo, hi), band_phi(after, width, lo, hi)
+
+
+def relax(positions, width: float, mu: float, band: tuple, *, model=None, params=None,
+          kind=None, top_margin: float = 3.0) -> RelaxResult:
+    """Settle ``positions`` with the DEM at friction ``mu``; phi before/after in the grown pack's
+    ``band`` (lo, hi), lowered if the relaxed pack's surface sank below it (:func:`common_band`).
+    ``kind`` (the grown pack's move kinds) enables the count of surviving bridge contacts."""
     from rvlp_hpc.dem import ContactModel, SettleParams, settle
 
     if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu <= 0:
@@ -73,14 +104,20 @@ def relax(positions, width: float, mu: float, band: tuple, *, model=None, params
     disp = periodic_displacement(positions, res.positions, width)
     ok = np.all(np.isfinite(res.positions))
     c = res.contacts
+    if ok:
+        lo, hi, phi_b, phi_a = compaction(positions, res.positions, width, (lo, hi), top_margin)
+    else:
+        phi_b = band_phi(positions, width, lo, hi)
+        phi_a = math.nan
     return RelaxResult(
         mu=float(model.mu), status=res.status, positions=res.positions, angles=res.angles,
-        band=(float(lo), float(hi)), phi_before=band_phi(positions, width, lo, hi),
-        phi_after=band_phi(res.positions, width, lo, hi) if ok else math.nan,
+        band=(float(lo), float(hi)), phi_before=phi_b, phi_after=phi_a,
         mu_min=float(res.mu_min), max_displacement=float(np.max(disp)) if ok else math.nan,
         mean_displacement=float(np.mean(disp)) if ok else math.nan,
         moved_fraction=float(np.mean(disp > 0.1)) if ok else math.nan,
         coordination=float(res.coordination), steps=int(res.steps), sim_time=float(res.sim_time),
         wall_time=float(res.wall_time), scene=str(getattr(res, "scene", "")),
         contacts_i=np.asarray(c.i), contacts_j=np.asarray(c.j), contacts_fn=np.asarray(c.fn),
-        contacts_ft=np.asarray(c.ft), message=str(getattr(res, "message", "")))
+        contacts_ft=np.asarray(c.ft), message=str(getattr(res, "message", "")),
+        bridges_intact=(bridge_contacts_intact(res.positions, kind, width)
+                        if kind is not None and ok else math.nan))

@@ -89,6 +89,9 @@ def read_pack(path):
                         stats={k[5:]: int(v) for k, v in g.attrs.items() if k.startswith("stat_")},
                         wall_time=float(g.attrs["wall_time"]))
             attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in g.attrs.items()}
+            for k in ("band_floor_margin", "band_top_margin"):
+                if k in f.attrs:
+                    attrs[k] = float(f.attrs[k])
     except (OSError, KeyError) as exc:
         raise UserError(f"{path}: cannot read the pack file ({exc.__class__.__name__}: {exc})") from None
     return pack, attrs
@@ -119,5 +122,6 @@ def write_relaxed(path, result, *, overwrite: bool = False) -> str:
                        mean_displacement=result.mean_displacement,
                        moved_fraction=result.moved_fraction, coordination=result.coordination,
                        steps=result.steps, sim_time=result.sim_time, wall_time=result.wall_time,
-                       scene=result.scene, message=result.message)
+                       scene=result.scene, message=result.message,
+                       bridges_intact=result.bridges_intact)
     return f"/relaxed/{name}"

@@ -153,3 +153,19 @@ def test_impossible_band_and_bad_params():
             GrowthParams(**kw)
     with pytest.raises(UserError, match="top_margin"):
         Band(top_margin=-1)
+
+
+def test_relaxation_band_and_bridge_bookkeeping():
+    """The compaction is measured in the band both packs fill; bridge contacts are counted."""
+    from rvlp_hpc.growth.relax import bridge_contacts_intact, common_band, compaction
+
+    pos = np.array([[i + 0.5 * (j % 2), 0.5 + j * math.sqrt(3) / 2] for j in range(30) for i in range(10)])
+    sunk = pos.copy()
+    sunk[:, 1] *= 0.9           # the top falls from 26.1 to 23.5
+    lo, hi = common_band(pos, sunk, 10.0, (5.0, 23.0), top_margin=3.0)
+    assert lo == 5.0 and hi == pytest.approx(0.9 * (0.5 + 29 * math.sqrt(3) / 2) + 0.5 - 3.0)
+    _, _, before, after = compaction(pos, pos, 10.0, (5.0, 20.0))
+    assert before == after
+    kind = np.array([1, 2, 3, 2, 3], np.int8)
+    p = np.array([[0.5, 0.5], [1.5, 0.5], [2.5, 0.5], [4.0, 3.0], [6.0, 3.0]])
+    assert bridge_contacts_intact(p, kind, 10.0) == 0.5       # first pair touches, second does not
