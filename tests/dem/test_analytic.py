@@ -167,7 +167,8 @@ def test_momentum_and_angular_momentum_in_free_oblique_collision():
     vc = rec[:, :, 2:4].mean(1, keepdims=True)
     r, v = rec[:, :, :2] - xc, rec[:, :, 2:4] - vc
     lcm = (r[..., 0] * v[..., 1] - r[..., 1] * v[..., 0]).sum(1) + 0.125 * rec[:, :, 4].sum(1)
-    l0 = (np.cross(pos - pos.mean(0), vel - vel.mean(0))).sum() + 0.125 * om.sum()
+    r0, v0 = pos - pos.mean(0), vel - vel.mean(0)
+    l0 = (r0[:, 0] * v0[:, 1] - r0[:, 1] * v0[:, 0]).sum() + 0.125 * om.sum()
     # As in LAMMPS gran/hooke/history the tangential force acts at lever arm D/2 from each centre
     # although the centres are 1 - delta apart, so L changes by at most delta_max * mu * J_n,
     # J_n the normal impulse (<= m_eff |v_rel|(1 + e)) and delta_max <= |v_rel| / sqrt(2 kn).
