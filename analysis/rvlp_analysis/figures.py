@@ -41,7 +41,9 @@ def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
         if f is not None:
             xx = np.linspace(f.model.phi_rvlp, f.model.phi_rcp, 400)[1:-1]
             ax.semilogy(xx, np.exp(f.model.S(xx)), "--", color=c, lw=1)
-    ax.set_xlabel(r"$\phi$")
+    ymin = min([lattice_counts[good].min()] + [e.omega[e.omega > 0].min() for e in estimates if (e.omega > 0).any()])
+    ax.set_ylim(bottom=0.3 * ymin)
+    ax.set_xlabel(r"$\phi$ (lattice: $\phi'$)")
     ax.set_ylabel(r"number of states per bin")
     ax.set_title(r"Fig. 1a: $\Omega_L$ and $\Omega_\mu$ (dashed: fits; red x: pair term $\geq$ 10%)", fontsize=9)
     ax.legend(fontsize=8)

@@ -105,6 +105,8 @@ def chao_lin(f, n, q):
     d_obs = f.sum()
     if d_obs == 0:
         return 0.0, 0.0
+    if q >= 1.0 - 1e-9:                # a census: every state of the bin was seen
+        return float(d_obs), 0.0
     f1 = f[0]
     f2 = f[1] if len(f) > 1 else 0.0
     a = n / (n - 1.0) if n > 1 else 1.0

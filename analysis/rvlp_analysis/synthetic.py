@@ -205,8 +205,9 @@ def synthetic_campaign(path, *, counts_by_s=None, strata=None, n_per_stratum=Non
     `keep_fraction` < 1 stores only that fraction of the runs (a partial campaign)."""
     rng = np.random.default_rng(seed)
     if counts_by_s is None:
-        svals = np.arange(40, 61)
-        counts_by_s = {int(s): int(round(400 * np.exp(-0.5 * ((s - 50) / 4.0) ** 2))) + 5 for s in svals}
+        # S = sum of rows j; S in [260, 340] puts phi' in [0.50, 0.59] (lattice states are loose)
+        svals = np.arange(260, 341, 4)
+        counts_by_s = {int(s): int(round(400 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 5 for s in svals}
     svals = sorted(counts_by_s)
     if strata is None:
         strata = [(svals[i], svals[min(i + 2, len(svals) - 1)]) for i in range(0, len(svals), 3)]
