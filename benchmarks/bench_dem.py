@@ -213,12 +213,19 @@ def speed_error(count, mu=1.0):
         pass
 
 
-def lammps_phi(count, mu=0.5):
+def lammps_phi(count, mu=0.5, starts_file=None):
     if not lammps_peer.available():
         print("\n(LAMMPS not installed: phi_f comparison skipped)")
         return
     from scipy.stats import ks_2samp, mannwhitneyu
-    starts = deposition_starts(count, 20, seed=99)
+    if starts_file:
+        from rvlp_hpc.dem.io import read_starts
+        starts = read_starts(starts_file)[0][:count]
+        count = len(starts)
+        kind = f"lattice starts from {os.path.basename(starts_file)}"
+    else:
+        starts = deposition_starts(count, 20, seed=99)
+        kind = "deposition starts"
     m = ContactModel(mu=mu)
     p = SettleParams()
     ours = np.array([settle(s, m, params=p).phi for s in starts])
@@ -227,13 +234,13 @@ def lammps_phi(count, mu=0.5):
     t = time.process_time() - t0
     ks = ks_2samp(ours, theirs)
     mw = mannwhitneyu(ours, theirs)
-    print(f"\n### phi_f distribution against LAMMPS (mu = {mu}, {count} deposition starts, N = 20)\n")
+    print(f"\n### phi_f distribution against LAMMPS (mu = {mu}, {count} {kind}, N = 20)\n")
     print("| code | mean phi_f | std | median |")
     print("|---|---|---|---|")
     for name, a in (("rvlp-hpc", ours), ("LAMMPS", theirs)):
         print(f"| {name} | {a.mean():.4f} | {a.std(ddof=1):.4f} | {np.median(a):.4f} |")
     print(f"\nTwo-sample Kolmogorov-Smirnov: D = {ks.statistic:.3f}, p = {ks.pvalue:.3f}; "
-          f"Mann-Whitney U p = {mw.pvalue:.3f}. Same start, same final state (D/5) in "
+          f"Mann-Whitney U p = {mw.pvalue:.3f}. Same start, same final phi_f (|dphi_f| < 1e-3) in "
           f"{np.mean(np.abs(ours - theirs) < 1e-3):.2f} of the starts by |dphi| < 1e-3 "
           f"(trajectories are chaotic, so individual outcomes may differ). LAMMPS CPU {t / count:.2f} s each.")
 
@@ -244,7 +251,8 @@ def main(argv=None):
     ap.add_argument("--lammps-starts", type=int, default=100)
     ap.add_argument("--parts", default="all", help="comma list of throughput,steps,error,lammps")
     ap.add_argument("--starts-file", default=None,
-                    help="for 'steps': take the starts from this file's /starts (e.g. rvlp lattice sample)")
+                    help="for 'steps' and 'lammps': take the starts from this file's /starts "
+                         "(e.g. written by rvlp lattice sample)")
     a = ap.parse_args(argv)
     parts = {"throughput", "steps", "error", "lammps"} if a.parts == "all" else set(a.parts.split(","))
     os.makedirs(FIG, exist_ok=True)
@@ -258,7 +266,7 @@ def main(argv=None):
     if "error" in parts:
         speed_error(max(10, a.starts // 2))
     if "lammps" in parts:
-        lammps_phi(a.lammps_starts)
+        lammps_phi(a.lammps_starts, starts_file=a.starts_file)
     return 0
 
 
