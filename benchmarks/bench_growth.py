@@ -87,6 +87,19 @@ def main():
         print(f"| {mu} | {pk.bridge_fraction:.3f} | {phi:.4f} | "
               f"{pk.stats['rejected_unstable']} / {pk.stats['bridge_attempts']} |")
 
+    print("\n### phi with the supplement's geometric bridge rule (N = 10^4, width 100, 5 seeds)\n")
+    print("| bridge_rule | p_bridge | bridge fraction | phi (band) mean | std. error |")
+    print("|---|---|---|---|---|")
+    for rule in ("exact", "paper"):
+        for p in (0.5, 1.0):
+            phis, bf = [], []
+            for s in range(2 if args.quick else 5):
+                pk, phi, _, _ = phi_of(GrowthParams(n=10**4, width=100, p_bridge=p, seed=s + 1, bridge_rule=rule))
+                phis.append(phi)
+                bf.append(pk.bridge_fraction)
+            se = np.std(phis, ddof=1) / math.sqrt(len(phis))
+            print(f"| {rule} | {p} | {np.mean(bf):.3f} | {np.mean(phis):.4f} | {se:.4f} |")
+
     if args.figure:
         plot(args.figure, np.array(fig_n), np.array(fig_p))
 
@@ -97,17 +110,18 @@ def relax_table():
     from rvlp_hpc.growth.relax import relax
 
     print("### DEM relaxation of small grown packs (N 300, width 10, seed 4, band margins 2 D)\n")
-    print("| p_bridge | mu | gamma_n / gamma_t | status | phi grown -> relaxed | delta phi | mu_min | "
+    print("| bridge rule | p_bridge | mu | gamma_n / gamma_t | status | phi grown -> relaxed | delta phi | mu_min | "
           "moved > 0.1 D | bridges intact | wall (s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     band = Band(floor_margin=2, top_margin=2)
-    for p, w, mu, gn, gt in [(0.0, 10.3, 10.0, 50, 50), (0.5, 10.0, 2.0, 50, 50), (0.5, 10.0, 10.0, 50, 50),
-                             (0.5, 10.0, 10.0, 500, 500)]:
-        pk = grow(GrowthParams(n=300, width=w, p_bridge=p, seed=4))
+    for p, w, mu, gn, gt, rule in [(0.0, 10.3, 10.0, 50, 50, "exact"), (0.5, 10.0, 2.0, 50, 50, "exact"),
+                                   (0.5, 10.0, 10.0, 50, 50, "exact"), (0.5, 10.0, 10.0, 500, 500, "exact"),
+                                   (0.5, 10.0, 10.0, 50, 50, "paper"), (1.0, 10.0, 10.0, 50, 50, "paper")]:
+        pk = grow(GrowthParams(n=300, width=w, p_bridge=p, seed=4, bridge_rule=rule))
         lo, hi = band_limits(pk.positions, w, band)
         r = relax(pk.positions, w, mu, (lo, hi), model=ContactModel(mu=mu, gamma_n=gn, gamma_t=gt),
                   params=SettleParams(max_steps=300000), kind=pk.kind, top_margin=2.0)
-        print(f"| {p} | {mu:g} | {gn:g} / {gt:g} | {r.status} | {r.phi_before:.4f} -> {r.phi_after:.4f} | "
+        print(f"| {rule} | {p} | {mu:g} | {gn:g} / {gt:g} | {r.status} | {r.phi_before:.4f} -> {r.phi_after:.4f} | "
               f"{r.delta_phi:+.4f} | {r.mu_min:.3f} | {100 * r.moved_fraction:.0f} % | "
               f"{100 * r.bridges_intact:.0f} % | {r.wall_time:.0f} |")
 

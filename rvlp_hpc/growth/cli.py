@@ -24,6 +24,8 @@ def register(subparsers, name):
     g.add_argument("--mu-max", type=float, default=math.inf,
                    help="friction the moves may rely on (default inf: the paper's infinite friction)")
     g.add_argument("--max-tries", type=int, default=50, help="bridge attempts per move (default 50)")
+    g.add_argument("--bridge-rule", default="exact", help="exact (force/torque balance, default) or paper "
+                   "(also the supplement's geometric rule)")
     g.add_argument("--floor-margin", type=float, default=5.0, help="band starts this far above the floor (D)")
     g.add_argument("--top-margin", type=float, default=3.0,
                    help="band ends this far below the lowest point of the top surface (D)")
@@ -66,14 +68,16 @@ def run_grow(args) -> int:
     if os.path.exists(args.out) and not args.force:
         raise UserError(f"{args.out} exists; refusing to overwrite it (pass --force to replace it)")
     params = GrowthParams(n=args.n, width=args.width, p_bridge=args.p_bridge, mu_max=args.mu_max,
-                          max_tries=args.max_tries, seed=args.seed)
+                          max_tries=args.max_tries, seed=args.seed,
+                          bridge_rule=args.bridge_rule)
     band = Band(floor_margin=args.floor_margin, top_margin=args.top_margin)
     pack = grow(params)
     lo, hi = band_limits(pack.positions, pack.width, band)
     phi = band_phi(pack.positions, pack.width, lo, hi)
     write_pack(args.out, pack, lo, hi, phi, band=band, overwrite=args.force)
     print(f"grew {pack.n} disks in width {pack.width:g} D in {pack.wall_time:.2f} s "
-          f"(seed {params.seed}, p_bridge {params.p_bridge:g}, mu_max {params.mu_max:g})")
+          f"(seed {params.seed}, p_bridge {params.p_bridge:g}, mu_max {params.mu_max:g}, "
+          f"bridge rule {params.bridge_rule})")
     print(f"bridges: {pack.stats['bridges']} ({100 * pack.bridge_fraction:.1f}% of disks), "
           f"n=1 moves: {pack.stats['moves_single']}")
     print(f"phi = {phi:.4f} in the band {lo:.2f} <= y <= {hi:.2f} D   (phi_h = {phi_h(pack.positions, pack.width):.4f})")

@@ -6,6 +6,8 @@ from dataclasses import asdict, dataclass
 
 from rvlp_hpc.errors import UserError
 
+BRIDGE_RULES = ("exact", "paper")
+
 
 def _number(name, value, *, integer=False, allow_inf=False):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -31,6 +33,9 @@ class GrowthParams:
     kt_over_kn tangential/normal stiffness ratio (used only by the elastic variant of the n = 1
                statics, kept equal to the DEM's default).
     seed       seed of the numpy SeedSequence driving the growth.
+    bridge_rule "exact": a bridge is kept iff its force-and-torque balance is compressive (and
+               within mu_max); "paper": in addition the supplement's geometric rule must hold
+               (stricter: it accepts about 40 % of what the exact rule accepts; docs/growth.md).
     """
 
     n: int = 5000
@@ -40,6 +45,7 @@ class GrowthParams:
     max_tries: int = 50
     kt_over_kn: float = 2 / 7
     seed: int = 1
+    bridge_rule: str = "exact"
 
     def __post_init__(self):
         _number("n", self.n, integer=True)
@@ -63,6 +69,8 @@ class GrowthParams:
         _number("seed", self.seed, integer=True)
         if self.seed < 0:
             raise UserError(f"seed must be >= 0, got {self.seed!r}")
+        if self.bridge_rule not in BRIDGE_RULES:
+            raise UserError(f"bridge_rule must be one of {', '.join(BRIDGE_RULES)}, got {self.bridge_rule!r}")
         for name in ("n", "max_tries", "seed"):
             object.__setattr__(self, name, int(getattr(self, name)))
         for name in ("width", "p_bridge", "mu_max", "kt_over_kn"):

@@ -394,3 +394,24 @@ def paper_bridge_rule(a, alpha, beta, b) -> bool:
     alpha_ok = a[0] < alpha[0] < b[0] and alpha[1] > y_on_line(a, beta, alpha[0])
     beta_ok = a[0] < beta[0] < b[0] and beta[1] > y_on_line(alpha, b, beta[0])
     return bool(alpha_ok and beta_ok)
+
+
+@njit(cache=True)
+def _y_on_line(px, py, qx, qy, x):
+    if qx == px:
+        return np.nan
+    return py + (qy - py) * (x - px) / (qx - px)
+
+
+@njit(cache=True)
+def paper_bridge_rule_nb(ax, ay, alx, aly, bex, bey, bx, by, floor_b):
+    """:func:`paper_bridge_rule` for the growth kernel (B on the floor: B directly below beta)."""
+    if floor_b:
+        bx, by = bex, bey - 1.0
+    if ax > bx:
+        ax, alx, bex, bx = -ax, -alx, -bex, -bx
+    if not (ax < alx < bx and ax < bex < bx):
+        return False
+    if not aly > _y_on_line(ax, ay, bex, bey, alx):
+        return False
+    return bey > _y_on_line(alx, aly, bx, by, bex)

@@ -169,3 +169,34 @@ def test_relaxation_band_and_bridge_bookkeeping():
     kind = np.array([1, 2, 3, 2, 3], np.int8)
     p = np.array([[0.5, 0.5], [1.5, 0.5], [2.5, 0.5], [4.0, 3.0], [6.0, 3.0]])
     assert bridge_contacts_intact(p, kind, 10.0) == 0.5       # first pair touches, second does not
+
+
+def test_paper_rule_growth_keeps_only_paper_bridges():
+    """With bridge_rule="paper" every bridge also passes the (pure Python) geometric rule."""
+    from rvlp_hpc.growth.statics import paper_bridge_rule
+
+    pack = grow(GrowthParams(n=1200, width=12, p_bridge=0.8, seed=9, bridge_rule="paper"))
+    exact = grow(GrowthParams(n=1200, width=12, p_bridge=0.8, seed=9))
+    pos, w = pack.positions, pack.width
+    alphas = np.flatnonzero(pack.kind == KIND_ALPHA)
+    assert alphas.size > 50
+    for i in alphas:
+        al = pos[i]
+        a = image_near(al, pos[pack.supports[i, 0]], w)
+        be = image_near(al, pos[i + 1], w)
+        b_id = pack.supports[i + 1, 1]
+        b = be - [0.0, 1.0] if b_id == FLOOR else image_near(be, pos[b_id], w)
+        assert paper_bridge_rule(a, al, be, b)
+    # the exact rule alone accepts bridges the geometric rule refuses
+    n_bad = 0
+    for i in np.flatnonzero(exact.kind == KIND_ALPHA):
+        p = exact.positions
+        al = p[i]
+        a = image_near(al, p[exact.supports[i, 0]], w)
+        be = image_near(al, p[i + 1], w)
+        b_id = exact.supports[i + 1, 1]
+        b = be - [0.0, 1.0] if b_id == FLOOR else image_near(be, p[b_id], w)
+        n_bad += not paper_bridge_rule(a, al, be, b)
+    assert n_bad > 0
+    with pytest.raises(UserError, match="bridge_rule"):
+        GrowthParams(bridge_rule="sloppy")
