@@ -211,14 +211,15 @@ def _model(phi, A, a, b, alpha, beta):
     return A * np.clip(phi - a, 1e-300, None) ** alpha * np.clip(b - phi, 1e-300, None) ** beta
 
 
-def fit_power_law(phi, s, s_err, *, p0=None, n=20, width=4.0):
+def fit_power_law(phi, s, s_err, *, p0=None, n=20, width=4.0, rel_floor=0.02):
     """Weighted least-squares fit of S = A (phi-a)^alpha (b-phi)^beta; returns (model, errors, chi2_red)."""
     phi, s, s_err = (np.asarray(v, float) for v in (phi, s, s_err))
     good = np.isfinite(phi) & np.isfinite(s) & np.isfinite(s_err) & (s > 0)
     phi, s, s_err = phi[good], s[good], s_err[good]
     if len(phi) < 6:
         raise AnalysisError(f"entropy fit needs at least 6 bins with Omega > 1, got {len(phi)}")
-    sig = np.maximum(s_err, 0.02 * s.max())     # floor: bins with tiny bootstrap spread do not dominate
+    # floor on the errors: bins whose bootstrap spread is tiny (e.g. one huge-weight run) do not dominate
+    sig = np.maximum(s_err, rel_floor * s.max()) if rel_floor > 0 else s_err
     lo_a, hi_b = phi.min(), phi.max()
     span = hi_b - lo_a
     if p0 is None:
