@@ -44,6 +44,15 @@ def big_pile(n, width):
     return np.array(pos)
 
 
+def dense_pack(n, width):
+    """Triangular crystal of n touching disks (integer width): every disk in contact from step 1."""
+    per_row = int(round(width))
+    a = width / per_row
+    pos = [((i + 0.5 * (k % 2)) * a % width, 0.5 + k * a * np.sqrt(3) / 2)
+           for k in range(n // per_row + 1) for i in range(per_row)]
+    return np.array(pos[:n])
+
+
 def cpu(f, *a, **k):
     t = time.process_time()
     out = f(*a, **k)
@@ -55,7 +64,8 @@ def throughput():
     print("| scene | N | mu | steps | rvlp-hpc | LAMMPS | ratio |")
     print("|---|---|---|---|---|---|---|")
     cases = [("all-pairs", deposition_starts(1, 20, seed=3)[0], 4.0, 100_000),
-             ("cell list", big_pile(10_000, 100.0), 100.0, 300)]
+             ("cell list, loose pile", big_pile(10_000, 100.0), 100.0, 300),
+             ("cell list, dense pack", dense_pack(10_000, 100.0), 100.0, 300)]
     for name, start, width, steps in cases:
         n = start.shape[0]
         for mu in (0.0, 0.5):
