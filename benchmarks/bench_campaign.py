@@ -88,8 +88,8 @@ def results(store: Path):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--strata", type=int, default=10)
-    ap.add_argument("--starts-per-stratum", type=int, default=4)
+    ap.add_argument("--strata", type=int, default=20)
+    ap.add_argument("--starts-per-stratum", type=int, default=8)
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--workdir", default=str(ROOT / "benchmarks" / "out" / "campaign"))
     args = ap.parse_args()
@@ -118,25 +118,29 @@ def main():
         load = load_average()
         wall, cpu = run(job, n, work)
         busy = busy_seconds(d)
+        disp = [ln.split("dispatcher: ")[1].split(" CPU-s")[0] for ln in (d / "log.txt").read_text().splitlines()
+                if "rank 0 dispatcher" in ln]
         st = json.loads((d / "checkpoint" / "progress.json").read_text())["stages"]["sediment"]
         res = results(d / "store.h5")
         if ref is None:
             ref = res
         same = all(np.array_equal(ref[g][0], res[g][0]) and np.array_equal(ref[g][1], res[g][1])
                    and np.array_equal(ref[g][2], res[g][2]) for g in ref)
-        rows.append((n, st["done_this_session"], st["elapsed_s"], wall, cpu, busy, load, same))
+        rows.append((n, st["done_this_session"], st["elapsed_s"], wall, cpu, busy, load, same,
+                     float(disp[-1]) if disp else None))
     base = rows[0][1] / rows[0][2]
     print(f"Machine: {platform.node()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
           f"preparation run (lattice count + starts + warm-up) {t_prep:.0f} s\n")
     print("| ranks | sedimentations | stage wall time (s) | throughput (sed/s) | speed-up vs 1 rank | "
           "DEM busy per rank (% of stage) | CPU s (all ranks, whole run) | whole run (s) | "
-          "load avg before | store identical to n=1 |")
-    print("|---:|---:|---:|---:|---:|---|---:|---:|---:|:---:|")
-    for n, done, el, wall, cpu, busy, load, same in rows:
+          "rank-0 dispatcher CPU (% of stage) | load avg before | store identical to n=1 |")
+    print("|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|:---:|")
+    for n, done, el, wall, cpu, busy, load, same, disp in rows:
         thr = done / el
         util = ", ".join(f"{100 * b / el:.0f}" for b in busy)
+        dsp = f"{100 * disp / el:.1f}" if disp is not None else "- (computes inline)"
         print(f"| {n} | {done} | {el:.1f} | {thr:.3f} | {thr / base:.2f}x | {util} | {cpu:.0f} | {wall:.1f} | "
-              f"{load:.1f} | {'yes' if same else 'NO'} |")
+              f"{dsp} | {load:.1f} | {'yes' if same else 'NO'} |")
 
 
 if __name__ == "__main__":

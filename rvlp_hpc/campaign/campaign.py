@@ -381,24 +381,28 @@ class Campaign:
                 self.progress.save()
                 faults.point("store.published", self.rank)
 
+        cpu0, wall0 = time.process_time(), time.time()
         try:
             with WorkQueue(self.comm, poll=poll if self.rank == 0 else None, local=self.local) as pool:
-                for _, (mu, ids, out) in pool.map(self.runner.sediment, units):
-                    for kind, item in out:
-                        if kind == "row":          # computed by rank 0's local worker (mpio)
-                            backend.write(mu, item)
-                            faults.point("sediment.committed", self.rank)
-                        elif item is not None:
-                            backend.note(item)
+                for _, (mu, ids, (kind, item)) in pool.map(self.runner.sediment, units):
+                    if kind == "rows":             # computed by rank 0's local worker (mpio)
+                        backend.write_rows(mu, item)
+                        faults.point("sediment.committed", self.rank)
+                    elif item is not None:
+                        backend.note(item)
                     self.progress.advance(len(ids))
             if self.local is not None:
                 self.local.end()                   # rank 0's shard closed
         finally:
             backend.close()
+        cpu, wall = time.process_time() - cpu0, time.time() - wall0
         sleepy_barrier(self.comm)
         if self.rank == 0:
             backend.publish(complete=True)
             self.progress.end()
+            if self.local is not None:   # evidence that dispatching does not burn rank 0's core
+                self.log(f"[sediment] rank 0 dispatcher: {cpu:.2f} CPU-s in {wall:.1f} s "
+                         f"({100 * cpu / max(wall, 1e-9):.1f}% of a core); its core ran the local worker")
             with h5py.File(self.run_dir / "store.h5", "r") as f:
                 for mu in job.mus:
                     st = f[f"results/mu_{float(mu)!r}/status"][()]

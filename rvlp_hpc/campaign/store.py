@@ -12,8 +12,8 @@ One interface, two interchangeable modes, in the manner of Dedalus' file handler
 
 Either way each result is written by the rank that computed it, readers open ``store.h5`` with
 serial h5py and see the same layout, and a ``kill -9`` at any moment leaves every committed row
-readable: shards commit a row by flushing it and then raising the group attribute ``rows``;
-rows beyond ``rows`` (a write cut short) are trimmed on resume. A shard that cannot be read back
+readable: shards commit the rows of a work unit by flushing them and then raising the group attribute
+``rows``; rows beyond ``rows`` (a write cut short) are trimmed on resume. A shard that cannot be read back
 is reported, moved aside and its units are recomputed.
 """
 from __future__ import annotations
@@ -110,7 +110,7 @@ class StoreBackend:
     def open(self, mus):                                        # every rank
         raise NotImplementedError
 
-    def write(self, mu, row: dict):                            # the rank that computed it
+    def write_rows(self, mu, rows: list[dict]):                # the rank that computed them
         raise NotImplementedError
 
     def close(self):
@@ -206,18 +206,19 @@ class ShardsBackend(StoreBackend):
             self.groups[float(mu)] = g
         self.file.flush()
 
-    def write(self, mu, row):
+    def write_rows(self, mu, rows: list[dict]):
+        """Append the rows of one work unit and commit them together."""
         g = self.groups[float(mu)]
-        r = int(g.attrs["rows"])
-        for fname, _, _ in self.fields:
+        r, k = int(g.attrs["rows"]), len(rows)
+        for fname, dtype, shape in self.fields:
             ds = g[fname]
-            ds.resize(r + 1, axis=0)
-            ds[r] = row[fname]
-        self.file.flush()               # the row's data is in the file ...
+            ds.resize(r + k, axis=0)
+            ds[r:r + k] = np.array([row[fname] for row in rows], dtype=dtype).reshape(k, *shape)
+        self.file.flush()               # the rows' data is in the file ...
         faults.point("sediment.row_written", self.rank)
-        g.attrs["rows"] = r + 1         # ... before the commit mark
+        g.attrs["rows"] = r + k         # ... before the commit mark
         self.file.flush()
-        return (self.shard_path(self.rank).name, float(mu), r + 1)
+        return (self.shard_path(self.rank).name, float(mu), r + k)
 
     def close(self):
         if getattr(self, "file", None) is not None:
@@ -311,13 +312,14 @@ class MpioBackend(StoreBackend):
         self.file = h5py.File(self.store_path, "r+", driver="mpio", comm=self.comm)
         self.groups = {float(m): self.file["results"][mu_group(m)] for m in mus}
 
-    def write(self, mu, row):
+    def write_rows(self, mu, rows: list[dict]):
         g = self.groups[float(mu)]
-        s = int(row["start_id"])
-        for fname, _, _ in self.fields:
-            if fname == "start_id":
-                faults.point("sediment.row_written", self.rank)
-            g[fname][s] = row[fname]   # start_id last: the commit mark
+        for row in rows:
+            s = int(row["start_id"])
+            for fname, _, _ in self.fields:
+                if fname == "start_id":
+                    faults.point("sediment.row_written", self.rank)
+                g[fname][s] = row[fname]   # start_id last: the commit mark
         return None
 
     def close(self):

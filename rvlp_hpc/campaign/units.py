@@ -107,11 +107,11 @@ class UnitRunner:
             self.writer.close()
 
     def sediment(self, unit):
-        """Settle each start of the unit; write each row (or return them if there is no writer)."""
+        """Settle each start of the unit; write the rows (or return them if there is no writer)."""
         from rvlp_hpc.dem import settle
         mu, ids = unit
         model = self.job.contact_for(mu)
-        out = []
+        rows = []
         for sid in ids:
             faults.point("sediment.start", self.rank)
             res = settle(self.start_pos[sid], model, width=float(self.model.width), params=self.job.settle)
@@ -120,9 +120,9 @@ class UnitRunner:
                    "steps": res.steps, "sim_time": res.sim_time, "wall_time": res.wall_time,
                    "mu_min": res.mu_min, "coordination": res.coordination,
                    "max_force_residual": res.max_force_residual, "sliding_fraction": res.sliding_fraction}
-            if self.writer is None:
-                out.append(("row", row))
-            else:
-                out.append(("ack", self.writer.write(mu, row)))
-                faults.point("sediment.committed", self.rank)
-        return mu, ids, out
+            rows.append(row)
+        if self.writer is None:
+            return mu, ids, ("rows", rows)
+        ack = self.writer.write_rows(mu, rows)
+        faults.point("sediment.committed", self.rank)
+        return mu, ids, ("ack", ack)

@@ -137,9 +137,9 @@ KILLS = [
     ("checkpoint.tmp_written", 1, 0, False),
     ("sediment.start", 3, 1, False),
     ("sediment.row_written", 2, 1, False),
-    ("sediment.row_written", 4, 0, True),
+    ("sediment.row_written", 2, 0, True),
     ("sediment.committed", 3, 0, False),
-    ("sediment.committed", 5, 1, True),
+    ("sediment.committed", 2, 1, True),
     ("store.published", 2, 0, True),
 ]
 
@@ -162,7 +162,7 @@ def test_kill_and_resume_gives_the_uninterrupted_store(tmp_path, reference, poin
     assert r.returncode == 0, r.stderr + r.stdout
     assert "resuming campaign" in r.stdout
     assert_same_store(reference, tmp_path / "run" / "store.h5")
-    if point.startswith("sediment") and nth >= 3:
+    if point.startswith("sediment") and nth >= 2:
         done = int(r.stdout.split("(one start at one mu): 18 units, ")[1].split()[0])
         assert done >= 1       # committed results survived the kill: only units in flight are lost
 
