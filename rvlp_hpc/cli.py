@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from rvlp_hpc import __version__
@@ -30,7 +31,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser(argv: list[str]) -> argparse.ArgumentParser:
-    parser = _Parser(prog="rvlp", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="rvlp", description="rvlp-hpc: lattice counting, DEM sedimentation, MPI campaigns and growth of random very loose packs")
     parser.add_argument("--version", action="version", version=f"rvlp-hpc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     wanted = argv[0] if argv and argv[0] in SUBSYSTEMS else None
@@ -64,6 +65,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rvlp: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # `rvlp ... | head`: the reader went away; not an error of ours, and no traceback.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":
