@@ -28,7 +28,11 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--figure", default=None, help="also write a PNG of phi against N and the mix")
     ap.add_argument("--relax", action="store_true", help="only the small DEM relaxation table")
+    ap.add_argument("--rules", action="store_true", help="only the exact-vs-paper bridge rule comparison")
     args = ap.parse_args()
+    if args.rules:
+        rules_table()
+        return
     if args.relax:
         relax_table()
         return
@@ -102,6 +106,38 @@ def main():
 
     if args.figure:
         plot(args.figure, np.array(fig_n), np.array(fig_p))
+
+
+def rules_table(samples=3000):
+    """Random bridges on the rough bed of the DEM tests: how often the exact statics and the
+    supplement's geometric rule agree."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "growth"))
+    from bridges_dem import random_bridge, rough_bed
+
+    from rvlp_hpc.growth.statics import paper_bridge_rule
+
+    rng = np.random.default_rng(0)
+    w = 8
+    bed = rough_bed(w, rng)
+
+    def touching(p):
+        dx = bed[:, 0] - p[0]
+        dx -= w * np.round(dx / w)
+        i = np.argmin(np.abs(np.hypot(dx, bed[:, 1] - p[1]) - 1))
+        return np.array([p[0] + dx[i], bed[i, 1]])
+
+    ex = np.zeros(samples, bool)
+    pa = np.zeros(samples, bool)
+    for k in range(samples):
+        al, be, f, mu = random_bridge(bed, w, rng)
+        ex[k] = mu < math.inf
+        pa[k] = paper_bridge_rule(touching(al), al, be, touching(be))
+    print(f"### Exact statics vs the supplement's geometric rule ({samples} random bridges)\n")
+    print("| stable by exact statics | stable by the paper's rule | both | agree | paper-stable but exact-unstable |")
+    print("|---|---|---|---|---|")
+    print(f"| {ex.mean():.3f} | {pa.mean():.3f} | {(ex & pa).mean():.3f} | {(ex == pa).mean():.3f} | {(pa & ~ex).sum()} |")
 
 
 def relax_table():
