@@ -6,8 +6,8 @@ with width W >= 2; y >= 1/2 above the floor.  Two disks overlap if their centres
 ``1 - OVERLAP_TOL`` (touching disks, placed at distance exactly 1 up to round-off, do not).
 
 Data structures (all O(1) per disk, so the growth is O(N log N) with the heap and O(N) otherwise):
-* a cell list with square cells of side ``W / floor(W) >= 1`` (rows of height 1 D), grown as the pack
-  grows; neighbours within 2 D are found in the 5 x 5 surrounding cells;
+* a cell list with cells ``W / floor(W) >= 1`` D wide and 1 D high, the row array grown as the
+  pack grows; neighbours within 2 D are found in the 5 x 5 surrounding cells;
 * a binary heap of candidate n = 1 positions keyed by height (ties by creation order), each with
   its two supports and the friction it needs; candidates are validated lazily when popped (disks are
   only ever added, so a candidate that overlaps a disk stays invalid).
@@ -236,7 +236,6 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
                     my = y[k] - 0.5 * ddy
                     ex = -ddy / d
                     ey = ddx / d
-                    npts = 2
                 else:
                     if y[k] - 0.5 >= 1.0:
                         continue
@@ -247,7 +246,6 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
                     ex = 1.0
                     ey = 0.0
                     ddx = 0.0
-                    npts = 2
                 for sgn in (-1.0, 1.0):
                     px = mx + sgn * hh * ex
                     py = my + sgn * hh * ey
@@ -290,7 +288,7 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
         new_lo = placed
 
         if hsize == 0:
-            break       # cannot happen on a floor (floor positions always exist), kept as a guard
+            break       # no open position left (not seen in practice); grow() reports it
         # the lowest valid candidate
         slot, hsize = heap_pop(heap, cy_, cseq, hsize)
         if overlaps_any(cx_[slot], cy_[slot], x, y, head, nxt, ncx, ncy, cw, width):
