@@ -204,7 +204,8 @@ class EntropyFit:
     def as_dict(self):
         p = self.model.params()
         return {k: {"value": p[k], "error": self.errors.get(k, float("nan"))} for k in p} | {
-            "chi2_red": self.chi2_red, "n_bins": self.n_bins}
+            "chi2_red": self.chi2_red, "n_bins": self.n_bins,
+            "at_bound": list(self.errors.get("at_bound", []))}
 
 
 def _model(phi, A, a, b, alpha, beta):
@@ -238,7 +239,11 @@ def fit_power_law(phi, s, s_err, *, p0=None, n=20, width=4.0, rel_floor=0.02):
     err = np.sqrt(np.clip(np.diag(pcov), 0, None)) if np.all(np.isfinite(pcov)) else np.full(5, np.nan)
     names = ["A", "phi_rvlp", "phi_rcp", "alpha", "beta"]
     model = PowerLawEntropy(*popt, n=n, width=width)
-    return model, dict(zip(names, map(float, err))), chi2, len(phi)
+    at_bound = [nm for nm, v, lo, hi in zip(names, popt, lower, upper)
+                if abs(v - lo) < 1e-6 * max(1, abs(lo)) or abs(v - hi) < 1e-6 * max(1, abs(hi))]
+    errors = dict(zip(names, map(float, err)))
+    errors["at_bound"] = at_bound       # parameters pinned at a bound: their errors mean little
+    return model, errors, chi2, len(phi)
 
 
 def raw_argmax(phi, s):
@@ -280,6 +285,8 @@ def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100) -> EntropyFit:
         grads = {"phi_rvlp": be / (al + be), "phi_rcp": al / (al + be),
                  "alpha": be * (b_ - a) / (al + be) ** 2, "beta": -al * (b_ - a) / (al + be) ** 2}
         sd = math.sqrt(sum((g * err[k]) ** 2 for k, g in grads.items() if np.isfinite(err[k])))
+        if not np.isfinite(sd):
+            sd = float("nan")
         ci = (model.phi_max - 1.96 * sd, model.phi_max + 1.96 * sd)
     return EntropyFit(model, err, chi2, nb, float(model.phi_max), ci, raw_argmax(phi, s))
 

@@ -208,7 +208,8 @@ def _report_md(store, estimates, fits, summary):
             L.append(f"| {e.mu:g} | fit failed | | | | | | | | |")
             continue
         p, er = f.model.params(), f.errors
-        cell = lambda k, nd=3: f"{p[k]:.{nd}f} ± {er[k]:.{nd}f}"
+        pinned = er.get("at_bound", [])
+        cell = lambda k, nd=3: f"{p[k]:.{nd}f} ± {er[k]:.{nd}f}" + (" (at bound)" if k in pinned else "")
         L.append(f"| {e.mu:g} | {cell('A', 2)} | {cell('phi_rvlp')} | {cell('phi_rcp')} | {cell('alpha')} | "
                  f"{cell('beta')} | {f.chi2_red:.2f} | {f.phi_rlp:.4f} | [{f.phi_rlp_ci[0]:.4f}, {f.phi_rlp_ci[1]:.4f}] | "
                  f"{f.phi_rlp_raw:.4f} |")

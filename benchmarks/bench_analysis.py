@@ -1,0 +1,109 @@
+"""Benchmarks of the analysis package; prints markdown tables.
+
+  python benchmarks/bench_analysis.py                  # dedup at 1e4, 1e5; quadrature; estimator
+  python benchmarks/bench_analysis.py --sizes 1000000  # the 10^6-minima target
+
+Deduplication data: `n` minima of 20 disks, drawn with replacement from n/2 independent
+ballistic-deposition packings, every disk displaced by < 0.45 delta (so every draw of the same
+packing is the same state). Exactness is checked against brute force on a random subset and by
+the known number of states. Single process, single thread (numpy/scipy only).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from rvlp_analysis import dedup, entropy, omega, store, synthetic  # noqa: E402
+
+
+def bench_dedup(sizes, seed=0):
+    print("### Deduplication (delta = D/5, periodic x)\n")
+    print("| minima | true states | found states | candidate pairs | verified edges | time (s) | minima/s | brute-force check (subset) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for n in sizes:
+        rng = np.random.default_rng(seed)
+        base = synthetic.ballistic_packings(n // 2, rng=rng)
+        idx = rng.integers(0, len(base), n)
+        pos = synthetic.jitter(base[idx], 0.45 * dedup.DELTA, 4.0, rng)
+        del base
+        t0 = time.perf_counter()
+        res = dedup.deduplicate(pos, 4.0)
+        dt = time.perf_counter() - t0
+        true = len(np.unique(idx))
+        sub = rng.choice(n, size=min(n, 1500), replace=False)
+        bf = dedup.brute_force(pos[sub], 4.0)
+        fast_sub = dedup.deduplicate(pos[sub], 4.0)
+        same = np.array_equal(bf.labels, fast_sub.labels)
+        print(f"| {n:,} | {true:,} | {res.n_states:,} | {res.n_candidates:,} | {len(res.edges):,} | "
+              f"{dt:.2f} | {n / dt:,.0f} | {'identical' if same else 'DIFFERENT'} (1,500) |")
+        sys.stdout.flush()
+    print()
+
+
+def bench_quadrature():
+    print("### Eq. (2) integrals: tanh-sinh nodes against error (supplement entropy and a steep one)\n")
+    print("| model | level | nodes | max abs error of log Z over 50 lower limits | time per 1000 integrals (ms) |")
+    print("|---|---|---|---|---|")
+    from scipy import integrate
+    models = {"paper (A=7)": entropy.PAPER,
+              "steep (A=60, S_max~20)": entropy.PowerLawEntropy(60.0, 0.70, 0.86, 0.5, 0.3)}
+    for name, m in models.items():
+        a, b = m.support
+        los = np.linspace(a - 0.01, b - 1e-3, 50)
+        smax = m.s_max
+        ref = np.array([math.log(integrate.quad(lambda x: math.exp(float(m.S(x)) - smax), max(lo, a), b,
+                                                epsabs=0, epsrel=1e-13, limit=1000)[0]) + smax for lo in los])
+        saved = entropy._RULE
+        for level in (3, 4, 5, 6, 7):
+            entropy._RULE = entropy._tanh_sinh_rule(level)
+            t0 = time.perf_counter()
+            for _ in range(20):
+                logz, _ = m.log_integrals(los)
+            dt = (time.perf_counter() - t0) / (20 * len(los)) * 1e6
+            print(f"| {name} | {level} | {len(entropy._RULE[0])} | {np.max(np.abs(logz - ref)):.1e} | {dt:.1f} |")
+        entropy._RULE = saved
+    print()
+
+
+def bench_estimator(tmpdir="/tmp"):
+    print("### Omega_mu estimator (Eq. 1 + Chao-Lin + 200 bootstrap replicates)\n")
+    print("| settled runs | strata | bins | time (s) |")
+    print("|---|---|---|---|")
+    for scale in (1, 5):
+        counts = {s: 200 * scale + (s % 13) for s in range(260, 341, 4)}
+        path = os.path.join(tmpdir, f"bench_analysis_{scale}.h5")
+        synthetic.synthetic_campaign(path, counts_by_s=counts, seed=1)
+        st = store.open_store(path)
+        t0 = time.perf_counter()
+        est = omega.estimate_omega(st, 0.5, n_boot=200)
+        dt = time.perf_counter() - t0
+        print(f"| {est.n_settled:,} | {len(st.design.population)} | {len(est.omega)} | {dt:.2f} |")
+        os.remove(path)
+    print()
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", type=int, nargs="*", default=[10_000, 100_000])
+    ap.add_argument("--skip", nargs="*", default=[])
+    args = ap.parse_args()
+    print(f"machine: {os.uname().nodename}, {os.cpu_count()} cores; python {sys.version.split()[0]}, "
+          f"numpy {np.__version__}\n")
+    if "dedup" not in args.skip:
+        bench_dedup(args.sizes)
+    if "quad" not in args.skip:
+        bench_quadrature()
+    if "estimator" not in args.skip:
+        bench_estimator()
+
+
+if __name__ == "__main__":
+    main()
