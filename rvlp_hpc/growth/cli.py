@@ -24,6 +24,8 @@ def register(subparsers, name):
     g.add_argument("--mu-max", type=float, default=math.inf,
                    help="friction the moves may rely on (default inf: the paper's infinite friction)")
     g.add_argument("--max-tries", type=int, default=50, help="bridge attempts per move (default 50)")
+    g.add_argument("--n-min", type=float, default=0.0,
+                   help="smallest normal force (mg) a bridge contact may carry (default 0)")
     g.add_argument("--bridge-rule", default="exact", help="exact (force/torque balance, default) or paper "
                    "(also the supplement's geometric rule)")
     g.add_argument("--floor-margin", type=float, default=5.0, help="band starts this far above the floor (D)")
@@ -69,7 +71,7 @@ def run_grow(args) -> int:
         raise UserError(f"{args.out} exists; refusing to overwrite it (pass --force to replace it)")
     params = GrowthParams(n=args.n, width=args.width, p_bridge=args.p_bridge, mu_max=args.mu_max,
                           max_tries=args.max_tries, seed=args.seed,
-                          bridge_rule=args.bridge_rule)
+                          bridge_rule=args.bridge_rule, n_min=args.n_min)
     band = Band(floor_margin=args.floor_margin, top_margin=args.top_margin)
     pack = grow(params)
     lo, hi = band_limits(pack.positions, pack.width, band)

@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from rvlp_hpc.growth.statics import bridge_required_mu, paper_bridge_rule_nb, support_required_mu
+from rvlp_hpc.growth.statics import (bridge_forces, bridge_required_mu, paper_bridge_rule_nb,
+                                     support_required_mu)
 
 OVERLAP_TOL = 1e-9
 FLOOR = -1          # support id of the floor
@@ -166,7 +167,8 @@ def heap_pop(h, hy, hs, size):
 
 # --- the growth -------------------------------------------------------------------------------
 @njit(cache=True)
-def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_rule=False):
+def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_rule=False,
+                n_min=0.0):
     """Grow a pack of n disks.  Returns (x, y, kind, support1, support2, mu_req, stats).
 
     stats = [moves_single, bridges, bridge_attempts, rejected_overlap_alpha, rejected_no_beta,
@@ -374,6 +376,11 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
                 if not (mu < np.inf and mu <= mu_max):
                     stats[5] += 1
                     continue
+                if n_min > 0.0:
+                    f = bridge_forces(x[ia], y[ia], alx, aly, opt_x[o], opt_y[o], opt_bx[o], byy, bfloor)
+                    if min(f[0], min(f[2], f[4])) < n_min:
+                        stats[5] += 1
+                        continue
                 if paper_rule and not paper_bridge_rule_nb(x[ia], y[ia], alx, aly, opt_x[o], opt_y[o],
                                                            opt_bx[o], byy, bfloor):
                     stats[5] += 1

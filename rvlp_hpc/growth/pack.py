@@ -62,7 +62,7 @@ def grow(params: GrowthParams) -> Pack:
     x, y, kind, s1, s2, mu, stats = grow_kernel(int(params.n), float(params.width),
                                                 float(params.p_bridge), float(params.mu_max),
                                                 float(params.kt_over_kn), int(params.max_tries), rng,
-                                                params.bridge_rule == "paper")
+                                                params.bridge_rule == "paper", float(params.n_min))
     wall = time.perf_counter() - t0
     if len(x) != params.n:      # pragma: no cover - the floor always offers positions
         raise RuntimeError(f"growth stopped after {len(x)} of {params.n} disks: no open position")

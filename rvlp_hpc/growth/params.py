@@ -36,6 +36,9 @@ class GrowthParams:
     bridge_rule "exact": a bridge is kept iff its force-and-torque balance is compressive (and
                within mu_max); "paper": in addition the supplement's geometric rule must hold
                (stricter: it accepts about 40 % of what the exact rule accepts; docs/growth.md).
+    n_min      smallest normal force (mg) a bridge contact may carry (0: any compressive force).
+               Bridges with small normal forces stand in statics but are the first to be shaken
+               loose when the pack is relaxed with the DEM (docs/growth.md).
     """
 
     n: int = 5000
@@ -46,6 +49,7 @@ class GrowthParams:
     kt_over_kn: float = 2 / 7
     seed: int = 1
     bridge_rule: str = "exact"
+    n_min: float = 0.0
 
     def __post_init__(self):
         _number("n", self.n, integer=True)
@@ -73,7 +77,10 @@ class GrowthParams:
             raise UserError(f"bridge_rule must be one of {', '.join(BRIDGE_RULES)}, got {self.bridge_rule!r}")
         for name in ("n", "max_tries", "seed"):
             object.__setattr__(self, name, int(getattr(self, name)))
-        for name in ("width", "p_bridge", "mu_max", "kt_over_kn"):
+        _number("n_min", self.n_min)
+        if not self.n_min >= 0:
+            raise UserError(f"n_min must be >= 0 (mg), got {self.n_min!r}")
+        for name in ("width", "p_bridge", "mu_max", "kt_over_kn", "n_min"):
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def as_attrs(self) -> dict:

@@ -200,3 +200,22 @@ def test_paper_rule_growth_keeps_only_paper_bridges():
     assert n_bad > 0
     with pytest.raises(UserError, match="bridge_rule"):
         GrowthParams(bridge_rule="sloppy")
+
+
+def test_n_min_margin_is_respected():
+    from rvlp_hpc.growth.statics import bridge_forces
+
+    pack = grow(GrowthParams(n=1000, width=12, p_bridge=0.7, seed=2, n_min=0.3))
+    pos, w = pack.positions, pack.width
+    alphas = np.flatnonzero(pack.kind == KIND_ALPHA)
+    assert alphas.size > 30
+    for i in alphas:
+        al = pos[i]
+        a = image_near(al, pos[pack.supports[i, 0]], w)
+        be = image_near(al, pos[i + 1], w)
+        b_id = pack.supports[i + 1, 1]
+        b = (0.0, 0.0) if b_id == FLOOR else image_near(be, pos[b_id], w)
+        f = bridge_forces(*a, *al, *be, *b, b_id == FLOOR)
+        assert min(f[0], f[2], f[4]) >= 0.3 - 1e-12
+    with pytest.raises(UserError, match="n_min"):
+        GrowthParams(n_min=-0.1)
