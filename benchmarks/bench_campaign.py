@@ -93,7 +93,7 @@ def main():
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--workdir", default=str(ROOT / "benchmarks" / "out" / "campaign"))
     args = ap.parse_args()
-    work = Path(args.workdir)
+    work = Path(args.workdir).resolve()
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
     prep = work / "prep.toml"

@@ -144,10 +144,10 @@ class Campaign:
                     (self.run_dir / "job.toml").read_text())
         else:
             self.sessions = 1
-        (self.run_dir / "job.toml").write_text(job.text)
         write_json_atomic(job_json, {"content": job.content(), "campaign_id": job.campaign_id(),
                                      "backend": backend, "sessions": self.sessions,
                                      "source": job.source})
+        (self.run_dir / "job.toml").write_text(job.text)
         self.backend_name = backend
         self.root_attrs = {"format": FORMAT, "format_version": FORMAT_VERSION, "units": UNITS,
                            "software_version": __version__, "git_revision": git_revision(),
@@ -287,9 +287,14 @@ class Campaign:
             ranks.append(d["rank"][j])
         static = self.ck / "static.h5"
         if static.exists():      # an extension must keep every earlier start exactly
-            with h5py.File(static, "r") as old:
-                m = old["starts/positions"].shape[0]
-                if m > S or not np.array_equal(old["starts/positions"][()], pos[:m]):
+            try:
+                with h5py.File(static, "r") as old:
+                    old_pos = old["starts/positions"][()]
+            except Exception as exc:  # noqa: BLE001 - rewritten below from the stratum checkpoints
+                self.log(f"WARNING: checkpoint/static.h5 unreadable ({type(exc).__name__}); rewriting it")
+            else:
+                m = old_pos.shape[0]
+                if m > S or not np.array_equal(old_pos, pos[:m]):
                     raise RuntimeError("the starts of the extended design do not begin with the stored ones")
         hs, counts = hist
         tmp = static.with_name(f"static.h5.{os.getpid()}.tmp")

@@ -276,6 +276,8 @@ def check_run_directory(job: Job) -> str:
     if not d.exists() or not any(d.iterdir()):
         return "new"
     saved = d / "checkpoint" / "job.json"
+    if not saved.is_file() and _only_setup_leftovers(d):
+        return "new"           # a campaign killed while it was creating its run directory
     if not saved.is_file():
         raise UserError(f"run.directory {d} is not empty and holds no campaign (no checkpoint/job.json); "
                         "choose another directory")
@@ -289,3 +291,14 @@ def check_run_directory(job: Job) -> str:
         raise UserError(f"run.directory {d} holds a different campaign (id {old_id}); the job file "
                         f"differs in: {', '.join(bad)} (only more starts or another mu may be added)")
     return "resume"
+
+
+def _only_setup_leftovers(d: Path) -> bool:
+    """Whether `d` holds nothing but what `rvlp run` writes before checkpoint/job.json."""
+    for entry in d.iterdir():
+        if entry.name == "checkpoint" and entry.is_dir():
+            if any(not p.name.endswith(".tmp") for p in entry.iterdir()):
+                return False
+        elif entry.name not in ("job.toml", "log.txt"):
+            return False
+    return True

@@ -177,3 +177,15 @@ def test_bad_job_under_mpiexec_every_rank_exits_cleanly(tmp_path, case):
     assert len(lines) == 1 and lines[0].startswith("rvlp: error:"), r.stderr
     assert "Traceback" not in r.stderr and "Abort" not in r.stderr + r.stdout
     assert not (tmp_path / "runs").exists()
+
+
+def test_run_directory_left_by_a_kill_during_setup_counts_as_new(tmp_path):
+    from rvlp_hpc.campaign.jobfile import check_run_directory
+    d = tmp_path / "run"
+    (d / "checkpoint").mkdir(parents=True)
+    (d / "job.toml").write_text("whatever")
+    job = parse_job(GOOD.replace('"runs/x"', f'"{d}"'))
+    assert check_run_directory(job) == "new"
+    (d / "checkpoint" / "lattice.json").write_text("{}")     # real campaign state: not new
+    with pytest.raises(UserError, match="holds no campaign"):
+        check_run_directory(job)
