@@ -120,15 +120,19 @@ def cmd_dedup(args):
             raise AnalysisError(f"store has no results for mu = {m:g}")
         r = store.results[m]
         ok = r.settled
-        res = deduplicate(r.positions[ok], store.width, args.delta)
+        res = deduplicate(r.positions[ok], store.width, args.delta, linkage=args.linkage)
+        single = deduplicate(r.positions[ok], store.width, args.delta, linkage="single") \
+            if args.linkage != "single" else res
         out[repr(m)] = {"settled": int(ok.sum()), "distinct": res.n_states,
+                        "components_single_linkage": single.n_states, "edges": int(len(res.edges)),
                         "largest_state": int(np.bincount(res.labels).max()) if res.n_states else 0}
     if args.json:
         print(json.dumps(out))
     else:
         for k, v in out.items():
             print(f"mu = {k}: {v['settled']} settled minima, {v['distinct']} distinct states "
-                  f"(largest: {v['largest_state']} minima)")
+                  f"({args.linkage}; largest: {v['largest_state']} minima; single-linkage "
+                  f"components: {v['components_single_linkage']})")
     return 0
 
 
@@ -169,6 +173,8 @@ def build_parser():
     d.add_argument("run_dir", metavar="RUN_DIR")
     d.add_argument("--mu", type=float, default=None)
     d.add_argument("--delta", type=_positive, default=0.2)
+    d.add_argument("--linkage", choices=["greedy", "single"], default="greedy",
+                   help="distinct states: greedy representatives (default) or connected components")
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=cmd_dedup)
     return p

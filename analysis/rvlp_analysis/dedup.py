@@ -6,10 +6,22 @@ Two minima A and B (each N disk centres) are *the same state*, A ~ B, if every d
 of B at distance < delta and every disk of B has a disk of A at distance < delta, distances being
 periodic in x with period `width` (strict inequality, as in the footnote: (x-x')^2+(y-y')^2 < delta^2).
 
-"~" is reflexive and symmetric but not transitive (A ~ B ~ C does not imply A ~ C). We define the
-*distinct states* as the connected components of the graph whose vertices are the minima and whose
-edges join every pair with A ~ B (single linkage). This is independent of the order of the minima
-and of the algorithm, so a fast search and an all-pairs brute force give identical labels.
+"~" is reflexive and symmetric but not transitive (A ~ B ~ C does not imply A ~ C). Both searches
+below find the complete edge set {(i, j): A_i ~ A_j}; from it, two definitions of *distinct states*:
+
+* linkage="greedy" (leader clustering, the default of the estimators): minima are taken in index
+  order (the store's start_id order, so independent of ranks and run order); a minimum joins the
+  first earlier *representative* it is ~ to, otherwise it becomes a representative. Every member is
+  within tolerance of its representative and representatives are pairwise distinct, so a
+  continuous family of minima (e.g. a crystal translated in x: it occurs at every offset) counts
+  as about (extent / delta) states, as the paper's footnote implies (a larger delta multiplies
+  Omega by a factor < 1).
+* linkage="single": connected components of the graph (single linkage). Order independent, but a
+  chain of near-duplicates merges a whole continuous family into ONE state. Measured on the demo
+  campaign: the triangular crystal (phi = 0.8797) is one component of 47 of the 75 minima at
+  mu = 0.05, in which only 37 % of the pairs are directly within tolerance.
+
+Both are identical for the fast search and the brute force, because both use the same edge set.
 
 Algorithm (exact)
 -----------------
@@ -48,6 +60,7 @@ class DedupResult:
     edges: np.ndarray           # (E, 2) int64: verified pairs i < j with A_i ~ A_j
     n_candidates: int           # pairs that reached the exact disk matching
     n_irregular: int            # configurations compared by brute force (disks closer than 2 delta)
+    linkage: str = "single"
 
     def multiplicity(self) -> np.ndarray:
         """Number of minima in the state of each minimum."""
@@ -112,15 +125,52 @@ def _components(n, edges):
     return rank[lab], k
 
 
-def brute_force(positions, width: float = 4.0, delta: float = DELTA, chunk=4096) -> DedupResult:
+def _greedy(n, edges):
+    """Leader clustering in index order over the edge set (see the module docstring)."""
+    if len(edges) == 0:
+        return np.arange(n, dtype=np.int64), n
+    from scipy.sparse import csr_matrix
+    g = csr_matrix((np.ones(len(edges), np.int8), (edges[:, 1], edges[:, 0])), shape=(n, n))
+    indptr, indices = g.indptr, g.indices      # row j: the earlier minima i < j with A_i ~ A_j
+    is_rep = np.zeros(n, dtype=bool)
+    rep = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        lo, hi = indptr[j], indptr[j + 1]
+        if lo == hi:
+            is_rep[j] = True
+            rep[j] = j
+            continue
+        cand = np.sort(indices[lo:hi])
+        r = cand[is_rep[cand]]
+        if len(r):
+            rep[j] = r[0]
+        else:
+            is_rep[j] = True
+            rep[j] = j
+    reps = np.nonzero(is_rep)[0]
+    index = np.full(n, -1, dtype=np.int64)
+    index[reps] = np.arange(len(reps))
+    return index[rep], len(reps)
+
+
+def _label(n, edges, linkage):
+    if linkage == "single":
+        return _components(n, edges)
+    if linkage == "greedy":
+        return _greedy(n, edges)
+    raise AnalysisError(f"unknown linkage {linkage!r} (use 'greedy' or 'single')")
+
+
+def brute_force(positions, width: float = 4.0, delta: float = DELTA, chunk=4096, *,
+                linkage: str = "single") -> DedupResult:
     """All-pairs reference: O(n^2) exact tests. For validation and small sets only."""
     p = _check(positions, width, delta)
     n = len(p)
     i, j = np.triu_indices(n, k=1)
     ok = match_pairs(p, i.astype(np.int64), j.astype(np.int64), width, delta, chunk)
     edges = np.stack([i[ok], j[ok]], axis=1).astype(np.int64)
-    labels, k = _components(n, edges)
-    return DedupResult(labels, k, edges, len(i), n)
+    labels, k = _label(n, edges, linkage)
+    return DedupResult(labels, k, edges, len(i), n, linkage)
 
 
 def min_pair_distance(p, width):
@@ -182,7 +232,7 @@ def _filter_signature(sig, i, j, delta, chunk=1 << 18):
 
 
 def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *,
-                hash_dims: int = 6) -> DedupResult:
+                hash_dims: int = 6, linkage: str = "single") -> DedupResult:
     """Distinct states (connected components of "~") of minima `positions` (n, N, 2), in D.
 
     Exact: identical labels to `brute_force`. See the module docstring for the algorithm.
@@ -190,7 +240,7 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *,
     p = _check(positions, width, delta)
     n = len(p)
     if n == 0:
-        return DedupResult(np.zeros(0, np.int64), 0, np.zeros((0, 2), np.int64), 0, 0)
+        return DedupResult(np.zeros(0, np.int64), 0, np.zeros((0, 2), np.int64), 0, 0, linkage)
     regular = min_pair_distance(p, width) >= 2 * delta
     reg = np.nonzero(regular)[0]
     irr = np.nonzero(~regular)[0]
@@ -215,5 +265,5 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *,
         edges.append(np.sort(e, axis=1))
     edges = np.concatenate(edges) if edges else np.zeros((0, 2), np.int64)
     edges = np.unique(edges.astype(np.int64), axis=0) if len(edges) else edges.reshape(0, 2).astype(np.int64)
-    labels, k = _components(n, edges)
-    return DedupResult(labels, k, edges, n_cand, len(irr))
+    labels, k = _label(n, edges, linkage)
+    return DedupResult(labels, k, edges, n_cand, len(irr), linkage)

@@ -15,7 +15,9 @@ their stratum) the Horvitz-Thompson estimators are
   P^ = sum_{i<j, same state} 1/pi_ij,  pi_ij = m_k(m_k-1)/(N_k(N_k-1)) (same stratum),
                                              = m_k m_l/(N_k N_l)          (different strata).
 With one stratum per height sum, T^ is exactly sum Omega_L(phi') P^(phi' -> phi).
-A state's bin is that of the mean phi of its sampled minima (all of them count in that bin).
+States are the greedy (leader) clusters of rvlp_analysis.dedup (linkage="greedy"; "single" for
+connected components). A state's bin is that of the mean phi of its sampled minima (all of them
+count in that bin).
 Error bars: bootstrap, resampling settled runs with replacement within each stratum (copies of one
 run never form a pair). Bins with P^ >= flag_ratio * T^ are flagged: there the neglected higher
 orders of inclusion-exclusion (triples, ...) are not small.
@@ -37,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dedup import DELTA, deduplicate
+from .dedup import DELTA, _components, deduplicate
 from .errors import AnalysisError, AnalysisWarning
 from .store import Store
 
@@ -65,6 +67,7 @@ class OmegaEstimate:
     n_settled: int = 0
     n_unsettled: int = 0
     n_distinct: int = 0
+    n_distinct_single: int = 0          # connected components (single linkage), for comparison
     uncovered_population: float = 0.0   # lattice configurations in strata without settled runs
     notes: list = field(default_factory=list)
 
@@ -133,7 +136,7 @@ def chao_lin(f, n, q):
 
 
 def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boot=200, seed=0,
-                   flag_ratio=0.1, delta=DELTA, dedup=None) -> OmegaEstimate:
+                   flag_ratio=0.1, delta=DELTA, dedup=None, linkage="greedy") -> OmegaEstimate:
     """Both estimators of Omega_mu(phi) for friction `mu` of `store`."""
     if mu not in store.results:
         raise AnalysisError(f"store has no results for mu = {mu:g} (has {', '.join(f'{m:g}' for m in store.mus)})")
@@ -163,7 +166,7 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         inv_same = np.where(m > 1, pop * (pop - 1) / (m * (m - 1)), 0.0)
 
     if dedup is None:
-        dedup = deduplicate(res.positions[ok], store.width, delta)
+        dedup = deduplicate(res.positions[ok], store.width, delta, linkage=linkage)
     cls = dedup.labels
     n_cls = dedup.n_states
     size = np.bincount(cls, minlength=n_cls)
@@ -221,7 +224,8 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         first_err=sd(bt), pair_err=sd(bp), flagged=flagged, n_runs=n_runs, n_obs=n_obs,
         chao=chao, chao_err=chao_err, f1=f1, f2=f2, boot_omega=boot, n_planned=int(res.planned),
         n_rows=int(res.n_rows), n_settled=n_settled, n_unsettled=int(res.n_rows - n_settled),
-        n_distinct=int(n_cls), uncovered_population=uncovered, notes=notes)
+        n_distinct=int(n_cls), n_distinct_single=int(_components(len(cls), dedup.edges)[1]),
+        uncovered_population=uncovered, notes=notes)
 
 
 def lattice_density(store: Store, edges):

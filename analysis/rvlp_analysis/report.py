@@ -153,6 +153,7 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
         "n_settled": [e.n_settled for e in estimates],
         "n_unsettled": [e.n_unsettled for e in estimates],
         "n_distinct": [e.n_distinct for e in estimates],
+        "n_distinct_single_linkage": [e.n_distinct_single for e in estimates],
         "omega_total": [fnum(e.omega.sum()) for e in estimates],
         "chao_total": [fnum(e.chao.sum()) for e in estimates],
         "flagged_bins": [int(e.flagged.sum()) for e in estimates],
@@ -193,10 +194,10 @@ def _report_md(store, estimates, fits, summary):
         L.extend(f"- {w}" for w in summary["warnings"])
         L.append("")
     L.append("## Runs and states per μ\n")
-    L.append("| μ | planned | stored | settled | unsettled (excluded) | distinct states | Σ Ω_μ (Eq. 1) | Σ Chao-Lin | bins flagged |")
+    L.append("| μ | planned | stored | settled | unsettled (excluded) | distinct states (greedy; single linkage) | Σ Ω_μ (Eq. 1) | Σ Chao-Lin | bins flagged |")
     L.append("|---|---|---|---|---|---|---|---|---|")
     for e in estimates:
-        L.append(f"| {e.mu:g} | {e.n_planned} | {e.n_rows} | {e.n_settled} | {e.n_unsettled} | {e.n_distinct} | "
+        L.append(f"| {e.mu:g} | {e.n_planned} | {e.n_rows} | {e.n_settled} | {e.n_unsettled} | {e.n_distinct}; {e.n_distinct_single} | "
                  f"{e.omega.sum():.4g} | {e.chao.sum():.4g} | {int(e.flagged.sum())} |")
     L.append("")
     L.append("## Fits S(φ) = A (φ − φ_rvlp)^α (φ_rcp − φ)^β\n")

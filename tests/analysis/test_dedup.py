@@ -129,3 +129,36 @@ def test_bad_input():
     with pytest.raises(AnalysisError, match="NaN"):
         dedup.deduplicate(np.full((2, 20, 2), np.nan))
     assert dedup.deduplicate(np.zeros((0, 20, 2))).n_states == 0
+
+
+def test_greedy_linkage_splits_chains_and_matches_brute_force():
+    rng = np.random.default_rng(6)
+    a = synthetic.ballistic_packings(1, rng=rng)[0]
+    step = np.array([0.6 * D, 0.0])
+    b = _move(a, 3, step)
+    c = _move(b, 3, step)
+    other = synthetic.ballistic_packings(1, rng=rng)[0]
+    pos = np.array([c, other, a, b])
+    for res in (dedup.deduplicate(pos, W, linkage="greedy"), dedup.brute_force(pos, W, linkage="greedy")):
+        # c and a are representatives (a !~ c); b joins the first representative in index order, c
+        assert res.labels.tolist() == [0, 1, 2, 0] and res.n_states == 3
+    # a continuous family (one disk translated in steps of 0.3 delta over 3 delta): one connected
+    # component, but several representatives, each member within tolerance of its representative
+    fam = np.array([_move(a, 5, (0.3 * D * k, 0.0)) for k in range(11)])
+    single = dedup.deduplicate(fam, W)
+    greedy = dedup.deduplicate(fam, W, linkage="greedy")
+    assert single.n_states == 1 and greedy.n_states == 3     # reps at 0, 1.2, 2.4 delta
+    assert greedy.labels.tolist() == [0] * 4 + [1] * 4 + [2] * 3
+    pos, _ = _planted(np.random.default_rng(7), n_base=30, copies=4)
+    pos = np.concatenate([pos, fam])
+    fast = dedup.deduplicate(pos, W, linkage="greedy")
+    brute = dedup.brute_force(pos, W, linkage="greedy")
+    assert np.array_equal(fast.labels, brute.labels)
+    reps = [np.nonzero(fast.labels == k)[0][0] for k in range(fast.n_states)]
+    for i, lab in enumerate(fast.labels):
+        assert dedup.same_state(pos[i], pos[reps[lab]], W, D)
+    for x in range(len(reps)):
+        for y in range(x + 1, len(reps)):
+            assert not dedup.same_state(pos[reps[x]], pos[reps[y]], W, D)
+    with pytest.raises(AnalysisError, match="linkage"):
+        dedup.deduplicate(pos[:3], W, linkage="complete")
