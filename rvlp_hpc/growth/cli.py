@@ -102,7 +102,7 @@ def _view_height(pack):
 
 def run_relax(args) -> int:
     from rvlp_hpc.growth.relax import DEFAULT_GAMMA_T, relax
-    from rvlp_hpc.growth.store import read_pack, write_relaxed
+    from rvlp_hpc.growth.store import check_relaxed_free, read_pack, write_relaxed
 
     if args.n is not None or args.out is not None:
         raise UserError("--relax PACK takes no --n/--out: it relaxes an existing pack file in place")
@@ -111,6 +111,7 @@ def run_relax(args) -> int:
     if not (math.isfinite(args.mu) and args.mu > 0):
         raise UserError(f"--mu must be a finite number > 0, got {args.mu!r}")
     pack, attrs = read_pack(args.relax)
+    check_relaxed_free(args.relax, args.mu, overwrite=args.force)
     from rvlp_hpc.dem import ContactModel, SettleParams
     model = ContactModel(mu=args.mu, gamma_t=DEFAULT_GAMMA_T if args.gamma_t is None else args.gamma_t)
     params = SettleParams() if args.max_steps is None else SettleParams(max_steps=args.max_steps)

@@ -101,6 +101,15 @@ def relaxed_group_name(mu: float) -> str:
     return f"mu_{float(mu)!r}"
 
 
+def check_relaxed_free(path, mu: float, *, overwrite: bool = False) -> None:
+    """Refuse early (before a long DEM run) if the result for this mu is already stored."""
+    h5py = _h5py()
+    name = relaxed_group_name(mu)
+    with h5py.File(path, "r") as f:
+        if not overwrite and "relaxed" in f and name in f["relaxed"]:
+            raise UserError(f"{path} already holds /relaxed/{name}; refusing to overwrite it (pass --force)")
+
+
 def write_relaxed(path, result, *, overwrite: bool = False) -> str:
     h5py = _h5py()
     name = relaxed_group_name(result.mu)

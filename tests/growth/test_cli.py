@@ -50,8 +50,9 @@ def test_relax_small_pack(tmp_path, capsys):
     assert mu_min == pytest.approx(np.max(np.abs(ft[ok]) / fn[ok]))
     assert mu_min <= 2.0 + 1e-9
     assert (tmp_path / "p_relaxed_mu_2.png").exists()
-    # relaxing again at the same mu refuses to overwrite the stored result
-    assert main(["grow", "--relax", str(out), "--mu", "2", "--no-plot"]) == 2
+    # relaxing again at the same mu refuses to overwrite the stored result, before running the DEM
+    r = run("grow", "--relax", str(out), "--mu", "2", "--no-plot")
+    assert r.returncode == 2 and "refusing to overwrite" in r.stderr and "relaxing" not in r.stderr
 
 
 @pytest.mark.parametrize("args, msg", [
