@@ -128,9 +128,9 @@ def test_status_of_a_non_campaign_directory(tmp_path):
 
 # -- kill -9 and resume -------------------------------------------------------------------------
 # (fault point, nth passage, rank, kill every process at once?)
-KILLS = [
-    ("lattice.unit", 5, 1, False),
-    ("lattice.unit", 30, 0, True),
+KILLS = [  # every rank (and rank 0's local worker) is handed 2 units up front: nth <= 2 units fire
+    ("lattice.unit", 2, 1, False),
+    ("lattice.unit", 2, 0, True),
     ("checkpoint.lattice_saved", 10, 0, False),
     ("starts.unit", 1, 1, False),
     ("starts.unit", 1, 0, True),
@@ -138,7 +138,7 @@ KILLS = [
     ("sediment.start", 3, 1, False),
     ("sediment.row_written", 2, 1, False),
     ("sediment.row_written", 2, 0, True),
-    ("sediment.committed", 3, 0, False),
+    ("sediment.committed", 2, 0, False),
     ("sediment.committed", 2, 1, True),
     ("store.published", 2, 0, True),
 ]
