@@ -37,4 +37,9 @@ export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 export OMPI_MCA_rmaps_base_oversubscribe=1 PRTE_MCA_rmaps_default_mapping_policy=:oversubscribe
 export RVLP_MPIEXEC="mpirun --oversubscribe"
 export RVLP_TEST_BACKEND=mpio
-"$VENV/bin/python" -m pytest -q -m mpio tests/campaign
+# The campaign tests marked `mpio` with the mpio backend: store content vs independent
+# computations, n = 1/3 ranks, kill -9 and resume in the sedimentation stage (the lattice and
+# starts stages do not touch the store backend and are covered by the main test run), a corrupt
+# store, changed and extended jobs, clean exits on bad job files under Open MPI.
+"$VENV/bin/python" -m pytest -q -m mpio tests/campaign \
+    -k "not kill_and_resume or sediment"
