@@ -250,3 +250,12 @@ def test_extension_more_starts_and_another_mu(tmp_path, reference):
     n_old = old["starts/positions"].shape[0]
     assert np.array_equal(new["starts/positions"][:n_old], old["starts/positions"])
     assert (tmp_path / "run" / "job.toml.session-1").exists()
+
+
+def test_shards_and_mpio_stores_read_the_same(tmp_path, reference):
+    """Readers see one layout: a shards run equals the reference of the backend under test
+    (in the mpio CI stage the reference is an mpio store)."""
+    job = write_job(tmp_path / "job.toml", "run", backend="shards")
+    r = rvlp_run(job, 2, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert_same_store(reference, tmp_path / "run" / "store.h5")
