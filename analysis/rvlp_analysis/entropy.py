@@ -225,8 +225,8 @@ def fit_power_law(phi, s, s_err, *, p0=None, n=20, width=4.0, rel_floor=0.02):
     span = hi_b - lo_a
     if p0 is None:
         p0 = [s.max() / (0.5 * span) ** 0.4, lo_a - 0.05 * span, hi_b + 0.05 * span, 0.3, 0.2]
-    lower = [1e-6, lo_a - 3 * span, hi_b + 1e-6, 0.01, 0.01]
-    upper = [1e6, lo_a - 1e-6, hi_b + 3 * span, 5.0, 5.0]
+    lower = [1e-6, max(0.01, lo_a - 3 * span), hi_b + 1e-6, 0.01, 0.01]
+    upper = [1e6, lo_a - 1e-6, min(0.999, hi_b + 3 * span), 5.0, 5.0]
     p0 = np.clip(p0, np.array(lower) + 1e-9, np.array(upper) - 1e-9)
     try:
         popt, pcov = curve_fit(_model, phi, s, p0=p0, sigma=sig, absolute_sigma=True,
@@ -261,18 +261,22 @@ def raw_argmax(phi, s):
     return float(phi[j])
 
 
-def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100) -> EntropyFit:
+def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, exclude_ratio=0.5) -> EntropyFit:
     """Fit the Omega estimate `est` (omega.OmegaEstimate); phi_rlp CI from refits of its
     bootstrap replicates."""
     phi = est.centers
     s, e = est.entropy
+    # bins where the pair term is at least half the first term: inclusion-exclusion has broken
+    # down (higher orders not small), so they are not fitted
+    bad = (est.first > 0) & (est.pair >= exclude_ratio * est.first)
+    s = np.where(bad, np.nan, s)
     model, err, chi2, nb = fit_power_law(phi, s, e, n=n, width=width)
     p0 = [model.A, model.phi_rvlp, model.phi_rcp, model.alpha, model.beta]
     reps = []
     for b in range(min(n_boot_fit, len(est.boot_omega))):
         ob = est.boot_omega[b]
         with np.errstate(divide="ignore", invalid="ignore"):
-            sb = np.where(ob > 0, np.log(np.where(ob > 0, ob, 1.0)), np.nan)
+            sb = np.where((ob > 0) & ~bad, np.log(np.where(ob > 0, ob, 1.0)), np.nan)
         try:
             mb, *_ = fit_power_law(phi, sb, e, p0=p0, n=n, width=width)
             reps.append(mb.phi_max)

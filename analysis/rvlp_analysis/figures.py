@@ -37,15 +37,20 @@ def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
         fl = pos & est.flagged
         if fl.any():
             ax.plot(x[fl], y[fl], "x", color="red", ms=8)
+        ch = est.chao > 0
+        ax.plot(x[ch], est.chao[ch], "D", mfc="none", color=c, ms=4, alpha=0.8)
         f = fits.get(est.mu)
         if f is not None:
             xx = np.linspace(f.model.phi_rvlp, f.model.phi_rcp, 400)[1:-1]
             ax.semilogy(xx, np.exp(f.model.S(xx)), "--", color=c, lw=1)
     ymin = min([lattice_counts[good].min()] + [e.omega[e.omega > 0].min() for e in estimates if (e.omega > 0).any()])
     ax.set_ylim(bottom=0.3 * ymin)
+    xs = [lattice_centers[good]] + [e.centers[(e.omega > 0) | (e.chao > 0)] for e in estimates]
+    xs = np.concatenate(xs)
+    ax.set_xlim(xs.min() - 0.03, xs.max() + 0.03)
     ax.set_xlabel(r"$\phi$ (lattice: $\phi'$)")
     ax.set_ylabel(r"number of states per bin")
-    ax.set_title(r"Fig. 1a: $\Omega_L$ and $\Omega_\mu$ (dashed: fits; red x: pair term $\geq$ 10%)", fontsize=9)
+    ax.set_title(r"Fig. 1a: $\Omega_L$, $\Omega_\mu$ Eq. (1) (dots), Chao-Lin (diamonds); dashed: fits; red x: pair term $\geq$ 10%", fontsize=8)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
