@@ -19,9 +19,7 @@ $(VENV)/.installed: pyproject.toml analysis/pyproject.toml
 demo: setup
 	$(BIN)/mpiexec -n $(NP) $(BIN)/rvlp run jobs/demo.toml
 	$(BIN)/rvlp status runs/demo
-	@if $(BIN)/python -c "import rvlp_analysis.cli" 2>/dev/null; then \
-	    $(BIN)/rvlp-analyze report runs/demo; \
-	else echo "demo: rvlp-analyze report is not available in this checkout; the store is runs/demo/store.h5"; fi
+	$(BIN)/rvlp-analyze report runs/demo
 
 test: setup
 	$(BIN)/python -m pytest -q tests
