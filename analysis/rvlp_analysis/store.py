@@ -262,13 +262,16 @@ def _read(f, path, load_positions) -> Store:
         planned = _attr(rg, "planned", where, int)
         sid = _ds(rg, "start_id", where, dtype_kind="int")
         r = len(sid)
-        uniq, cnt = np.unique(sid, return_counts=True)
+        # A partial mpio store preallocates its rows and marks not-yet-written ones start_id = -1
+        # (store-format.md); they are dropped. A complete store has none.
+        rows = np.flatnonzero(sid != -1) if not complete else np.arange(r)
+        uniq, cnt = np.unique(sid[rows], return_counts=True)
         if np.any(cnt > 1):
             raise AnalysisError(f"store is corrupt: start_id {int(uniq[cnt > 1][0])} appears "
                                 f"{int(cnt[cnt > 1][0])} times in {where}")
-        if r and (sid.min() < 0 or sid.max() >= s):
+        if len(rows) and (sid[rows].min() < 0 or sid[rows].max() >= s):
             raise AnalysisError(f"store {where}/start_id refers to starts not in /starts")
-        order = np.argsort(sid, kind="stable")
+        order = rows[np.argsort(sid[rows], kind="stable")]
         status = _ds(rg, "status", where, dtype_kind="int", length=r)[order]
         phi = _ds(rg, "phi", where, dtype_kind="float", length=r)[order]
         phil = _ds(rg, "phi_lattice", where, dtype_kind="float", length=r)[order] \
@@ -290,8 +293,8 @@ def _read(f, path, load_positions) -> Store:
                     "sim_time", "wall_time"):
             if key in rg:
                 extra[key] = _ds(rg, key, where, dtype_kind="float", length=r)[order]
-        if r < planned:
-            warnings.append(f"partial campaign: mu = {mu:g} has {r} of {planned} planned runs")
+        if len(order) < planned:
+            warnings.append(f"partial campaign: mu = {mu:g} has {len(order)} of {planned} planned runs")
         results[mu] = MuResults(mu, planned, name, sid[order], status, phi, phil, pos, extra)
     if not results:
         raise AnalysisError("store has no /results/mu_* groups yet (campaign not started?)")

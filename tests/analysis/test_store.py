@@ -119,3 +119,35 @@ def test_partial_campaign_is_read_with_warnings(tmp_path):
     assert any("partial campaign" in w for w in s.warnings)
     r = s.results[0.5]
     assert r.n_rows < r.planned
+
+
+def test_partial_mpio_store_placeholder_rows_are_dropped(good, tmp_path):
+    """A partial mpio store preallocates rows; unwritten ones carry start_id = -1 (store-format.md)."""
+    p = _copy(good, tmp_path)
+    with h5py.File(p, "a") as f:
+        f.attrs["complete"] = False
+        g = f["results/mu_2.0"]
+        sid = g["start_id"][()]
+        written = np.sort(sid)[len(sid) // 3:]          # the first third "not yet written"
+        sid[np.isin(sid, written, invert=True)] = -1
+        g["start_id"][...] = sid
+    s = store.open_store(p)
+    r = s.results[2.0]
+    assert np.array_equal(r.start_id, written)
+    assert r.n_rows == len(written)
+    assert any("partial campaign" in w for w in s.warnings)
+    ref = store.open_store(good).results[2.0]
+    keep = np.isin(ref.start_id, written)
+    assert np.array_equal(r.status, ref.status[keep])
+    assert np.allclose(r.positions, ref.positions[keep])
+
+
+def test_placeholder_rows_in_a_complete_store_are_corrupt(good, tmp_path):
+    p = _copy(good, tmp_path)
+    with h5py.File(p, "a") as f:
+        g = f["results/mu_2.0"]
+        sid = g["start_id"][()]
+        sid[0] = -1
+        g["start_id"][...] = sid
+    with pytest.raises(AnalysisError, match="not in /starts"):
+        store.open_store(p)
