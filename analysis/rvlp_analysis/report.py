@@ -234,7 +234,10 @@ def _report_md(store, estimates, fits, summary):
     diffs = []
     if hi is not None:
         if abs(ours_rlp - P["phi_rlp_high_mu"]) > 0.01:
-            diffs.append(f"φ_rlp = {ours_rlp:.3f} differs from 0.772 by {ours_rlp - 0.772:+.3f}: ")
+            lo_ci, hi_ci = fits[hi].phi_rlp_ci
+            inside = "includes" if lo_ci <= P["phi_rlp_high_mu"] <= hi_ci else "excludes"
+            diffs.append(f"φ_rlp = {ours_rlp:.3f} (μ = {hi}) differs from 0.772 by {ours_rlp - 0.772:+.3f}; "
+                         f"its 95% interval [{lo_ci:.3f}, {hi_ci:.3f}] {inside} 0.772.")
         if abs(ours_rvlp - P["phi_rvlp"]) > 0.01:
             diffs.append(f"φ_rvlp = {ours_rvlp:.3f} differs from 0.675 by {ours_rvlp - 0.675:+.3f}.")
     L.extend(f"- {d}" for d in diffs)
