@@ -5,8 +5,12 @@
 
 Deduplication data: `n` minima of 20 disks, drawn with replacement from n/2 independent
 ballistic-deposition packings, every disk displaced by < 0.45 delta (so every draw of the same
-packing is the same state). Exactness is checked against brute force on a random subset and by
-the known number of states. Single process, single thread (numpy/scipy only).
+packing is the same state). With --translates F, a fraction F of the packings come as a family
+of 5 x-translates (offsets 0, 2.5, 5, 7.5, 10 delta, wrapped across the seam): distinct states with
+identical heights, as the crystal in real DEM stores (a translate by 2.5 delta stays > delta from
+every jittered disk: disks are >= 1 D apart). Exactness is checked against brute force on a random
+subset (drawn from whole families when translates are on) and by the known number of states.
+Single process, single thread (numpy/scipy only).
 """
 from __future__ import annotations
 
@@ -24,26 +28,43 @@ import numpy as np  # noqa: E402
 from rvlp_analysis import dedup, entropy, omega, store, synthetic  # noqa: E402
 
 
-def bench_dedup(sizes, seed=0):
-    print("### Deduplication (delta = D/5, periodic x)\n")
-    print("| minima | true states | found states | candidate pairs | verified edges | time (s) | minima/s | brute-force check (subset) |")
-    print("|---|---|---|---|---|---|---|---|")
+def _translated(base, frac, rng):
+    """Replace a fraction of the packings by families of 5 x-translates (distinct states)."""
+    nfam = int(frac * len(base) / 5)
+    if nfam == 0:
+        return base
+    src = base[:nfam]          # their originals are overwritten by the families: no duplicates
+    fam = np.repeat(src, 5, axis=0)
+    fam[..., 0] = np.mod(fam[..., 0] + (np.tile(np.arange(5), nfam) * 2.5 * dedup.DELTA)[:, None], 4.0)
+    out = base.copy()
+    out[: len(fam)] = fam      # consecutive indices: members of a family are neighbours
+    return out
+
+
+def bench_dedup(sizes, seed=0, translates=0.0):
+    print(f"### Deduplication (delta = D/5, periodic x; x-translate families: {translates:.0%} of packings)\n")
+    print("| minima | true states | found states | candidate pairs | verified edges | time (s) | CPU time (s) | minima/s | brute-force check (subset) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         rng = np.random.default_rng(seed)
-        base = synthetic.ballistic_packings(n // 2, rng=rng)
+        base = _translated(synthetic.ballistic_packings(n // 2, rng=rng), translates, rng)
         idx = rng.integers(0, len(base), n)
         pos = synthetic.jitter(base[idx], 0.45 * dedup.DELTA, 4.0, rng)
         del base
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = dedup.deduplicate(pos, 4.0)
-        dt = time.perf_counter() - t0
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0   # CPU: the load-independent one
         true = len(np.unique(idx))
-        sub = rng.choice(n, size=min(n, 1500), replace=False)
+        if translates:      # whole families of the first 300 packings, then random draws
+            sub = np.nonzero(idx < 300)[0][:750]
+            sub = np.unique(np.concatenate([sub, rng.choice(n, size=min(n, 1500) - len(sub), replace=False)]))
+        else:
+            sub = rng.choice(n, size=min(n, 1500), replace=False)
         bf = dedup.brute_force(pos[sub], 4.0)
         fast_sub = dedup.deduplicate(pos[sub], 4.0)
         same = np.array_equal(bf.labels, fast_sub.labels)
         print(f"| {n:,} | {true:,} | {res.n_states:,} | {res.n_candidates:,} | {len(res.edges):,} | "
-              f"{dt:.2f} | {n / dt:,.0f} | {'identical' if same else 'DIFFERENT'} (1,500) |")
+              f"{dt:.2f} | {cpu:.2f} | {n / dt:,.0f} | {'identical' if same else 'DIFFERENT'} (1,500) |")
         sys.stdout.flush()
     print()
 
@@ -94,11 +115,13 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=int, nargs="*", default=[10_000, 100_000])
     ap.add_argument("--skip", nargs="*", default=[])
+    ap.add_argument("--translates", type=float, default=0.0,
+                    help="fraction of packings replaced by families of 5 x-translates")
     args = ap.parse_args()
     print(f"machine: {os.uname().nodename}, {os.cpu_count()} cores; python {sys.version.split()[0]}, "
           f"numpy {np.__version__}\n")
     if "dedup" not in args.skip:
-        bench_dedup(args.sizes)
+        bench_dedup(args.sizes, translates=args.translates)
     if "quad" not in args.skip:
         bench_quadrature()
     if "estimator" not in args.skip:

@@ -29,15 +29,26 @@ Algorithm (exact)
    minimum is, as disks overlap by ~1e-5 D), A ~ B implies a bijection b = f(a) with |a - f(a)| <
    delta (two disks of A cannot share a partner). Then the sorted heights sort(y_A), sort(y_B)
    differ by < delta in every component (the N-dimensional signature).
-2. Candidate pairs by spatial hashing of the signature: a k-d tree (scipy cKDTree, Chebyshev
-   metric) on `hash_dims` of its components returns every pair within delta there (a superset).
+2. x-anchor groups (spatial hashing of the disks): the highest disk of A (height s_top(A)) has its
+   partner in B among the disks of B within 2 delta of s_top(B), at periodic |dx| < delta; with two
+   x grids of cell >= 2 delta shifted by half a cell, the two share a cell of at least one grid. Each
+   configuration joins the groups (grid, cell) of its top-window disks (~1.3 entries, 2 grids), so
+   every pair A ~ B shares a group (`_anchor_groups`; `x_anchors=2` adds the second-highest disk).
+   This separates x-translates, which the sorted heights cannot, and cuts the kd-tree pairs ~3x.
+3. Candidate pairs inside each group: a k-d tree (scipy cKDTree, Chebyshev metric) on `hash_dims`
+   components of the signature returns every pair within delta there (a superset).
    (Periodic-x invariants such as sorted distances to a point were tried and rejected: order
    statistics of x are too concentrated to discriminate at delta = D/5.)
-3. Filter: all N signature components must differ by < delta (vectorised, progressive).
-4. Exact test of the survivors: vectorised N x N periodic disk matching.
-5. Irregular configurations (two disks < 2*delta apart: not a physical minimum, but legal input)
-   are compared with every other configuration by the exact test, so the result stays exact.
-6. Connected components of the verified edges (scipy.sparse.csgraph).
+4. Filter: all N signature components must differ by < delta (vectorised, progressive); pairs
+   found in several groups are merged (np.unique).
+5. Cell bitsets (`CellBitsets`, x-aware, valid for any input): occupied cells (size >= delta, x
+   periodic) of A must lie in the 3x3-dilated occupied cells of B and vice versa; a handful of
+   uint64 word operations per pair before the expensive test.
+6. Exact test of the survivors: vectorised N x N periodic disk matching.
+7. Irregular configurations (two disks < 2*delta apart: not a physical minimum, but legal input)
+   are compared with every other configuration by the bitset and exact tests, so the result stays
+   exact.
+8. Connected components / leader clustering of the verified edges (scipy.sparse.csgraph).
 """
 from __future__ import annotations
 
@@ -173,15 +184,19 @@ def brute_force(positions, width: float = 4.0, delta: float = DELTA, chunk=4096,
     return DedupResult(labels, k, edges, len(i), n, linkage)
 
 
-def min_pair_distance(p, width):
-    """Smallest periodic disk-disk distance inside each configuration, (n,)."""
+def min_pair_distance(p, width, chunk=1024):
+    """Smallest periodic disk-disk distance inside each configuration, (n,).
+
+    Over the N(N-1)/2 pairs i < j only, in small chunks (cache-sized temporaries)."""
     n, m, _ = p.shape
     out = np.full(n, np.inf)
-    for s in range(0, n, 65536):
-        q = p[s:s + 65536]
-        d2 = _pdist2(q[:, :, None, 0] - q[:, None, :, 0], q[:, :, None, 1] - q[:, None, :, 1], width)
-        d2[:, np.arange(m), np.arange(m)] = np.inf
-        out[s:s + 65536] = np.sqrt(d2.reshape(len(q), -1).min(axis=1)) if m > 1 else np.inf
+    if m < 2:
+        return out
+    a, b = np.triu_indices(m, k=1)
+    for s in range(0, n, chunk):
+        q = p[s:s + chunk]
+        d2 = _pdist2(q[:, a, 0] - q[:, b, 0], q[:, a, 1] - q[:, b, 1], width)
+        out[s:s + chunk] = np.sqrt(d2.min(axis=1))
     return out
 
 
@@ -199,6 +214,50 @@ def _hash_dims(sig, k):
     m = sig.shape[1]
     ranks = list(range(m - 1, -1, -2)) + list(range(m - 2, -1, -2))
     return np.array(ranks[:min(k, m)], dtype=np.int64)
+
+
+def _anchor_groups(p, sig, width, delta, n_anchors):
+    """Partition of the (regular) configurations into overlapping groups by the x of anchor disks.
+
+    Anchor r (r = 0, 1, ...) of A is its disk of height rank N-1-r (the r-th highest), at height
+    s_r(A). If A ~ B, its partner b in B has |y_b - s_r(A)| < delta and |s_r(A) - s_r(B)| < delta,
+    so b lies in the window W_r(B) = {disks of B with |y - s_r(B)| < 2 delta}, at periodic
+    |dx| < delta from the anchor. Two x grids of cells of width w >= 2 delta (1 + 1e-9), shifted by
+    w/2, have all their boundaries >= delta apart, so an arc of length < delta crosses the boundary of
+    at most one grid: the anchor and b share a cell in at least one grid. A configuration is put in
+    the group (g_0, cell_0, g_1, cell_1, ...) for every choice of a disk of W_r and a grid g_r per
+    anchor; A's own anchors are one such choice. Hence every pair A ~ B shares a group.
+    Returns a list of sorted index arrays (groups of >= 2 configurations)."""
+    n, m = sig.shape
+    ncx = int(np.floor(width / (2 * delta * (1 + 1e-9))))
+    if n_anchors <= 0 or ncx < 2:
+        return [np.arange(n)]
+    w = width / ncx
+    cfg = np.arange(n, dtype=np.int64)
+    key = np.zeros(n, dtype=np.int64)
+    for r in range(min(n_anchors, m)):
+        s_r = sig[:, m - 1 - r]
+        c_i, c_k = np.nonzero(np.abs(p[..., 1] - s_r[:, None]) < 2 * delta)
+        new_cfg, new_key = [], []
+        for g in (0, 1):
+            x = np.mod(p[c_i, c_k, 0] - g * 0.5 * w, width)
+            cell = np.minimum((x / w).astype(np.int64), ncx - 1) + g * ncx
+            # combine with every key the configuration already has
+            order = np.argsort(cfg, kind="stable")
+            cs, ks = cfg[order], key[order]
+            lo = np.searchsorted(cs, c_i, "left")
+            hi = np.searchsorted(cs, c_i, "right")
+            cnt = hi - lo
+            rep = np.repeat(np.arange(len(c_i)), cnt)
+            pos = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + lo[rep]
+            new_cfg.append(c_i[rep])
+            new_key.append(ks[pos] * (2 * ncx) + cell[rep])
+        cfg = np.concatenate(new_cfg)
+        key = np.unique(np.concatenate(new_key) * n + cfg)
+        cfg, key = key % n, key // n
+    # key-major sorted, configurations ascending within a key
+    cut = np.flatnonzero(np.diff(key)) + 1
+    return [g for g in np.split(cfg, cut) if len(g) > 1]
 
 
 def _candidate_pairs(sig, delta, hash_dims):
@@ -231,8 +290,62 @@ def _filter_signature(sig, i, j, delta, chunk=1 << 18):
     return np.concatenate(keep_i), np.concatenate(keep_j)
 
 
+class CellBitsets:
+    """Occupied and 3x3-dilated cells of each configuration, as bitsets (x-aware necessary test).
+
+    Grid: ncx = floor(width / (delta (1 + 1e-9))) columns of width width/ncx >= delta (periodic), rows
+    of height delta (1 + 1e-9) from the lowest disk of the set. If A ~ B (regular or not), every disk
+    a of A has a disk b of B with periodic |dx| < delta and |dy| < delta, hence b's cell is one of
+    the 3x3 (x periodic) neighbours of a's cell: occ(A) is a subset of dil(B), and vice versa. The
+    1e-9 margin keeps the floor() of the cell index safe from rounding. Unlike the sorted heights,
+    this separates configurations that differ by an x translation of more than ~2 delta.
+    """
+
+    def __init__(self, p, width, delta, max_words=64):
+        n, m, _ = p.shape
+        h = delta * (1.0 + 1e-9)
+        self.ncx = ncx = max(int(np.floor(width / h)), 1)
+        cx = np.minimum((p[..., 0] * (ncx / width)).astype(np.int64), ncx - 1)
+        y0 = p[..., 1].min() if n else 0.0
+        cy = ((p[..., 1] - y0) / h).astype(np.int64)
+        ncy = int(cy.max()) + 1 if n else 1
+        nbits = ncx * ncy
+        self.words = -(-nbits // 64)
+        self.ok = self.words <= max_words
+        if not self.ok:        # very tall or very fine: skip the filter (it is only a filter)
+            return
+        nbytes = 8 * self.words
+        self.occ = np.empty((n, self.words), np.uint64)
+        self.notdil = np.empty((n, self.words), np.uint64)
+        for s in range(0, n, 8192):
+            bx, by = cx[s:s + 8192], cy[s:s + 8192]
+            k = len(bx)
+            rows = np.repeat(np.arange(k), m)
+            occ = np.zeros((k, nbytes * 8), bool)
+            occ[rows, (by * ncx + bx).ravel()] = True
+            dil = np.zeros((k, nbytes * 8 + 2 * ncx), bool)     # one spare row below and above
+            for ox in (-1, 0, 1):
+                xx = np.mod(bx + ox, ncx)
+                for oy in (0, 1, 2):
+                    dil[rows, ((by + oy) * ncx + xx).ravel()] = True
+            dil = dil[:, ncx:ncx + nbytes * 8]
+            self.occ[s:s + k] = np.packbits(occ, axis=1, bitorder="little").view(np.uint64)
+            self.notdil[s:s + k] = ~np.packbits(dil, axis=1, bitorder="little").view(np.uint64)
+
+    def filter(self, i, j, chunk=1 << 16):
+        """Keep the pairs (i, j) with occ(A_i) in dil(A_j) and occ(A_j) in dil(A_i)."""
+        if not self.ok or len(i) == 0:
+            return i, j
+        keep = np.empty(len(i), bool)
+        for s in range(0, len(i), chunk):
+            a, b = i[s:s + chunk], j[s:s + chunk]
+            bad = (self.occ[a] & self.notdil[b]) | (self.occ[b] & self.notdil[a])
+            keep[s:s + chunk] = ~bad.any(axis=1)
+        return i[keep], j[keep]
+
+
 def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *,
-                hash_dims: int = 6, linkage: str = "single") -> DedupResult:
+                hash_dims: int = 6, x_anchors: int = 1, linkage: str = "single") -> DedupResult:
     """Distinct states (connected components of "~") of minima `positions` (n, N, 2), in D.
 
     Exact: identical labels to `brute_force`. See the module docstring for the algorithm.
@@ -244,13 +357,19 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *,
     regular = min_pair_distance(p, width) >= 2 * delta
     reg = np.nonzero(regular)[0]
     irr = np.nonzero(~regular)[0]
+    cells = CellBitsets(p, width, delta)
     edges = []
     n_cand = 0
     if len(reg) > 1:
         sig = signature(p[reg])
-        ci, cj = _candidate_pairs(sig, delta, hash_dims)
-        ci, cj = _filter_signature(sig, ci, cj, delta)
-        ci, cj = reg[ci], reg[cj]
+        found = []
+        for grp in _anchor_groups(p[reg], sig, width, delta, x_anchors):
+            gi, gj = _candidate_pairs(sig[grp], delta, hash_dims)
+            gi, gj = _filter_signature(sig, grp[gi], grp[gj], delta)
+            found.append(gi * len(reg) + gj)
+        found = np.unique(np.concatenate(found)) if found else np.zeros(0, np.int64)
+        ci, cj = reg[found // len(reg)], reg[found % len(reg)]
+        ci, cj = cells.filter(ci, cj)
         n_cand += len(ci)
         ok = match_pairs(p, ci, cj, width, delta)
         edges.append(np.stack([ci[ok], cj[ok]], axis=1))
@@ -259,6 +378,7 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *,
         others = np.nonzero(regular | (np.arange(n) > a))[0]
         others = others[others != a]
         ai = np.full(len(others), a, dtype=np.int64)
+        ai, others = cells.filter(ai, others)
         n_cand += len(others)
         ok = match_pairs(p, ai, others, width, delta)
         e = np.stack([ai[ok], others[ok]], axis=1)

@@ -162,3 +162,78 @@ def test_greedy_linkage_splits_chains_and_matches_brute_force():
             assert not dedup.same_state(pos[reps[x]], pos[reps[y]], W, D)
     with pytest.raises(AnalysisError, match="linkage"):
         dedup.deduplicate(pos[:3], W, linkage="complete")
+
+
+def _translated_families(rng, n_base=30, width=W):
+    """Base packings (half of them with a disk on the periodic seam) and whole-configuration x
+    translates by +-(delta - eps) (the same state), +-(delta + eps), 1.5 delta, 3 delta (not), all
+    wrapped across the seam, plus jittered copies: the near-x-translates of real DEM stores."""
+    base = synthetic.ballistic_packings(n_base, width=width, rng=rng)
+    base[: n_base // 2, 0, 0] = rng.uniform(0, 0.05, n_base // 2)
+    out = []
+    for p in base:
+        out.append(p)
+        for t in (D - EPS, -(D - EPS), D + EPS, -(D + EPS), 1.5 * D, 3 * D):
+            q = p.copy()
+            q[:, 0] = np.mod(q[:, 0] + t, width)
+            out.append(q)
+        out.append(synthetic.jitter(p, 0.45 * D, width, rng))
+    return np.array(out)
+
+
+def test_x_translates_at_delta_pm_eps_across_the_seam():
+    rng = np.random.default_rng(8)
+    pos = _translated_families(rng)
+    for k in range(0, len(pos), 8):                 # the definition on the planted translates
+        assert dedup.same_state(pos[k], pos[k + 1]) and dedup.same_state(pos[k], pos[k + 2])
+        assert not dedup.same_state(pos[k], pos[k + 3]) and not dedup.same_state(pos[k], pos[k + 4])
+    pos = pos[rng.permutation(len(pos))]
+    brute = dedup.brute_force(pos, W)
+    for xa in (0, 1, 2):
+        for link in ("single", "greedy"):
+            fast = dedup.deduplicate(pos, W, x_anchors=xa, linkage=link)
+            ref = brute if link == "single" else dedup.brute_force(pos, W, linkage=link)
+            assert np.array_equal(fast.edges, brute.edges)
+            assert np.array_equal(fast.labels, ref.labels)
+    assert len(brute.edges) >= 2 * 30
+
+
+@pytest.mark.parametrize("width", [4.0, 4.1])
+def test_cell_bitsets_keep_every_edge_and_reject_translates(width):
+    """The bitset test is a necessary condition: it keeps every pair of the brute-force edge set
+    (planted delta - eps translates across the seam, also for a width that is not a multiple of
+    delta), and it rejects most translates by 3 delta, which sorted heights cannot see."""
+    rng = np.random.default_rng(9)
+    pos = _translated_families(rng, width=width)
+    p = dedup._check(pos, width, D)
+    brute = dedup.brute_force(pos, width)
+    cells = dedup.CellBitsets(p, width, D)
+    assert cells.ok
+    ki, kj = cells.filter(brute.edges[:, 0], brute.edges[:, 1])
+    assert len(ki) == len(brute.edges)
+    i, j = np.triu_indices(len(p), k=1)
+    fi, fj = cells.filter(i, j)
+    kept = set(zip(fi.tolist(), fj.tolist()))
+    assert set(map(tuple, brute.edges.tolist())) <= kept
+    far = np.arange(0, len(p), 8)                   # base vs its 3 delta translate
+    ti, tj = cells.filter(far, far + 6)
+    assert len(ti) <= 0.1 * len(far)
+    assert np.array_equal(dedup.deduplicate(pos, width).labels, brute.labels)
+
+
+def test_anchor_groups_cover_every_edge():
+    """Every verified pair shares an x-anchor group (the partition is a superset), 1 and 2 anchors."""
+    rng = np.random.default_rng(10)
+    pos = _translated_families(rng)
+    p = dedup._check(pos, W, D)
+    brute = dedup.brute_force(pos, W)
+    sig = dedup.signature(p)
+    for xa in (1, 2):
+        groups = dedup._anchor_groups(p, sig, W, D, xa)
+        assert len(groups) > 4
+        member = [set() for _ in range(len(p))]
+        for g, grp in enumerate(groups):
+            for c in grp:
+                member[c].add(g)
+        for a, b in brute.edges:
+            assert member[a] & member[b]
