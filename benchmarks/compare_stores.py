@@ -4,7 +4,8 @@ Used by docs/reproduction for the accuracy check of the paper campaign: the subs
 (jobs/paper_accurate_subset.toml: dt = 0.5e-4 tau, strict rest criterion) against the paper store
 (defaults). Starts are matched by their exact lattice rank, so the two designs need not number
 them alike. Prints a markdown table per mu: starts compared, mean and max |Δφ_f|, the fraction that
-end in the same state (every disk within δ = D/5, periodic), and a two-sample KS test of φ_f.
+end in the same state (every disk within δ = D/5, periodic), a paired Wilcoxon signed-rank test of
+the φ_f shift and an (unpaired) two-sample KS test of φ_f.
 
     .venv/bin/python benchmarks/compare_stores.py runs/paper runs/paper_accurate [--json out.json]
 """
@@ -46,11 +47,16 @@ def compare(ref_path, test_path):
         dphi = np.abs(a.phi[ia] - b.phi[ib])
         same = np.array([same_state(a.positions[i], b.positions[j], width, DELTA) for i, j in zip(ia, ib)])
         ks = stats.ks_2samp(a.phi[ia], b.phi[ib])
+        diff = b.phi[ib] - a.phi[ia]
+        # Paired test of a shift (the same starts in both stores); identical pairs carry no information.
+        moved = diff[np.abs(diff) > 1e-9]
+        wilcoxon_p = float(stats.wilcoxon(moved).pvalue) if len(moved) >= 10 else float("nan")
         rows.append(dict(mu=mu, compared=int(len(ia)), unsettled_excluded=int((~ok).sum()),
                          mean_abs_dphi=float(dphi.mean()), max_abs_dphi=float(dphi.max()),
                          mean_phi_ref=float(a.phi[ia].mean()), mean_phi_test=float(b.phi[ib].mean()),
                          sem_dphi=float((a.phi[ia] - b.phi[ib]).std(ddof=1) / np.sqrt(len(ia))),
-                         same_state_fraction=float(same.mean()), ks_p=float(ks.pvalue)))
+                         same_state_fraction=float(same.mean()), ks_p=float(ks.pvalue),
+                         wilcoxon_p=wilcoxon_p))
     return rows
 
 
@@ -65,12 +71,12 @@ def main(argv=None):
     except st.AnalysisError as exc:
         print(f"compare_stores: error: {exc}", file=sys.stderr)
         return 2
-    print("| μ | starts compared | mean φ_f (defaults) | mean φ_f (accurate) | mean Δφ_f ± s.e. | mean \\|Δφ_f\\| | max \\|Δφ_f\\| | same state (δ = D/5) | KS p |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| μ | starts compared | mean φ_f (defaults) | mean φ_f (accurate) | mean Δφ_f ± s.e. | mean \\|Δφ_f\\| | max \\|Δφ_f\\| | same state (δ = D/5) | paired Wilcoxon p | KS p (unpaired) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['mu']:g} | {r['compared']} | {r['mean_phi_ref']:.4f} | {r['mean_phi_test']:.4f} | "
               f"{r['mean_phi_test'] - r['mean_phi_ref']:+.4f} ± {r['sem_dphi']:.4f} | {r['mean_abs_dphi']:.4f} | "
-              f"{r['max_abs_dphi']:.4f} | {r['same_state_fraction']:.2f} | {r['ks_p']:.2f} |")
+              f"{r['max_abs_dphi']:.4f} | {r['same_state_fraction']:.2f} | {r['wilcoxon_p']:.2f} | {r['ks_p']:.2f} |")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
