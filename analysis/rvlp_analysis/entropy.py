@@ -200,11 +200,12 @@ class EntropyFit:
     phi_rlp_raw: float         # argmax of the measured S (parabola through the top bins)
     ok: bool = True
     message: str = ""
+    estimator: str = "eq1"     # which Omega estimate was fitted: "eq1" (the paper's) or "chao"
 
     def as_dict(self):
         p = self.model.params()
         return {k: {"value": p[k], "error": self.errors.get(k, float("nan"))} for k in p} | {
-            "chi2_red": self.chi2_red, "n_bins": self.n_bins,
+            "chi2_red": self.chi2_red, "n_bins": self.n_bins, "estimator": self.estimator,
             "at_bound": list(self.errors.get("at_bound", []))}
 
 
@@ -261,15 +262,39 @@ def raw_argmax(phi, s):
     return float(phi[j])
 
 
-def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, exclude_ratio=0.5) -> EntropyFit:
+def fit_entropy_auto(est, *, n=20, width=4.0) -> EntropyFit:
+    """Fit Eq. (1)'s estimate; where too few bins survive (the second-order inclusion-exclusion
+    breaks down once each minimum has many sampled lattice preimages, as in a paper-size
+    campaign), fit the Chao-Lin estimate instead, and say so in `message`."""
+    try:
+        return fit_entropy(est, n=n, width=width)
+    except AnalysisError as exc:
+        fit = fit_entropy(est, n=n, width=width, estimator="chao")
+        fit.message = f"Eq. (1) fit impossible ({exc}); fitted the Chao-Lin estimate instead"
+        return fit
+
+
+def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, exclude_ratio=0.5,
+                estimator="eq1") -> EntropyFit:
     """Fit the Omega estimate `est` (omega.OmegaEstimate); phi_rlp CI from refits of its
-    bootstrap replicates."""
+    bootstrap replicates (Eq. (1)), or by the delta method (estimator="chao", whose per-bin
+    errors are analytic and which has no bootstrap replicates)."""
     phi = est.centers
-    s, e = est.entropy
-    # bins where the pair term is at least half the first term: inclusion-exclusion has broken
-    # down (higher orders not small), so they are not fitted
-    bad = (est.first > 0) & (est.pair >= exclude_ratio * est.first)
-    s = np.where(bad, np.nan, s)
+    if estimator == "chao":
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ok = est.chao > 0
+            s = np.where(ok, np.log(np.where(ok, est.chao, 1.0)), np.nan)
+            e = np.where(ok, est.chao_err / np.where(ok, est.chao, 1.0), np.nan)
+        bad = np.zeros(len(phi), bool)
+        n_boot_fit = 0
+    elif estimator == "eq1":
+        s, e = est.entropy
+        # bins where the pair term is at least half the first term: inclusion-exclusion has broken
+        # down (higher orders not small), so they are not fitted
+        bad = (est.first > 0) & (est.pair >= exclude_ratio * est.first)
+        s = np.where(bad, np.nan, s)
+    else:
+        raise AnalysisError(f"unknown estimator {estimator!r} (use 'eq1' or 'chao')")
     model, err, chi2, nb = fit_power_law(phi, s, e, n=n, width=width)
     p0 = [model.A, model.phi_rvlp, model.phi_rcp, model.alpha, model.beta]
     reps = []
@@ -292,7 +317,8 @@ def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, exclude_ratio=0.5) -> E
         if not np.isfinite(sd):
             sd = float("nan")
         ci = (model.phi_max - 1.96 * sd, model.phi_max + 1.96 * sd)
-    return EntropyFit(model, err, chi2, nb, float(model.phi_max), ci, raw_argmax(phi, s))
+    return EntropyFit(model, err, chi2, nb, float(model.phi_max), ci, raw_argmax(phi, s),
+                      estimator=estimator)
 
 
 def dphi_dE(phi, n=20, width=4.0, convention="paper"):

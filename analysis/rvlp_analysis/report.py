@@ -56,7 +56,9 @@ def entropy_from_run(run_dir, mu=None, *, bin_width=0.01, n_boot=50, seed=0):
         mu = max(have)
     est = estimate_omega(store, float(mu), bin_width=bin_width, n_boot=n_boot, seed=seed)
     try:
-        fit = ent.fit_entropy(est, n=store.lattice.n, width=store.width)
+        fit = ent.fit_entropy_auto(est, n=store.lattice.n, width=store.width)
+        if fit.message:
+            warnings.warn(f"mu = {mu:g}: {fit.message}", AnalysisWarning, stacklevel=2)
     except AnalysisError as exc:
         warnings.warn(f"mu = {mu:g}: {exc}", AnalysisWarning, stacklevel=2)
         fit = None
@@ -98,7 +100,11 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
         notes.extend(est.notes)
         estimates.append(est)
         try:
-            fits[m] = ent.fit_entropy(est, n=store.lattice.n, width=store.width)
+            fits[m] = ent.fit_entropy_auto(est, n=store.lattice.n, width=store.width)
+            if fits[m].message:
+                msg = f"mu = {m:g}: {fits[m].message}"
+                notes.append(msg)
+                warnings.warn(msg, AnalysisWarning, stacklevel=2)
         except AnalysisError as exc:
             msg = f"mu = {m:g}: {exc}"
             notes.append(msg)
@@ -201,17 +207,20 @@ def _report_md(store, estimates, fits, summary):
                  f"{e.omega.sum():.4g} | {e.chao.sum():.4g} | {int(e.flagged.sum())} |")
     L.append("")
     L.append("## Fits S(φ) = A (φ − φ_rvlp)^α (φ_rcp − φ)^β\n")
-    L.append("| μ | A | φ_rvlp | φ_rcp | α | β | χ²/dof | φ_rlp (fit) | 95% CI | φ_rlp (raw argmax) |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|")
+    L.append("Fitted estimate: Eq. (1) where it leaves at least 6 bins with Ω > 1, else Chao–Lin "
+             "(column *Ω fitted*; see the notes).\n")
+    L.append("| μ | Ω fitted | A | φ_rvlp | φ_rcp | α | β | χ²/dof | φ_rlp (fit) | 95% CI | φ_rlp (raw argmax) |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for e in estimates:
         f = fits.get(e.mu)
         if f is None:
-            L.append(f"| {e.mu:g} | fit failed | | | | | | | | |")
+            L.append(f"| {e.mu:g} | fit failed | | | | | | | | | |")
             continue
         p, er = f.model.params(), f.errors
         pinned = er.get("at_bound", [])
         cell = lambda k, nd=3: f"{p[k]:.{nd}f} ± {er[k]:.{nd}f}" + (" (at bound)" if k in pinned else "")
-        L.append(f"| {e.mu:g} | {cell('A', 2)} | {cell('phi_rvlp')} | {cell('phi_rcp')} | {cell('alpha')} | "
+        label = {"eq1": "Eq. (1)", "chao": "Chao–Lin"}[f.estimator]
+        L.append(f"| {e.mu:g} | {label} | {cell('A', 2)} | {cell('phi_rvlp')} | {cell('phi_rcp')} | {cell('alpha')} | "
                  f"{cell('beta')} | {f.chi2_red:.2f} | {f.phi_rlp:.4f} | [{f.phi_rlp_ci[0]:.4f}, {f.phi_rlp_ci[1]:.4f}] | "
                  f"{f.phi_rlp_raw:.4f} |")
     L.append("")

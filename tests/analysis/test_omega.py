@@ -113,3 +113,31 @@ def test_no_settled_runs_is_an_error(tmp_path):
         omega.estimate_omega(st, 0.5, n_boot=2)
     with pytest.raises(AnalysisError, match="no results for mu = 3"):
         omega.estimate_omega(st, 3.0, n_boot=2)
+
+
+def test_entropy_fit_falls_back_to_chao_lin_where_eq1_breaks_down(tmp_path):
+    """Where Eq. (1) leaves too few positive bins (its pair term dominates, as in a paper-size
+    campaign), the fit uses the Chao-Lin estimate and says so; it fits log(chao) exactly."""
+    from rvlp_analysis import entropy as ent
+    counts = {s: int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 20 for s in range(260, 341, 4)}
+    svals = sorted(counts)
+    strata = [(svals[i], svals[i + 2]) for i in range(0, len(svals) - 2, 3)]
+    n_per = [int(0.3 * sum(counts[s] for s in svals if lo <= s <= hi)) for lo, hi in strata]
+    st, _ = _campaign(tmp_path, counts_by_s=counts, strata=strata, n_per_stratum=n_per,
+                      class_sizes=(2,), seed=8)
+    est = omega.estimate_omega(st, 0.5, n_boot=20, seed=2)
+    assert ent.fit_entropy_auto(est).estimator == "eq1"       # Eq. (1) works here
+    direct = ent.fit_entropy(est, estimator="chao")
+    good = est.chao > 1                                        # S = log(chao) > 0 is fitted
+    assert direct.estimator == "chao" and direct.n_bins == int(good.sum())
+    est.pair = est.first * 2.0                                 # inclusion-exclusion broken everywhere
+    est.omega = est.first - est.pair
+    with pytest.raises(AnalysisError, match="at least 6 bins"):
+        ent.fit_entropy(est)
+    fb = ent.fit_entropy_auto(est)
+    assert fb.estimator == "chao" and "Chao-Lin" in fb.message
+    assert fb.phi_rlp == pytest.approx(direct.phi_rlp, abs=1e-12)
+    lo, hi = fb.phi_rlp_ci
+    assert lo <= fb.phi_rlp <= hi
+    with pytest.raises(AnalysisError, match="unknown estimator"):
+        ent.fit_entropy(est, estimator="bogus")
