@@ -54,7 +54,8 @@ def _models(args):
     if not os.path.isdir(args.entropy):
         raise AnalysisError(f"--entropy must be 'paper' or a run directory, got {args.entropy!r}")
     store, mu, est, fit = entropy_from_run(args.entropy, args.mu, bin_width=args.bin_width)
-    return f"{args.entropy} (mu = {mu:g})", measured_entropy(est, store.lattice.n, store.width), \
+    used = fit.estimator if fit is not None else "eq1"
+    return f"{args.entropy} (mu = {mu:g})", measured_entropy(est, store.lattice.n, store.width, used), \
         (fit.model if fit is not None else None)
 
 

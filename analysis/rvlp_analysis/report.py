@@ -65,8 +65,14 @@ def entropy_from_run(run_dir, mu=None, *, bin_width=0.01, n_boot=50, seed=0):
     return store, float(mu), est, fit
 
 
-def measured_entropy(est, n=20, width=4.0):
-    s, _ = est.entropy
+def measured_entropy(est, n=20, width=4.0, estimator="eq1"):
+    """The tabulated S(phi) of the estimate the entropy fit used (Eq. (1), or Chao-Lin where
+    Eq. (1) broke down)."""
+    if estimator == "chao":
+        with np.errstate(divide="ignore"):
+            s = np.where(est.chao > 0, np.log(np.where(est.chao > 0, est.chao, 1.0)), np.nan)
+    else:
+        s, _ = est.entropy
     return ent.TabulatedEntropy(est.centers, s, n=n, width=width)
 
 
@@ -128,7 +134,8 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
     eos_models = {"supplement fit": ent.PAPER}
     best = max(estimates, key=lambda e: e.mu)
     try:
-        models[f"measured S, mu = {best.mu:g}"] = measured_entropy(best, store.lattice.n, store.width)
+        used = fits[best.mu].estimator if best.mu in fits else "eq1"
+        models[f"measured S, mu = {best.mu:g}"] = measured_entropy(best, store.lattice.n, store.width, used)
     except AnalysisError as exc:
         notes.append(f"measured entropy unusable for tapping: {exc}")
     if best.mu in fits:
