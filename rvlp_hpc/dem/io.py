@@ -38,16 +38,20 @@ def _h5():
     return h5py
 
 
-def read_starts(path: str):
-    """(positions [S, N, 2], width or None, start_id [S]) from a file with a /starts group."""
+
+def _open_for_reading(path: str, missing: str):
+    """Open an HDF5 file read-only, or raise a one-line UserError (`missing` if it is absent)."""
     h5py = _h5()
     if not os.path.exists(path):
-        raise UserError(f"starts file {path} does not exist")
+        raise UserError(missing)
     try:
-        f = h5py.File(path, "r")
+        return h5py.File(path, "r")
     except OSError as exc:
         raise UserError(f"{path} is not a readable HDF5 file ({exc.__class__.__name__})") from None
-    with f:
+
+def read_starts(path: str):
+    """(positions [S, N, 2], width or None, start_id [S]) from a file with a /starts group."""
+    with _open_for_reading(path, f"starts file {path} does not exist") as f:
         if "starts" not in f or "positions" not in f["starts"]:
             raise UserError(f"{path} has no /starts/positions dataset (see docs/store-format.md)")
         ds = f["starts/positions"]
@@ -109,14 +113,7 @@ def write_minima(path: str, results: list[SettleResult], start_ids, starts, mode
 
 def read_minima(path: str) -> dict:
     """Everything in a minimum.h5 as numpy arrays (plus 'attrs')."""
-    h5py = _h5()
-    if not os.path.exists(path):
-        raise UserError(f"{path} does not exist")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise UserError(f"{path} is not a readable HDF5 file ({exc.__class__.__name__})") from None
-    with f:
+    with _open_for_reading(path, f"{path} does not exist") as f:
         if f.attrs.get("format") != FORMAT:
             raise UserError(f"{path} is not an rvlp-dem-minimum file (format attribute missing or wrong)")
         need = ("start_id", "status", "positions", "start_positions", "contact_offset", "contact_i",
