@@ -11,6 +11,12 @@ identical heights, as the crystal in real DEM stores (a translate by 2.5 delta s
 every jittered disk: disks are >= 1 D apart). Exactness is checked against brute force on a random
 subset (drawn from whole families when translates are on) and by the known number of states.
 Single process, single thread (numpy/scipy only).
+
+  python benchmarks/bench_analysis.py --store RUN_DIR/store.h5 --skip quad estimator
+
+times both linkages of the default (edge-free) deduplication on the settled minima of every mu of
+a real campaign store, and checks them on a subset (`--check-size`, half of it crystal-like
+minima with phi_f >= 0.87, in index order) against the complete edge search (edges=True).
 """
 from __future__ import annotations
 
@@ -41,9 +47,11 @@ def _translated(base, frac, rng):
     return out
 
 
-def bench_dedup(sizes, seed=0, translates=0.0):
-    print(f"### Deduplication (delta = D/5, periodic x; x-translate families: {translates:.0%} of packings)\n")
-    print("| minima | true states | found states | candidate pairs | verified edges | time (s) | CPU time (s) | minima/s | brute-force check (subset) |")
+def bench_dedup(sizes, seed=0, translates=0.0, edges=False):
+    search = "complete edge search (edges=True)" if edges else "edge-free search"
+    print(f"### Deduplication (delta = D/5, periodic x; x-translate families: {translates:.0%} of packings; "
+          f"{search}, single linkage)\n")
+    print("| minima | true states | found states | pairs exactly tested | verified edges | time (s) | CPU time (s) | minima/s | brute-force check (subset) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         rng = np.random.default_rng(seed)
@@ -52,7 +60,7 @@ def bench_dedup(sizes, seed=0, translates=0.0):
         pos = synthetic.jitter(base[idx], 0.45 * dedup.DELTA, 4.0, rng)
         del base
         t0, c0 = time.perf_counter(), time.process_time()
-        res = dedup.deduplicate(pos, 4.0)
+        res = dedup.deduplicate(pos, 4.0, edges=edges)
         dt, cpu = time.perf_counter() - t0, time.process_time() - c0   # CPU: the load-independent one
         true = len(np.unique(idx))
         if translates:      # whole families of the first 300 packings, then random draws
@@ -61,10 +69,47 @@ def bench_dedup(sizes, seed=0, translates=0.0):
         else:
             sub = rng.choice(n, size=min(n, 1500), replace=False)
         bf = dedup.brute_force(pos[sub], 4.0)
-        fast_sub = dedup.deduplicate(pos[sub], 4.0)
+        fast_sub = dedup.deduplicate(pos[sub], 4.0, edges=edges)
         same = np.array_equal(bf.labels, fast_sub.labels)
-        print(f"| {n:,} | {true:,} | {res.n_states:,} | {res.n_candidates:,} | {len(res.edges):,} | "
+        print(f"| {n:,} | {true:,} | {res.n_states:,} | {res.n_candidates:,} | {'-' if res.edges is None else f'{len(res.edges):,}'} | "
               f"{dt:.2f} | {cpu:.2f} | {n / dt:,.0f} | {'identical' if same else 'DIFFERENT'} (1,500) |")
+        sys.stdout.flush()
+    print()
+
+
+def bench_store(path, check_size=3000, seed=0):
+    st = store.open_store(path)
+    print(f"### Deduplication of a real campaign store: {path} (delta = D/5, edge-free search)\n")
+    print("| mu | settled minima | phi_f >= 0.87 | greedy states | greedy CPU (s) | single-linkage states "
+          "| single CPU (s) | check vs complete edge search (subset; its CPU s) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for mu in st.mus:
+        res = st.results[mu]
+        ok = res.settled
+        pos, phi = res.positions[ok], res.phi[ok]
+        row = []
+        for link in ("greedy", "single"):
+            c0 = time.process_time()
+            d = dedup.deduplicate(pos, st.width, linkage=link)
+            row += [d.n_states, time.process_time() - c0]
+        check = "-"
+        if check_size:
+            rng = np.random.default_rng(seed)
+            crystal, rest = np.nonzero(phi >= 0.87)[0], np.nonzero(phi < 0.87)[0]
+            nc = min(len(crystal), check_size // 2)
+            sub = np.sort(np.concatenate([rng.choice(crystal, nc, replace=False),
+                                          rng.choice(rest, min(len(rest), check_size - nc), replace=False)]))
+            same = []
+            c0 = time.process_time()
+            full = dedup.deduplicate(pos[sub], st.width, edges=True)
+            cpu_full = time.process_time() - c0
+            for link in ("greedy", "single"):
+                ref = dedup._label(len(sub), full.edges, link)[0]
+                same.append(np.array_equal(ref, dedup.deduplicate(pos[sub], st.width, linkage=link).labels))
+            check = (f"{'identical' if all(same) else 'DIFFERENT'} ({len(sub):,}, {nc:,} crystal-like; "
+                     f"{len(full.edges):,} edges; {cpu_full:.1f})")
+        print(f"| {mu:g} | {len(pos):,} | {int((phi >= 0.87).sum()):,} | {row[0]:,} | {row[1]:.1f} | "
+              f"{row[2]:,} | {row[3]:.1f} | {check} |")
         sys.stdout.flush()
     print()
 
@@ -117,11 +162,19 @@ def main():
     ap.add_argument("--skip", nargs="*", default=[])
     ap.add_argument("--translates", type=float, default=0.0,
                     help="fraction of packings replaced by families of 5 x-translates")
+    ap.add_argument("--edges", action="store_true",
+                    help="synthetic dedup: time the complete edge search instead of the edge-free one")
+    ap.add_argument("--store", default=None,
+                    help="a campaign store.h5: time the deduplication of its minima (both linkages)")
+    ap.add_argument("--check-size", type=int, default=3000,
+                    help="subset checked against the complete edge search with --store (0: none)")
     args = ap.parse_args()
     print(f"machine: {os.uname().nodename}, {os.cpu_count()} cores; python {sys.version.split()[0]}, "
           f"numpy {np.__version__}\n")
-    if "dedup" not in args.skip:
-        bench_dedup(args.sizes, translates=args.translates)
+    if args.store:
+        bench_store(args.store, args.check_size)
+    if "dedup" not in args.skip and not args.store:
+        bench_dedup(args.sizes, translates=args.translates, edges=args.edges)
     if "quad" not in args.skip:
         bench_quadrature()
     if "estimator" not in args.skip:

@@ -6,8 +6,9 @@ Two minima A and B (each N disk centres) are *the same state*, A ~ B, if every d
 of B at distance < delta and every disk of B has a disk of A at distance < delta, distances being
 periodic in x with period `width` (strict inequality, as in the footnote: (x-x')^2+(y-y')^2 < delta^2).
 
-"~" is reflexive and symmetric but not transitive (A ~ B ~ C does not imply A ~ C). Both searches
-below find the complete edge set {(i, j): A_i ~ A_j}; from it, two definitions of *distinct states*:
+"~" is reflexive and symmetric but not transitive (A ~ B ~ C does not imply A ~ C). Equivalently,
+A ~ B iff the periodic Hausdorff distance H(A, B) < delta; H is a metric (triangle inequality).
+Two definitions of *distinct states* (both defined by the edge set {(i, j): A_i ~ A_j}):
 
 * linkage="greedy" (leader clustering, the default of the estimators): minima are taken in index
   order (the store's start_id order, so independent of ranks and run order); a minimum joins the
@@ -21,10 +22,33 @@ below find the complete edge set {(i, j): A_i ~ A_j}; from it, two definitions o
   campaign: the triangular crystal (phi = 0.8797) is one component of 47 of the 75 minima at
   mu = 0.05, in which only 37 % of the pairs are directly within tolerance.
 
-Both are identical for the fast search and the brute force, because both use the same edge set.
+`deduplicate` finds both WITHOUT the complete edge set (default; on a real campaign store the
+crystal alone gives ~3e7 edges): labels identical to `_greedy` / `_components` of
+`brute_force(...).edges`. `deduplicate(..., edges=True)` keeps the complete edge search.
 
-Algorithm (exact)
------------------
+Edge-free greedy (`_leader`, exact)
+-----------------------------------
+Minima in blocks of growing size (64, 128, ..., 4096). A block's members are matched against the
+representatives found so far (candidates: k-d tree over the representatives' hashed sorted heights,
+radius delta; then the filters 4-6 below; irregular ones against all): a matched member takes the
+LOWEST-INDEX representative it is ~ to. The unmatched members are clustered among themselves by
+the same procedure (recursively; at most 64: all pairs), and their representatives appended.
+Exact, since every earlier representative has a lower index than any in-block one.
+
+Edge-free single linkage (`_single_fast`, exact)
+-----------------------------------------------
+Every greedy cluster is connected (members ~ their rep); two reps are never ~, so an edge joining
+clusters C1, C2 (reps r1, r2) has a non-rep end. Union-find over clusters of: (1) edges with an
+irregular end (exact test against every minimum); (2) non-rep ~ rep edges (k-d tree, radius
+delta); (3a) non-rep ~ non-rep, both clusters <= 32 members: k-d tree among their non-reps;
+(3b) otherwise (the crystal's clusters of thousands, whose internal pairs are the O(cluster^2)):
+H(a, r2) < 2 delta and H(b, r1) < 2 delta (triangle inequality); two k-d queries (radius 2 delta)
+and the exact H < 2 delta give these member sets for every cluster pair with a big cluster at
+once; a pair with both non-empty and not yet joined is searched (filters, exact test) closest
+members first, in chunks, stopping at the first edge.
+
+Complete edge search (edges=True, exact)
+----------------------------------------
 1. Invariant. For a configuration whose disks are pairwise >= 2*delta apart ("regular"; every DEM
    minimum is, as disks overlap by ~1e-5 D), A ~ B implies a bijection b = f(a) with |a - f(a)| <
    delta (two disks of A cannot share a partner). Then the sorted heights sort(y_A), sort(y_B)
@@ -47,8 +71,12 @@ Algorithm (exact)
 6. Exact test of the survivors: vectorised N x N periodic disk matching.
 7. Irregular configurations (two disks < 2*delta apart: not a physical minimum, but legal input)
    are compared with every other configuration by the bitset and exact tests, so the result stays
-   exact.
+   exact (also in both edge-free searches).
 8. Connected components / leader clustering of the verified edges (scipy.sparse.csgraph).
+
+Steps 1 and 4-7 are shared by the edge-free searches (`_Search.verify`). Measured on the paper
+campaign store (20,000 minima per mu): 0.6-1.9 s CPU greedy, 2.4-6.4 s single linkage per mu
+(docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -68,8 +96,9 @@ DELTA = 0.2  # D/5, the paper's tolerance
 class DedupResult:
     labels: np.ndarray          # (n,) int64: state index of each minimum, 0..n_states-1, by first appearance
     n_states: int
-    edges: np.ndarray           # (E, 2) int64: verified pairs i < j with A_i ~ A_j
-    n_candidates: int           # pairs that reached the exact disk matching
+    edges: np.ndarray | None    # (E, 2) int64: verified pairs i < j with A_i ~ A_j; None unless
+                                # deduplicate(..., edges=True) (brute_force always has them)
+    n_candidates: int           # pairs that reached an exact test (H < delta, 2 delta or 3 delta)
     n_irregular: int            # configurations compared by brute force (disks closer than 2 delta)
     linkage: str = "single"
 
@@ -344,21 +373,261 @@ class CellBitsets:
         return i[keep], j[keep]
 
 
-def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *,
-                hash_dims: int = 6, x_anchors: int = 1, linkage: str = "single") -> DedupResult:
-    """Distinct states (connected components of "~") of minima `positions` (n, N, 2), in D.
+# ---------------------------------------------------------------------------------------------
+# Labels without the complete edge set (the default of `deduplicate`)
+# ---------------------------------------------------------------------------------------------
 
-    Exact: identical labels to `brute_force`. See the module docstring for the algorithm.
+def _hausdorff2(p, i, j, width, chunk=4096):
+    """Squared periodic Hausdorff distance H(A_i, A_j)^2 for arrays of pairs.
+
+    H^2 < t^2 is exactly `match_pairs(..., t)` (max over disks of the min over partners of the same
+    squared distances, compared with the same number), so A ~ B  <=>  H(A, B)^2 < delta^2."""
+    out = np.empty(len(i))
+    for s in range(0, len(i), chunk):
+        a = p[i[s:s + chunk]]
+        b = p[j[s:s + chunk]]
+        d2 = _pdist2(a[:, :, None, 0] - b[:, None, :, 0], a[:, :, None, 1] - b[:, None, :, 1], width)
+        out[s:s + chunk] = np.maximum(d2.min(axis=2).max(axis=1), d2.min(axis=1).max(axis=1))
+    return out
+
+
+class _Search:
+    """Everything the edge-free searches share: wrapped positions, regularity, signatures, the
+    hashed dimensions and the cell bitsets at tolerance delta (and lazily at 2 and 3 delta)."""
+
+    def __init__(self, p, width, delta, hash_dims):
+        self.p, self.width, self.delta = p, width, delta
+        self.regular = min_pair_distance(p, width) >= 2 * delta
+        self.sig = signature(p)
+        self.dims = _hash_dims(self.sig, hash_dims)
+        self.cells = {1: CellBitsets(p, width, delta)}
+        self.n_candidates = 0
+
+    def bitsets(self, k):
+        """Cell bitsets valid for the test H < k delta (cells of size >= k delta)."""
+        if k not in self.cells:
+            self.cells[k] = CellBitsets(self.p, self.width, k * self.delta)
+        return self.cells[k]
+
+    def tree(self, idx):
+        return cKDTree(self.sig[idx][:, self.dims], leafsize=32, balanced_tree=False, compact_nodes=False)
+
+    def verify(self, i, j, k=1, reg_sig=True):
+        """The pairs (i, j) with H(A_i, A_j) < k delta (for k > 1 also their H^2). The sorted-height
+        filter (< k delta) is applied to the pairs of regular configurations only when `reg_sig`
+        says it is valid for them (for k > 1 the caller's argument: see _single_fast)."""
+        if reg_sig:
+            rr = self.regular[i] & self.regular[j]
+            si, sj = _filter_signature(self.sig, i[rr], j[rr], k * self.delta)
+            i, j = np.concatenate([si, i[~rr]]), np.concatenate([sj, j[~rr]])
+        i, j = self.bitsets(k).filter(i, j)
+        self.n_candidates += len(i)
+        if k == 1:
+            ok = match_pairs(self.p, i, j, self.width, self.delta)
+            return i[ok], j[ok]
+        h2 = _hausdorff2(self.p, i, j, self.width)
+        ok = h2 < (k * self.delta) ** 2
+        return i[ok], j[ok], h2[ok]
+
+
+def _pairs_to(s: _Search, members, reps, k=1):
+    """Candidate pairs (member, rep) for H < k delta: a k-d tree over the regular reps' hashed
+    sorted heights (radius k delta, Chebyshev) for regular members; every pair involving an
+    irregular configuration."""
+    reg = s.regular
+    mreg, mirr = members[reg[members]], members[~reg[members]]
+    rreg, rirr = reps[reg[reps]], reps[~reg[reps]]
+    ci, cj = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    if len(mreg) and len(rreg):
+        sd = s.tree(mreg).sparse_distance_matrix(s.tree(rreg), k * s.delta, p=np.inf, output_type="ndarray")
+        ci.append(mreg[sd["i"]])
+        cj.append(rreg[sd["j"]])
+    if len(mirr) and len(reps):
+        ci.append(np.repeat(mirr, len(reps)))
+        cj.append(np.tile(reps, len(mirr)))
+    if len(mreg) and len(rirr):
+        ci.append(np.repeat(mreg, len(rirr)))
+        cj.append(np.tile(rirr, len(mreg)))
+    return np.concatenate(ci).astype(np.int64), np.concatenate(cj).astype(np.int64)
+
+
+_NONE = np.iinfo(np.int64).max
+
+
+def _leader(s: _Search, idx, first_block=64, max_block=4096):
+    """Greedy (leader) clustering of the minima `idx` (sorted global indices) in index order.
+
+    Returns (reps, rep_of): the representatives (sorted) and the representative of each of `idx`.
+    Blocks of growing size: a block's members are first matched against the representatives found
+    so far (all of lower index than the block), each taking the lowest-index one it is ~ to; the
+    unmatched ones are clustered among themselves by the same procedure (recursively, on a set at
+    least `first_block` smaller), and those of them that become representatives are appended.
+    Exact: an earlier representative always has a lower index than an in-block one."""
+    n = len(idx)
+    if n <= first_block:                      # small: all pairs, then the reference labelling
+        i, j = np.triu_indices(n, k=1)
+        ei, ej = s.verify(idx[i], idx[j])
+        local = np.stack([np.searchsorted(idx, ei), np.searchsorted(idx, ej)], axis=1)
+        lab, _ = _greedy(n, local)
+        reps = idx[np.unique(lab, return_index=True)[1]]   # a cluster's first member is its rep
+        return reps, reps[lab]
+    rep_of = np.empty(n, np.int64)
+    reps = np.zeros(0, np.int64)
+    start, size = 0, first_block
+    while start < n:
+        blk = idx[start:start + size]
+        best = np.full(len(blk), _NONE)
+        if len(reps):
+            ei, ej = s.verify(*_pairs_to(s, blk, reps))
+            np.minimum.at(best, np.searchsorted(blk, ei), ej)
+        matched = best != _NONE
+        new_reps, rep_new = _leader(s, blk[~matched], first_block, max_block)
+        out = rep_of[start:start + len(blk)]
+        out[matched] = best[matched]
+        out[~matched] = rep_new
+        reps = np.concatenate([reps, new_reps])
+        start += len(blk)
+        size = min(2 * size, max_block)
+    return reps, rep_of
+
+
+def _greedy_fast(s: _Search):
+    n = len(s.p)
+    reps, rep_of = _leader(s, np.arange(n, dtype=np.int64))
+    return np.searchsorted(reps, rep_of).astype(np.int64), len(reps), reps
+
+
+def _single_fast(s: _Search, labels, k, reps, pair_chunk=1 << 16, small=32):
+    """Connected components of "~" from the greedy clusters (union-find over clusters).
+
+    Every greedy cluster is connected (each member ~ its rep), and two reps are never ~, so an
+    edge a ~ b joining clusters C1 != C2 (reps r1, r2) has a non-rep end. Three searches find
+    enough of these edges to join every pair of clusters that an edge joins:
+    1. edges with an irregular end: the exact test against every minimum;
+    2. regular non-rep a ~ rep r2: k-d tree of the non-reps against all reps, radius delta;
+    3. regular non-reps a ~ b: H is a metric, so H(a, r2) <= H(a, b) + H(b, r2) < 2 delta and
+       H(b, r1) < 2 delta (hence H(r1, r2) < 3 delta). One k-d query (radius 2 delta) of the
+       non-reps against the reps of clusters with >= 2 members, then the exact H < 2 delta,
+       gives A' = {a in C1: H(a, r2) < 2 delta} and B' for every cluster pair at once; a pair
+       with A' and B' non-empty and not yet joined is searched over A' x B' (sorted heights,
+       bitsets, exact), closest members first, in chunks, until one edge is found."""
+    n = len(labels)
+    parent = np.arange(k)
+
+    def find(c):
+        root = c
+        while parent[root] != root:
+            root = parent[root]
+        while parent[c] != root:
+            parent[c], c = root, parent[c]
+        return root
+
+    def union(a, b):
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+
+    reg = s.regular
+    everything = np.arange(n, dtype=np.int64)
+    for a in np.nonzero(~reg)[0]:             # 1. edges with an irregular end: exact, against all
+        others = everything[reg | (everything > a)]
+        others = others[labels[others] != labels[a]]
+        _, ej = s.verify(np.full(len(others), a, np.int64), others)
+        for c in np.unique(labels[ej]):
+            union(labels[a], c)
+    is_rep = np.zeros(n, bool)
+    is_rep[reps] = True
+    nonrep = np.nonzero(~is_rep & reg)[0]
+    if len(nonrep) == 0:
+        root = np.array([find(c) for c in range(k)], dtype=np.int64)
+        roots, comp = np.unique(root, return_inverse=True)
+        return comp[labels].astype(np.int64), len(roots)
+    # 2. non-rep ~ rep of another cluster
+    ci, cj = _pairs_to(s, nonrep, reps, 1)
+    other = labels[ci] != labels[cj]
+    ei, ej = s.verify(ci[other], cj[other])
+    for x, y in np.unique(np.stack([labels[ei], labels[ej]], axis=1), axis=0):
+        union(x, y)
+    # 3a. non-rep ~ non-rep, both in small clusters: directly (same-cluster pairs <= small * n)
+    size = np.bincount(labels, minlength=k)
+    big = size > small
+    sm = nonrep[~big[labels[nonrep]]]
+    if len(sm) > 1:
+        pr = s.tree(sm).query_pairs(s.delta, p=np.inf, output_type="ndarray").astype(np.int64)
+        ci, cj = sm[pr[:, 0]], sm[pr[:, 1]]
+        other = labels[ci] != labels[cj]
+        ei, ej = s.verify(ci[other], cj[other])
+        for x, y in np.unique(np.stack([labels[ei], labels[ej]], axis=1), axis=0):
+            union(x, y)
+    # 3b. non-rep ~ non-rep with an end in a big cluster: the members within 2 delta of the other
+    # cluster's rep, from (all non-reps x big reps) and (big non-reps x reps of >= 2 members)
+    parts = [_pairs_to(s, nonrep, reps[big[labels[reps]]], 2),
+             _pairs_to(s, nonrep[big[labels[nonrep]]], reps[size[labels[reps]] > 1], 2)]
+    ci = np.concatenate([x[0] for x in parts])
+    cj = np.concatenate([x[1] for x in parts])
+    other = labels[ci] != labels[cj]
+    pk = np.unique(ci[other] * n + cj[other])
+    ci, cj, h2 = s.verify(pk // n, pk % n, k=2)     # valid: a, b, r2 are regular
+    # directed entries (member cluster, rep cluster) -> unordered pairs needing both directions
+    cm, cr = labels[ci], labels[cj]
+    lo, hi = np.minimum(cm, cr), np.maximum(cm, cr)
+    key = lo * k + hi
+    side = cm == hi                            # False: member in lo (A'), True: member in hi (B')
+    o = np.lexsort((h2, side, key))
+    key, side, mem = key[o], side[o], ci[o]
+    cut = np.flatnonzero(np.diff(key)) + 1
+    starts = np.concatenate([[0], cut]) if len(key) else cut
+    ends = np.concatenate([cut, [len(key)]]) if len(key) else cut
+    for st, en in zip(starts, ends):
+        sd = side[st:en]
+        if sd[0] or not sd[-1]:                # one of A', B' is empty: no edge
+            continue
+        c1, c2 = divmod(int(key[st]), k)
+        if find(c1) == find(c2):
+            continue
+        m = mem[st:en]
+        A, B = m[~sd], m[sd]
+        rows = max(1, pair_chunk // len(B))
+        for r0 in range(0, len(A), rows):
+            a = np.repeat(A[r0:r0 + rows], len(B))
+            b = np.tile(B, len(a) // len(B))
+            if len(s.verify(a, b)[0]):
+                union(c1, c2)
+                break
+    root = np.array([find(c) for c in range(k)], dtype=np.int64)
+    # component labels by first appearance: union keeps the lowest cluster id as the root, and a
+    # component's lowest cluster id is the cluster of its first minimum
+    roots, comp = np.unique(root, return_inverse=True)
+    return comp[labels].astype(np.int64), len(roots)
+
+
+def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *, hash_dims: int = 6,
+                x_anchors: int = 1, linkage: str = "single", edges: bool = False) -> DedupResult:
+    """Distinct states of minima `positions` (n, N, 2), in D: greedy clusters or connected components.
+
+    Exact: identical labels to `brute_force(..., linkage=linkage)`. With edges=False (default) the
+    labels are found without the complete edge set and `edges` of the result is None; edges=True
+    runs the complete edge search (`x_anchors` applies to it only) and returns every verified pair.
+    See the module docstring for both algorithms.
     """
+    if linkage not in ("single", "greedy"):
+        raise AnalysisError(f"unknown linkage {linkage!r} (use 'greedy' or 'single')")
     p = _check(positions, width, delta)
     n = len(p)
     if n == 0:
-        return DedupResult(np.zeros(0, np.int64), 0, np.zeros((0, 2), np.int64), 0, 0, linkage)
+        return DedupResult(np.zeros(0, np.int64), 0, np.zeros((0, 2), np.int64) if edges else None,
+                           0, 0, linkage)
+    if not edges:
+        s = _Search(p, width, delta, hash_dims)
+        labels, k, reps = _greedy_fast(s)
+        if linkage == "single":
+            labels, k = _single_fast(s, labels, k, reps)
+        return DedupResult(labels, k, None, s.n_candidates, int((~s.regular).sum()), linkage)
     regular = min_pair_distance(p, width) >= 2 * delta
     reg = np.nonzero(regular)[0]
     irr = np.nonzero(~regular)[0]
     cells = CellBitsets(p, width, delta)
-    edges = []
+    found_edges = []
     n_cand = 0
     if len(reg) > 1:
         sig = signature(p[reg])
@@ -372,7 +641,7 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *,
         ci, cj = cells.filter(ci, cj)
         n_cand += len(ci)
         ok = match_pairs(p, ci, cj, width, delta)
-        edges.append(np.stack([ci[ok], cj[ok]], axis=1))
+        found_edges.append(np.stack([ci[ok], cj[ok]], axis=1))
     # irregular configurations: exact test against everything (each unordered pair once)
     for a in irr:
         others = np.nonzero(regular | (np.arange(n) > a))[0]
@@ -382,8 +651,8 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *,
         n_cand += len(others)
         ok = match_pairs(p, ai, others, width, delta)
         e = np.stack([ai[ok], others[ok]], axis=1)
-        edges.append(np.sort(e, axis=1))
-    edges = np.concatenate(edges) if edges else np.zeros((0, 2), np.int64)
-    edges = np.unique(edges.astype(np.int64), axis=0) if len(edges) else edges.reshape(0, 2).astype(np.int64)
-    labels, k = _label(n, edges, linkage)
-    return DedupResult(labels, k, edges, n_cand, len(irr), linkage)
+        found_edges.append(np.sort(e, axis=1))
+    e = np.concatenate(found_edges) if found_edges else np.zeros((0, 2), np.int64)
+    e = np.unique(e.astype(np.int64), axis=0) if len(e) else e.reshape(0, 2).astype(np.int64)
+    labels, k = _label(n, e, linkage)
+    return DedupResult(labels, k, e, n_cand, len(irr), linkage)

@@ -58,11 +58,13 @@ def test_fast_equals_brute_force_with_planted_near_duplicates():
     rng = np.random.default_rng(1)
     pos, _ = _planted(rng)
     pos = pos[rng.permutation(len(pos))]
-    fast = dedup.deduplicate(pos, W)
+    fast = dedup.deduplicate(pos, W, edges=True)
     brute = dedup.brute_force(pos, W)
     assert np.array_equal(fast.labels, brute.labels)
     assert np.array_equal(fast.edges, brute.edges)
     assert fast.n_irregular < len(pos) // 2     # most go through the hashed search
+    free = dedup.deduplicate(pos, W)            # the edge-free search: same labels, no edges
+    assert free.edges is None and np.array_equal(free.labels, brute.labels)
     # and with the definition applied pair by pair (independent code path), components by union-find
     assert np.array_equal(fast.labels, _components_by_definition(pos))
     assert 40 <= fast.n_states < len(pos)
@@ -191,10 +193,11 @@ def test_x_translates_at_delta_pm_eps_across_the_seam():
     brute = dedup.brute_force(pos, W)
     for xa in (0, 1, 2):
         for link in ("single", "greedy"):
-            fast = dedup.deduplicate(pos, W, x_anchors=xa, linkage=link)
+            fast = dedup.deduplicate(pos, W, x_anchors=xa, linkage=link, edges=True)
             ref = brute if link == "single" else dedup.brute_force(pos, W, linkage=link)
             assert np.array_equal(fast.edges, brute.edges)
             assert np.array_equal(fast.labels, ref.labels)
+            assert np.array_equal(dedup.deduplicate(pos, W, linkage=link).labels, ref.labels)
     assert len(brute.edges) >= 2 * 30
 
 
@@ -237,3 +240,199 @@ def test_anchor_groups_cover_every_edge():
                 member[c].add(g)
         for a, b in brute.edges:
             assert member[a] & member[b]
+
+
+# ---------------------------------------------------------------------------------------------
+# The edge-free searches (default of `deduplicate`): greedy in blocks, single linkage by clusters
+# ---------------------------------------------------------------------------------------------
+
+def _reference(pos, width=W):
+    """Labels of both linkages from the all-pairs brute-force edge set (one brute force)."""
+    e = dedup.brute_force(pos, width).edges
+    return {"greedy": dedup._greedy(len(pos), e), "single": dedup._components(len(pos), e)}
+
+
+def _assert_both_linkages(pos, ref, width=W):
+    for link in ("greedy", "single"):
+        res = dedup.deduplicate(pos, width, linkage=link)
+        assert res.edges is None and res.linkage == link
+        assert res.n_states == ref[link][1], link
+        assert np.array_equal(res.labels, ref[link][0]), link
+    # both paths of step 3 of the single linkage on every set: every cluster "big" (members within
+    # 2 delta of the other rep) and every cluster "small" (direct query among the non-reps)
+    for small in (0, 10 ** 9):
+        s = dedup._Search(dedup._check(pos, width, D), width, D, 6)
+        labels, k, reps = dedup._greedy_fast(s)
+        lab, k = dedup._single_fast(s, labels, k, reps, small=small)
+        assert k == ref["single"][1] and np.array_equal(lab, ref["single"][0]), small
+
+
+def _crystal(width=W):
+    """Triangular crystal of 20 disks (5 rows of 4, touching): x period 1 D, the state that real
+    DEM stores reach at a continuum of x offsets."""
+    r, c = np.divmod(np.arange(20), 4)
+    return np.stack([np.mod(c + 0.5 * (r % 2), width), 0.5 + r * np.sqrt(3) / 2], axis=1)
+
+
+def _crystal_family(rng, n, width=W, jitter=0.02):
+    """n copies of the crystal (and of a variant with its top disk moved by 0.5 D) at uniform
+    random x offsets, wrapped across the seam, each disk jittered by < `jitter` D."""
+    base = _crystal(width)
+    var = base.copy()
+    var[-1, 0] = np.mod(var[-1, 0] + 0.5, width)
+    src = np.where((np.arange(n) % 3 == 2)[:, None, None], var[None], base[None])
+    out = src.copy()
+    out[..., 0] = np.mod(out[..., 0] + rng.uniform(0, width, n)[:, None], width)
+    return synthetic.jitter(out, jitter, width, rng)
+
+
+def test_edge_free_on_planted_chains_and_crystal_translates():
+    """Planted near-duplicates, non-transitive chains and crystal translates (periodic seam
+    included), shuffled: both edge-free linkages = the brute-force edge set's labels."""
+    rng = np.random.default_rng(11)
+    planted, _ = _planted(rng, n_base=20, copies=3)
+    a = synthetic.ballistic_packings(1, rng=rng)[0]
+    chain = np.array([_move(a, 4, (0.55 * D * k, 0.0)) for k in range(25)])     # 25 x 0.55 delta
+    fam = _crystal_family(rng, 200)
+    assert np.any(fam[..., 0] < 0.05) and np.any(fam[..., 0] > W - 0.05)
+    pos = np.concatenate([planted, chain, fam])
+    pos = pos[rng.permutation(len(pos))]
+    ref = _reference(pos)
+    _assert_both_linkages(pos, ref)
+    assert ref["greedy"][1] > ref["single"][1] + 10        # chains and translates split by greedy
+
+
+def test_crystal_at_a_continuum_of_offsets_one_component_several_reps():
+    rng = np.random.default_rng(12)
+    fam = _crystal_family(rng, 400)
+    ref = _reference(fam)
+    _assert_both_linkages(fam, ref)
+    assert ref["single"][1] == 2                            # crystal and its variant
+    g = dedup.deduplicate(fam, W, linkage="greedy")
+    assert 6 <= g.n_states <= 20                            # ~ (period 1 D) / delta per family
+    reps = np.unique(g.labels, return_index=True)[1]
+    for i in range(len(fam)):
+        assert dedup.same_state(fam[i], fam[reps[g.labels[i]]])
+
+
+def _far_apart_pair_config(rng, gap):
+    """A sparse random configuration (disks >= 1 D apart) whose disks 0 and 1 are `gap` apart."""
+    pts = [np.array([1.0, 1.0]), np.array([1.0 + gap, 1.0])]
+    while len(pts) < 20:
+        q = np.array([rng.uniform(0, W), rng.uniform(0, 12)])
+        if all(np.hypot(min(abs(q[0] - t[0]), W - abs(q[0] - t[0])), q[1] - t[1]) >= 1.0 for t in pts):
+            pts.append(q)
+    return np.array(pts)
+
+
+def test_edge_free_with_irregular_links_between_regular_minima():
+    """Irregular minima (two disks < 2 delta apart) that are the only link between regular ones:
+    R1 ~ I ~ R2 with R1 !~ R2, I irregular (the kd-tree cannot see it: the bijection argument
+    fails), plus random overlapping junk; single linkage must join R1 and R2 through I."""
+    rng = np.random.default_rng(13)
+    out = []
+    for _ in range(8):
+        r1 = _far_apart_pair_config(rng, 0.5)            # disks 0, 1 at (1, 1), (1.5, 1)
+        irr = r1.copy()
+        irr[1] = (1.35, 1.0)                               # 0.35 < 2 delta from disk 0: irregular
+        r2 = irr.copy()
+        r2[0], r2[1] = (0.85, 1.0), (1.29, 1.05)           # 0.44 apart; 0.216 > delta from r1's disk 1
+        assert dedup.same_state(r1, irr) and dedup.same_state(irr, r2) and not dedup.same_state(r1, r2)
+        out += [r1, irr, r2]
+    junk = np.stack([rng.uniform(0, W, (30, 20)), rng.uniform(0.5, 2.0, (30, 20))], axis=-1)
+    junk = np.concatenate([junk, synthetic.jitter(junk[:10], 0.4 * D, W, rng)])
+    pos = np.concatenate([np.array(out), junk, _crystal_family(rng, 60)])
+    perm = rng.permutation(len(pos))
+    pos = pos[perm]
+    p = dedup._check(pos, W, D)
+    regular = dedup.min_pair_distance(p, W) >= 2 * D
+    where = np.argsort(perm)                               # new index of old index t
+    assert not regular[where[1]] and regular[where[0]] and regular[where[2]]
+    ref = _reference(pos)
+    _assert_both_linkages(pos, ref)
+    single = dedup.deduplicate(pos, W, linkage="single")
+    assert single.n_irregular > 20
+    for t in range(0, 24, 3):                              # each R1 - I - R2 triple: one component
+        assert single.labels[where[t]] == single.labels[where[t + 1]] == single.labels[where[t + 2]]
+
+
+def _spread(rng, n_base, n):
+    """n minima: jittered draws (< 0.45 delta per disk) of n_base ballistic packings."""
+    base = synthetic.ballistic_packings(n_base, rng=rng)
+    return synthetic.jitter(base[rng.integers(0, n_base, n)], 0.45 * D, W, rng), base
+
+
+def test_greedy_takes_the_lowest_index_rep_across_blocks():
+    """Blocks start at 0, 64, 192, 448, 960, 1984 (sizes 64, 128, ... 4096). A minimum at a block
+    start is ~ two representatives made many blocks earlier, and closer to the later one: it
+    must join the lowest-index one (not the nearest). A new state first seen inside a block
+    must collect its later in-block duplicates (in-block representatives)."""
+    rng = np.random.default_rng(14)
+    pos, _ = _spread(rng, 900, 2100)
+    a = synthetic.ballistic_packings(1, rng=rng)[0]
+    ra, rb, x = a, _move(a, 2, (1.2 * D, 0.0)), _move(a, 2, (0.7 * D, 0.0))
+    assert dedup.same_state(x, ra) and dedup.same_state(x, rb) and not dedup.same_state(ra, rb)
+    pos[3], pos[100], pos[1984], pos[960] = ra, rb, x, x
+    z = synthetic.ballistic_packings(1, rng=rng)[0]       # new state in the block at 1984
+    pos[2000], pos[2001], pos[2050] = z, synthetic.jitter(z[None], 0.4 * D, W, rng)[0], z
+    pos[500] = synthetic.jitter(pos[7][None], 0.3 * D, W, rng)[0]   # block start 448 + 52
+    ref = _reference(pos)
+    _assert_both_linkages(pos, ref)
+    g = dedup.deduplicate(pos, W, linkage="greedy")
+    assert g.labels[1984] == g.labels[960] == g.labels[3] != g.labels[100]
+    assert g.labels[2000] == g.labels[2001] == g.labels[2050]
+    assert np.sum(g.labels == g.labels[2000]) == 3 and np.unique(g.labels[:2000]).size < g.labels[2000] + 1
+
+
+def test_edge_free_large_set_with_many_new_states_per_block():
+    """3000 minima: ballistic states (most new states appear inside big blocks, so the unmatched
+    members of a block are clustered recursively), a crystal family spread over all blocks, and
+    non-transitive chains whose links sit in different blocks."""
+    rng = np.random.default_rng(15)
+    pos, _ = _spread(rng, 1500, 2400)
+    a = synthetic.ballistic_packings(1, rng=rng)[0]
+    chain = np.array([_move(a, 6, (0.6 * D * k, 0.0)) for k in range(15)])
+    fam = _crystal_family(rng, 585)
+    pos = np.concatenate([pos, chain, fam])
+    pos = pos[rng.permutation(len(pos))]
+    # reference: the complete edge search (equal to brute force edge for edge, tests above; the
+    # 4.5e6-pair brute force would take ~25 s here)
+    e = dedup.deduplicate(pos, W, edges=True).edges
+    ref = {"greedy": dedup._greedy(len(pos), e), "single": dedup._components(len(pos), e)}
+    _assert_both_linkages(pos, ref)
+    assert ref["greedy"][1] > 1000 and ref["greedy"][1] > ref["single"][1]
+
+
+def test_hausdorff_is_the_tolerance_test():
+    rng = np.random.default_rng(16)
+    pos, _ = _planted(rng, n_base=10, copies=4)
+    p = dedup._check(pos, W, D)
+    i, j = np.triu_indices(len(p), k=1)
+    h2 = dedup._hausdorff2(p, i, j, W)
+    for t in (1, 2, 3):
+        assert np.array_equal(h2 < (t * D) ** 2, dedup.match_pairs(p, i, j, W, t * D))
+    k = 7
+    assert np.isclose(np.sqrt(h2[k]), max(
+        max(min(np.hypot(min(abs(u[0] - v[0]), W - abs(u[0] - v[0])), u[1] - v[1]) for v in p[j[k]]) for u in p[i[k]]),
+        max(min(np.hypot(min(abs(u[0] - v[0]), W - abs(u[0] - v[0])), u[1] - v[1]) for u in p[i[k]]) for v in p[j[k]])))
+
+
+@pytest.mark.parametrize("copies", [0, 40])
+def test_single_linkage_joins_clusters_only_through_their_non_representatives(copies):
+    """r1, r2, a, b: the top disk raised by 0, 2.7, 0.9, 1.8 delta. Greedy: {r1, a}, {r2, b};
+    the only edge between them is a ~ b, neither end a rep, with H(a, r2) = 1.8 delta in the
+    sorted heights too (the k-d query of step 3 needs its radius 2 delta, not delta). With 40
+    copies of r2 (jitter < 0.05 delta) r2's cluster is big and r1's small (step 3b, both queries)."""
+    rng = np.random.default_rng(17)
+    base = synthetic.ballistic_packings(1, rng=rng)[0]
+    top = int(np.argmax(base[:, 1]))
+    four = np.array([_move(base, top, (0.0, t * D)) for t in (0.0, 2.7, 0.9, 1.8)])
+    extra = synthetic.jitter(np.repeat(four[1:2], copies, axis=0), 0.05 * D, W, rng)
+    others, _ = _spread(rng, 60, 150)
+    pos = np.concatenate([four, extra, others])
+    ref = _reference(pos)
+    _assert_both_linkages(pos, ref)
+    g = dedup.deduplicate(pos, W, linkage="greedy")
+    s = dedup.deduplicate(pos, W, linkage="single")
+    assert g.labels[:4].tolist() == [0, 1, 0, 1]
+    assert s.labels[:4].tolist() == [0, 0, 0, 0]
