@@ -124,8 +124,9 @@ def cmd_dedup(args):
         res = deduplicate(r.positions[ok], store.width, args.delta, linkage=args.linkage)
         single = deduplicate(r.positions[ok], store.width, args.delta, linkage="single") \
             if args.linkage != "single" else res
+        # edge-free search (no edge count): the pairs it tested exactly measure its work
         out[repr(m)] = {"settled": int(ok.sum()), "distinct": res.n_states,
-                        "components_single_linkage": single.n_states, "edges": int(len(res.edges)),
+                        "components_single_linkage": single.n_states, "pairs_tested": int(res.n_candidates),
                         "largest_state": int(np.bincount(res.labels).max()) if res.n_states else 0}
     if args.json:
         print(json.dumps(out))
