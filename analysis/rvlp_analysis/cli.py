@@ -54,7 +54,7 @@ def _models(args):
     if not os.path.isdir(args.entropy):
         raise AnalysisError(f"--entropy must be 'paper' or a run directory, got {args.entropy!r}")
     store, mu, est, fit = entropy_from_run(args.entropy, args.mu, bin_width=args.bin_width)
-    used = fit.estimator if fit is not None else "eq1"
+    used = fit.estimator if fit is not None else "omega"
     return f"{args.entropy} (mu = {mu:g})", measured_entropy(est, store.lattice.n, store.width, used), \
         (fit.model if fit is not None else None)
 
@@ -67,8 +67,9 @@ def cmd_report(args):
     if args.json:
         print(json.dumps({k: v for k, v in s.items() if k != "omega"}, indent=1))
     else:
-        for m, p, ci, nd in zip(s["mu"], s["phi_rlp"], s["phi_rlp_ci"], s["n_distinct"]):
-            ps = "fit failed" if p is None else f"phi_rlp = {p:.4f} [{ci[0]:.4f}, {ci[1]:.4f}]"
+        for m, p, ci, nd in zip(s["mu"], s["phi_peak"], s["phi_peak_ci"], s["n_distinct"]):
+            ps = "no estimate" if p is None else f"phi_rlp (max of S) = {p:.4f}" + (
+                "" if ci is None or None in ci else f" [{ci[0]:.4f}, {ci[1]:.4f}]")
             print(f"mu = {m:g}: {nd} distinct states, {ps}")
         print(f"wrote {out}/report.md, summary.json and {len(s['figures'])} figures")
     return 0

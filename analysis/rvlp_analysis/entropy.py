@@ -148,6 +148,12 @@ class TabulatedEntropy:
     def phi_max(self):
         return float(self.phi[np.argmax(self.s)])
 
+    def dS(self, phi):
+        """Derivative of the piecewise-linear S (slope of the segment; central at the nodes)."""
+        phi = np.asarray(phi, float)
+        g = np.gradient(self.s, self.phi)
+        return np.interp(phi, self.phi, g)
+
     @property
     def s_max(self):
         return float(self.s.max())
@@ -200,12 +206,15 @@ class EntropyFit:
     phi_rlp_raw: float         # argmax of the measured S (parabola through the top bins)
     ok: bool = True
     message: str = ""
-    estimator: str = "eq1"     # which Omega estimate was fitted: "eq1" (the paper's) or "chao"
+    estimator: str = "occupancy"   # which Omega estimate was fitted (a key of ESTIMATORS)
+    phi_peak: float = float("nan")          # max of the measured S: vertex of a local parabola
+    phi_peak_ci: tuple = (float("nan"), float("nan"))   # 95 % bootstrap interval
 
     def as_dict(self):
         p = self.model.params()
         return {k: {"value": p[k], "error": self.errors.get(k, float("nan"))} for k in p} | {
             "chi2_red": self.chi2_red, "n_bins": self.n_bins, "estimator": self.estimator,
+            "phi_peak": self.phi_peak, "phi_peak_ci": list(self.phi_peak_ci),
             "at_bound": list(self.errors.get("at_bound", []))}
 
 
@@ -262,44 +271,100 @@ def raw_argmax(phi, s):
     return float(phi[j])
 
 
+ESTIMATORS = {
+    "occupancy": "equal-basin likelihood",
+    "omega": "max(Eq. (1), Hill-2 bound)",
+    "eq1": "Eq. (1)",
+    "first": "first term T (upper bound)",
+    "chao": "Chao-Lin",
+}
+
+
 def fit_entropy_auto(est, *, n=20, width=4.0) -> EntropyFit:
-    """Fit Eq. (1)'s estimate; where too few bins survive (the second-order inclusion-exclusion
-    breaks down once each minimum has many sampled lattice preimages, as in a paper-size
-    campaign), fit the Chao-Lin estimate instead, and say so in `message`."""
-    try:
-        return fit_entropy(est, n=n, width=width)
-    except AnalysisError as exc:
-        fit = fit_entropy(est, n=n, width=width, estimator="chao")
-        fit.message = f"Eq. (1) fit impossible ({exc}); fitted the Chao-Lin estimate instead"
+    """Fit the default estimate (`occupancy`); if too few bins have a coincidence, fit `omega`
+    (Eq. (1) / Hill-2 bound), then Chao-Lin, and say so in `message`."""
+    errors = []
+    for estimator in ("occupancy", "omega", "chao"):
+        try:
+            fit = fit_entropy(est, n=n, width=width, estimator=estimator)
+        except AnalysisError as exc:
+            errors.append(f"{estimator}: {exc}")
+            continue
+        if errors:
+            fit.message = f"fitted the {ESTIMATORS[estimator]} estimate ({'; '.join(errors)})"
         return fit
+    raise AnalysisError("no estimate can be fitted (" + "; ".join(errors) + ")")
 
 
-def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, exclude_ratio=0.5,
-                estimator="eq1") -> EntropyFit:
-    """Fit the Omega estimate `est` (omega.OmegaEstimate); phi_rlp CI from refits of its
-    bootstrap replicates (Eq. (1)), or by the delta method (estimator="chao", whose per-bin
-    errors are analytic and which has no bootstrap replicates)."""
+def peak_location(phi, s, s_err, half_width=0.035):
+    """phi of the maximum of a measured S: vertex of a weighted parabola through the bins within
+    `half_width` of the largest S (at least 3 bins); the bin centre if the parabola opens upwards
+    or its vertex leaves the window."""
+    phi, s, s_err = (np.asarray(v, float) for v in (phi, s, s_err))
+    good = np.isfinite(s)
+    if good.sum() < 1:
+        return float("nan")
+    j = int(np.nanargmax(np.where(good, s, -np.inf)))
+    win = good & (np.abs(phi - phi[j]) <= half_width + 1e-12)
+    if win.sum() < 3:
+        return float(phi[j])
+    w = 1.0 / np.where(np.isfinite(s_err[win]) & (s_err[win] > 0), s_err[win], np.nanmax(s_err[win]) if
+                       np.isfinite(np.nanmax(s_err[win])) else 1.0)
+    c = np.polyfit(phi[win] - phi[j], s[win], 2, w=w)
+    if c[0] >= 0:
+        return float(phi[j])
+    x = -c[1] / (2 * c[0])
+    return float(phi[j] + x) if abs(x) <= half_width else float(phi[j])
+
+
+def _log_positive(x):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(x > 0, np.log(np.where(x > 0, x, 1.0)), np.nan)
+
+
+def estimate_series(est, estimator="occupancy"):
+    """(S per bin, sigma_S per bin, bootstrap replicates of Omega or None, bins excluded) of one
+    estimator of an omega.OmegaEstimate; S = log Omega (nan where Omega <= 0)."""
     phi = est.centers
-    if estimator == "chao":
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ok = est.chao > 0
-            s = np.where(ok, np.log(np.where(ok, est.chao, 1.0)), np.nan)
-            e = np.where(ok, est.chao_err / np.where(ok, est.chao, 1.0), np.nan)
-        bad = np.zeros(len(phi), bool)
-        n_boot_fit = 0
+    bad = np.zeros(len(phi), bool)
+    if estimator == "omega":
+        val, err, boot = est.omega, est.omega_err, est.boot_omega
     elif estimator == "eq1":
-        s, e = est.entropy
+        val, err, boot = est.eq1, est.eq1_err, est.boot_eq1
         # bins where the pair term is at least half the first term: inclusion-exclusion has broken
         # down (higher orders not small), so they are not fitted
-        bad = (est.first > 0) & (est.pair >= exclude_ratio * est.first)
-        s = np.where(bad, np.nan, s)
+        bad = (est.first > 0) & (est.pair >= 0.5 * est.first)
+    elif estimator == "first":
+        val, err, boot = est.first, est.first_err, None
+    elif estimator == "chao":
+        val, err, boot = est.chao, est.chao_err, None
+    elif estimator == "occupancy":
+        # per-bin maximum likelihood; bins without a coincidence (D^ = inf: only bounded from
+        # below) are not fitted
+        val = np.where(np.isfinite(est.occ), est.occ, 0.0)
+        err = np.where(np.isfinite(est.occ_err), est.occ_err, np.nan)
+        boot = None if est.boot_occ is None else np.where(np.isfinite(est.boot_occ), est.boot_occ, 0.0)
     else:
-        raise AnalysisError(f"unknown estimator {estimator!r} (use 'eq1' or 'chao')")
+        raise AnalysisError(f"unknown estimator {estimator!r} (use {', '.join(map(repr, ESTIMATORS))})")
+    s = np.where(bad, np.nan, _log_positive(val))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = np.where(val > 0, err / np.where(val > 0, val, 1.0), np.nan)
+    return s, e, boot, bad
+
+
+def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, estimator="occupancy") -> EntropyFit:
+    """Fit S = log Omega of one estimator of `est` (omega.OmegaEstimate); phi_rlp CI from refits
+    of its bootstrap replicates, or by the delta method where the estimator has none (first, chao:
+    analytic per-bin errors)."""
+    phi = est.centers
+    s, e, boot, bad = estimate_series(est, estimator)
+    if boot is None:
+        n_boot_fit = 0
     model, err, chi2, nb = fit_power_law(phi, s, e, n=n, width=width)
     p0 = [model.A, model.phi_rvlp, model.phi_rcp, model.alpha, model.beta]
     reps = []
-    for b in range(min(n_boot_fit, len(est.boot_omega))):
-        ob = est.boot_omega[b]
+    for b in range(min(n_boot_fit, len(boot) if boot is not None else 0)):
+        ob = boot[b]
         with np.errstate(divide="ignore", invalid="ignore"):
             sb = np.where((ob > 0) & ~bad, np.log(np.where(ob > 0, ob, 1.0)), np.nan)
         try:
@@ -317,8 +382,18 @@ def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, exclude_ratio=0.5,
         if not np.isfinite(sd):
             sd = float("nan")
         ci = (model.phi_max - 1.96 * sd, model.phi_max + 1.96 * sd)
+    peak = peak_location(phi, s, e)
+    peaks = []
+    for b in range(len(boot) if boot is not None else 0):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sb = np.where((boot[b] > 0) & ~bad, np.log(np.where(boot[b] > 0, boot[b], 1.0)), np.nan)
+        peaks.append(peak_location(phi, sb, e))
+    peaks = np.asarray(peaks, float)
+    peaks = peaks[np.isfinite(peaks)]
+    peak_ci = (float(np.percentile(peaks, 2.5)), float(np.percentile(peaks, 97.5))) if len(peaks) >= 20 \
+        else (float("nan"), float("nan"))
     return EntropyFit(model, err, chi2, nb, float(model.phi_max), ci, raw_argmax(phi, s),
-                      estimator=estimator)
+                      estimator=estimator, phi_peak=peak, phi_peak_ci=peak_ci)
 
 
 def dphi_dE(phi, n=20, width=4.0, convention="paper"):
@@ -343,7 +418,9 @@ def beta_conf(model, phi, convention="paper"):
 
 
 def beta_zero(model):
-    """phi where beta_conf = 0 (= argmax S), by root finding on dS/dphi."""
+    """phi where beta_conf = 0 (= argmax S), by root finding on dS/dphi (a measured S: its argmax)."""
+    if isinstance(model, TabulatedEntropy):
+        return model.phi_max
     a, b = model.support
     eps = 1e-12 * (b - a)
     return brentq(lambda x: float(model.dS(x)), a + eps, b - eps, xtol=1e-14)

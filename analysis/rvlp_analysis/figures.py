@@ -23,49 +23,60 @@ def _save(fig, path):
 
 
 def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
-    """Omega_L(phi') and Omega_mu(phi) for every mu (log scale), fitted exp(S) dashed."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    """Omega_L(phi') and Omega_mu(phi) for every mu (log scale): the equal-basin likelihood
+    estimate (dots, 1 sigma), its 95 % lower limits where no coincidence was seen (triangles),
+    the first term T (thin line, an upper bound), the fitted exp(S) (dashed)."""
+    fig, ax = plt.subplots(figsize=(7.0, 5.0))
     good = lattice_counts > 0
-    ax.semilogy(lattice_centers[good], lattice_counts[good], "k-", lw=1.5, label=r"$\Omega_L(\phi')$ (lattice, exact)")
+    ax.semilogy(lattice_centers[good], lattice_counts[good], "k-", lw=1.5,
+                label=r"$\Omega_L(\phi')$ (lattice, exact)")
     colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(estimates), 1)))
+    ys = [lattice_counts[good]]
+    xs = [lattice_centers[good]]
     for c, est in zip(colors, estimates):
-        x, y, e = est.centers, est.omega, est.omega_err
-        pos = y > 0
-        lower = np.minimum(e[pos], 0.999 * y[pos])
-        ax.errorbar(x[pos], y[pos], yerr=[lower, e[pos]], fmt="o", ms=3.5, color=c, capsize=2,
+        x = est.centers
+        fin = np.isfinite(est.occ) & (est.occ > 0)
+        y, e = est.occ[fin], np.where(np.isfinite(est.occ_err[fin]), est.occ_err[fin], 0.0)
+        ax.errorbar(x[fin], y, yerr=[np.minimum(e, 0.999 * y), e], fmt="o", ms=3.5, color=c, capsize=2,
                     label=rf"$\Omega_\mu$, $\mu$ = {est.mu:g}")
-        fl = pos & est.flagged
-        if fl.any():
-            ax.plot(x[fl], y[fl], "x", color="red", ms=8)
-        ch = est.chao > 0
-        ax.plot(x[ch], est.chao[ch], "D", mfc="none", color=c, ms=4, alpha=0.8)
+        inf = ~np.isfinite(est.occ) & (est.n_runs > 0)
+        if inf.any():
+            ax.plot(x[inf], np.maximum(est.occ_lo95[inf], 1.0), "^", color=c, ms=6, mfc="none")
+        t = est.first > 0
+        ax.semilogy(x[t], est.first[t], "-", color=c, lw=0.7, alpha=0.6)
         f = fits.get(est.mu)
-        if f is not None:
+        if f is not None and f.estimator == "occupancy":
             xx = np.linspace(f.model.phi_rvlp, f.model.phi_rcp, 400)[1:-1]
             ax.semilogy(xx, np.exp(f.model.S(xx)), "--", color=c, lw=1)
-    ymin = min([lattice_counts[good].min()] + [e.omega[e.omega > 0].min() for e in estimates if (e.omega > 0).any()])
-    ax.set_ylim(bottom=0.3 * ymin)
-    xs = [lattice_centers[good]] + [e.centers[(e.omega > 0) | (e.chao > 0)] for e in estimates]
+        ys.append(y)
+        xs.append(x[fin | inf])
+    ymin = min(float(np.min(v)) for v in ys if len(v))
+    ax.set_ylim(bottom=max(0.3 * ymin, 0.5))
     xs = np.concatenate(xs)
-    ax.set_xlim(xs.min() - 0.03, xs.max() + 0.03)
+    ax.set_xlim(xs.min() - 0.02, xs.max() + 0.02)
     ax.set_xlabel(r"$\phi$ (lattice: $\phi'$)")
-    ax.set_ylabel(r"number of states per bin")
-    ax.set_title(r"Fig. 1a: $\Omega_L$, $\Omega_\mu$ Eq. (1) (dots), Chao-Lin (diamonds); dashed: fits; red x: pair term $\geq$ 10%", fontsize=8)
-    ax.legend(fontsize=8)
+    ax.set_ylabel(r"states per bin of width 0.01")
+    ax.set_title("Fig. 1a: dots = distinct minima (equal-basin likelihood, 1σ); triangles = 95% lower\n"
+                 "limit where no coincidence was seen; thin lines = first term T (upper bound); dashed = fit",
+                 fontsize=8)
+    ax.legend(fontsize=8, loc="lower left")
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     return _save(fig, path)
 
 
-def fig1b(path, mus, phi_rlp, ci, phi_raw):
+def fig1b(path, mus, phi_peak, peak_ci, phi_fit, paper=PHI_RLP_PAPER):
+    """phi_rlp(mu): the maximum of the measured S (local parabola, 95 % bootstrap interval) and
+    the argmax of the fitted power law."""
     fig, ax = plt.subplots(figsize=(5.2, 4.0))
     mus = np.asarray(mus, float)
-    phi_rlp = np.asarray(phi_rlp, float)
-    ci = np.asarray(ci, float).reshape(-1, 2)
-    yerr = np.abs(np.stack([phi_rlp - ci[:, 0], ci[:, 1] - phi_rlp]))
-    ax.errorbar(mus, phi_rlp, yerr=yerr, fmt="o-", capsize=3, label=r"argmax of fitted $S_\mu$ (95% CI)")
-    ax.plot(mus, phi_raw, "s", mfc="none", label="argmax of measured $S_\\mu$")
-    ax.axhline(PHI_RLP_PAPER, color="gray", ls="--", label=r"paper: $\phi_{rlp}$ = 0.772")
+    phi_peak = np.asarray(phi_peak, float)
+    ci = np.asarray(peak_ci, float).reshape(-1, 2)
+    yerr = np.abs(np.stack([phi_peak - ci[:, 0], ci[:, 1] - phi_peak]))
+    yerr = np.where(np.isfinite(yerr), yerr, 0.0)
+    ax.errorbar(mus, phi_peak, yerr=yerr, fmt="o-", capsize=3, label=r"max of measured $S_\mu$ (95% CI)")
+    ax.plot(mus, phi_fit, "s", mfc="none", label=r"argmax of fitted power law")
+    ax.axhline(paper, color="gray", ls="--", label=r"paper: $\phi_{rlp}$ = 0.772")
     if np.all(mus > 0) and len(mus) > 1:
         ax.set_xscale("log")
     ax.set_xlabel(r"friction coefficient $\mu$")
@@ -136,7 +147,7 @@ def fig3c(path, models):
 
 
 def fig3d(path, models, convention="paper"):
-    fig, axes = _panels(models)
+    fig, axes = _panels(models, figsize=(5 * len(models), 4))
     for ax, (title, m) in zip(axes, models.items()):
         a, b = m.support
         # points clustered at both ends, where beta_conf diverges
@@ -150,7 +161,7 @@ def fig3d(path, models, convention="paper"):
         ax.set_xlim(-lim, lim)
         ax.set_xlabel(r"$\beta_{conf}$ [1/(m g D)]")
         ax.set_ylabel(r"$\phi$")
-        ax.set_title(f"Fig. 3d: equation of state ({title})", fontsize=9)
+        ax.set_title(f"Fig. 3d: equation of state ({title})", fontsize=8)
         ax.grid(alpha=0.3)
     fig.tight_layout()
     return _save(fig, path)

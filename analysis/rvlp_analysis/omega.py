@@ -22,6 +22,26 @@ Error bars: bootstrap, resampling settled runs with replacement within each stra
 run never form a pair). Bins with P^ >= flag_ratio * T^ are flagged: there the neglected higher
 orders of inclusion-exclusion (triples, ...) are not small.
 
+The estimate used downstream — the better of two rigorous lower bounds
+-----------------------------------------------------------------------
+With c_s the number of lattice configurations whose minimum is state s (its basin), a bin holds
+D = sum_s 1 states, T = sum_s c_s configurations and P = sum_s c_s (c_s - 1)/2 coincident pairs.
+Two lower bounds hold for ANY basin sizes:
+  Bonferroni (= Eq. (1)):       D >= T - P,
+  Cauchy-Schwarz (Hill number 2): D >= T^2 / sum c_s^2 = T^2 / (T + 2P).
+The first is exact when no basin holds more than two configurations, the second when all basins
+of the bin are equally large (the paper's ansatz that lattice configurations sample the minima
+uniformly). The second is the larger exactly when P >= T/2, where Eq. (1) has broken down, and the
+two agree at P = T/2, so  Omega^ = max(T^ - P^, T^^2/(T^ + 2P^))  is continuous, never negative,
+equals Eq. (1) wherever Eq. (1) is sound, and is what the fits, tapping and figures use (`omega`).
+`eq1` keeps the paper's T^ - P^. T^ itself is an upper bound (D <= T).
+Why this matters at paper scale: a sampled coincident pair carries the weight 1/pi_ij ~ (N_k/m_k)^2
+(~ 2.5e9 for 2e4 runs out of 9.4e8 configurations), so ONE coincidence in a bin makes P^ >> T^ and
+Eq. (1) negative; the Hill-number bound stays meaningful (~ n_bin^2 / (2 x pairs)).
+A bin without any coincidence has P^ = 0 and Omega^ = T^, although basins larger than one are
+not excluded: `omega_lo95` is the one-sided 95 % lower limit, with the Poisson upper limit of the
+number of coincident pairs (3.0 for none seen) and T^ at its lower 95 % limit.
+
 Estimator 2 — Chao-Lin (2012) richness for sampling without replacement
 ------------------------------------------------------------------------
 Per bin, with f_k = number of distinct states seen by exactly k settled runs, n = sum k f_k and
@@ -39,7 +59,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dedup import DELTA, _components, deduplicate
+from .dedup import DELTA, deduplicate
 from .errors import AnalysisError, AnalysisWarning
 from .store import Store
 
@@ -50,7 +70,7 @@ class OmegaEstimate:
     edges: np.ndarray           # bin edges in phi
     first: np.ndarray           # T^ per bin
     pair: np.ndarray            # P^ per bin
-    omega: np.ndarray           # T^ - P^
+    omega: np.ndarray           # max(T^ - P^, T^^2/(T^ + 2 P^)): the estimate used downstream
     omega_err: np.ndarray       # bootstrap standard deviation
     first_err: np.ndarray
     pair_err: np.ndarray
@@ -62,6 +82,17 @@ class OmegaEstimate:
     f1: np.ndarray
     f2: np.ndarray
     boot_omega: np.ndarray      # (B, bins) bootstrap replicates of omega
+    eq1: np.ndarray = None      # T^ - P^, the paper's Eq. (1)
+    eq1_err: np.ndarray = None
+    boot_eq1: np.ndarray = None
+    omega_lo95: np.ndarray = None   # one-sided 95 % lower limit of omega (see the module docstring)
+    n_pairs: np.ndarray = None      # coincident pairs of sampled runs (same state) per bin
+    occ: np.ndarray = None          # equal-basin (occupancy) maximum-likelihood number of states
+    occ_err: np.ndarray = None      # its standard error (observed Fisher information); inf: no coincidence
+    boot_runs: np.ndarray = None    # (B, bins) distinct runs drawn / distinct states among them,
+    boot_obs: np.ndarray = None     # per bootstrap replicate
+    boot_occ: np.ndarray = None     # (B, bins) parametric bootstrap of occ (see occupancy_bootstrap)
+    occ_lo95: np.ndarray = None     # one-sided 95 % lower limit of the number of states (all bins)
     n_planned: int = 0
     n_rows: int = 0
     n_settled: int = 0
@@ -82,6 +113,105 @@ class OmegaEstimate:
             s = np.where(self.omega > 0, np.log(np.where(self.omega > 0, self.omega, 1.0)), np.nan)
             e = np.where(self.omega > 0, self.omega_err / np.where(self.omega > 0, self.omega, 1.0), np.nan)
         return s, e
+
+
+def lower_bound(t, p):
+    """max(T - P, T^2 / (T + 2P)) elementwise (0 where T = 0): see the module docstring."""
+    t = np.asarray(t, float)
+    p = np.asarray(p, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hill = np.where(t > 0, t * t / np.where(t > 0, t + 2.0 * p, 1.0), 0.0)
+    return np.maximum(t - p, hill)
+
+
+def occupancy_loglik(D, n, d):
+    """log P(n runs spread uniformly over D states hit exactly the observed d distinct states, in
+    the observed pattern) = log D!/(D-d)! - n log D; -inf for D < d. D may be an array."""
+    from scipy.special import gammaln
+    D = np.asarray(D, float)
+    ok = D > d - 1 + 1e-12
+    Ds = np.where(ok, D, d + 1.0)
+    val = gammaln(Ds + 1.0) - gammaln(Ds - d + 1.0) - n * np.log(Ds)
+    return np.where(ok, val, -np.inf) if d > 0 else np.zeros_like(D)
+
+
+def occupancy_mle(n, d):
+    """Maximum-likelihood number of states D of a bin whose n runs reached d distinct states, if
+    every state of the bin is equally likely (the paper's ansatz), and its standard error from the
+    observed information. d = n (no coincidence): the likelihood increases to D = inf (returns
+    inf, inf); d = 0: (0, 0)."""
+    n, d = int(n), int(d)
+    if d == 0:
+        return 0.0, 0.0
+    if d >= n:
+        return float("inf"), float("inf")
+    i = np.arange(d, dtype=float)
+    score = lambda D: float(np.sum(1.0 / (D - i)) - n / D)   # d/dD log L, decreasing through 0
+    if score(float(d)) <= 0:           # so many repeats that D = d (every state seen) is the MLE
+        return float(d), 0.0
+    hi = 2.0 * d
+    while score(hi) > 0:
+        hi *= 2.0
+    from scipy.optimize import brentq
+    D = brentq(score, float(d), hi, xtol=1e-12 * hi, rtol=1e-13)
+    info = float(np.sum(1.0 / (D - i) ** 2) - n / D ** 2)
+    return float(D), float(1.0 / np.sqrt(info)) if info > 0 else float("inf")
+
+
+def occupancy_bootstrap(n_runs, occ, n_boot, rng):
+    """(B, bins) replicates of the occupancy MLE: in each bin, n runs drawn uniformly from
+    round(D^) states, D^ re-estimated from the number of distinct states hit. Keeps n (a
+    nonparametric bootstrap of runs would lose a third of the distinct runs and with them the
+    coincidences). Bins with D^ = inf (no coincidence) stay inf."""
+    nb = len(n_runs)
+    out = np.empty((n_boot, nb))
+    for j in range(nb):
+        n, D = int(n_runs[j]), occ[j]
+        if not np.isfinite(D) or n == 0:
+            out[:, j] = D
+            continue
+        k = max(int(round(D)), 1)
+        for b in range(n_boot):
+            d = len(np.unique(rng.integers(0, k, n)))
+            out[b, j] = occupancy_mle(n, d)[0]
+    return out
+
+
+def occupancy_lower(n, d, cl=0.95):
+    """One-sided lower confidence limit of the number of equally likely states given n runs
+    and d distinct states: the smallest D whose probability of at least d distinct states is >= 1 - cl."""
+    from scipy.optimize import brentq
+    n, d = int(n), int(d)
+    if d <= 1:
+        return float(d)
+    if n > 20000:
+        raise AnalysisError(f"occupancy_lower: n = {n} runs in one bin is beyond the exact recursion")
+
+    def p_at_least(D):
+        # P(distinct >= d) for n uniform draws over D states (Markov chain on the number seen)
+        p = np.zeros(d + 1)
+        p[0] = 1.0
+        for _ in range(n):
+            k = np.arange(d + 1)
+            stay = p * k / D
+            move = p * (1.0 - k / D)
+            p = stay
+            p[1:] += move[:-1]
+            p[d] += move[d]            # absorbing: d or more seen
+        return p[d]
+
+    lo, hi = float(d), float(d)
+    while p_at_least(hi) < 1.0 - cl:
+        hi *= 2.0
+    if p_at_least(lo) >= 1.0 - cl:
+        return lo
+    return float(brentq(lambda D: p_at_least(D) - (1.0 - cl), lo, hi, xtol=1e-6 * hi))
+
+
+def poisson_upper(k, cl=0.95):
+    """One-sided upper confidence limit of a Poisson mean after observing k events."""
+    from scipy.stats import chi2
+    return 0.5 * chi2.ppf(cl, 2.0 * (np.asarray(k, float) + 1.0))
 
 
 def default_edges(phi, width=0.01):
@@ -167,6 +297,9 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
 
     if dedup is None:
         dedup = deduplicate(res.positions[ok], store.width, delta, linkage=linkage)
+    # single linkage (connected components) for comparison: a chain of near-duplicates is one state
+    single = dedup if linkage == "single" else deduplicate(res.positions[ok], store.width, delta,
+                                                          linkage="single")
     cls = dedup.labels
     n_cls = dedup.n_states
     size = np.bincount(cls, minlength=n_cls)
@@ -188,18 +321,30 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         p = np.bincount(cbi, weights=ps, minlength=nb + 1)[:nb]
         return t, p
 
+    def counts(mult):
+        """Distinct runs drawn and distinct states among them per bin (copies of one run are one
+        run: they carry no coincidence information), for the occupancy fit."""
+        drawn = (mult > 0).astype(float)
+        runs = np.bincount(run_bin, weights=drawn, minlength=nb + 1)[:nb]
+        seen = np.bincount(cls, weights=drawn, minlength=n_cls) > 0
+        obs = np.bincount(cbi, weights=seen.astype(float), minlength=nb + 1)[:nb]
+        return runs, obs
+
     first, pair = terms(np.ones(n_settled))
-    omega = first - pair
+    omega = lower_bound(first, pair)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(round(mu * 1e6)),)))
     groups = [np.nonzero(strat == s)[0] for s in range(k)]
     bt, bp = np.zeros((n_boot, nb)), np.zeros((n_boot, nb))
+    b_runs, b_obs = np.zeros((n_boot, nb)), np.zeros((n_boot, nb))
     for b in range(n_boot):
         mult = np.zeros(n_settled)
         for g in groups:
             if len(g):
                 mult += np.bincount(g[rng.integers(0, len(g), len(g))], minlength=n_settled)
         bt[b], bp[b] = terms(mult)
-    boot = bt - bp
+        b_runs[b], b_obs[b] = counts(mult)
+    boot = lower_bound(bt, bp)
+    boot_eq1 = bt - bp
     sd = (lambda a: a.std(axis=0, ddof=1)) if n_boot > 1 else (lambda a: np.zeros(nb))
 
     n_runs = np.bincount(run_bin, minlength=nb + 1)[:nb]
@@ -219,12 +364,30 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         chao[j], chao_err[j] = chao_lin(f, n_runs[j], q)
     with np.errstate(divide="ignore", invalid="ignore"):
         flagged = (first > 0) & (pair >= flag_ratio * first)
+    # one-sided 95 % lower limit: coincidences at their Poisson upper limit, T^ at its lower limit
+    n_pairs = np.bincount(cbi, weights=size * (size - 1) / 2.0, minlength=nb + 1)[:nb]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pair_w = np.where(n_pairs > 0, pair / np.where(n_pairs > 0, n_pairs, 1.0),
+                          (first / np.where(n_runs > 0, n_runs, 1.0)) ** 2)
+    pair_up = pair + (poisson_upper(n_pairs) - n_pairs) * pair_w
+    first_lo = np.clip(first - 1.645 * sd(bt), 0.0, None)
+    omega_lo95 = np.where(first > 0, lower_bound(first_lo, pair_up), 0.0)
+    occ = np.zeros(nb)
+    occ_err = np.zeros(nb)
+    for j in range(nb):
+        occ[j], occ_err[j] = occupancy_mle(n_runs[j], n_obs[j])
+    boot_occ = occupancy_bootstrap(n_runs, occ, n_boot, rng)
+    occ_lo95 = np.array([occupancy_lower(r, o) for r, o in zip(n_runs, n_obs)])
     return OmegaEstimate(
         mu=mu, edges=edges, first=first, pair=pair, omega=omega, omega_err=sd(boot),
         first_err=sd(bt), pair_err=sd(bp), flagged=flagged, n_runs=n_runs, n_obs=n_obs,
-        chao=chao, chao_err=chao_err, f1=f1, f2=f2, boot_omega=boot, n_planned=int(res.planned),
+        chao=chao, chao_err=chao_err, f1=f1, f2=f2, boot_omega=boot, eq1=first - pair,
+        eq1_err=sd(boot_eq1), boot_eq1=boot_eq1, omega_lo95=omega_lo95,
+        n_pairs=n_pairs.astype(np.int64), occ=occ, occ_err=occ_err, occ_lo95=occ_lo95, boot_runs=b_runs, boot_obs=b_obs,
+        boot_occ=boot_occ,
+        n_planned=int(res.planned),
         n_rows=int(res.n_rows), n_settled=n_settled, n_unsettled=int(res.n_rows - n_settled),
-        n_distinct=int(n_cls), n_distinct_single=int(_components(len(cls), dedup.edges)[1]),
+        n_distinct=int(n_cls), n_distinct_single=int(single.n_states),
         uncovered_population=uncovered, notes=notes)
 
 

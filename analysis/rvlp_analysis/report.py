@@ -65,14 +65,9 @@ def entropy_from_run(run_dir, mu=None, *, bin_width=0.01, n_boot=50, seed=0):
     return store, float(mu), est, fit
 
 
-def measured_entropy(est, n=20, width=4.0, estimator="eq1"):
-    """The tabulated S(phi) of the estimate the entropy fit used (Eq. (1), or Chao-Lin where
-    Eq. (1) broke down)."""
-    if estimator == "chao":
-        with np.errstate(divide="ignore"):
-            s = np.where(est.chao > 0, np.log(np.where(est.chao > 0, est.chao, 1.0)), np.nan)
-    else:
-        s, _ = est.entropy
+def measured_entropy(est, n=20, width=4.0, estimator="occupancy"):
+    """The tabulated S(phi) = log Omega of one estimator (default: the one the fits use)."""
+    s, _, _, _ = ent.estimate_series(est, estimator)
     return ent.TabulatedEntropy(est.centers, s, n=n, width=width)
 
 
@@ -127,23 +122,45 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
     fitted_mu = [m for m in fits]
     if fitted_mu:
         figs["fig1b"] = figures.fig1b(os.path.join(out, "fig1b_phi_rlp.png"), fitted_mu,
-                                      [fits[m].phi_rlp for m in fitted_mu],
-                                      [fits[m].phi_rlp_ci for m in fitted_mu],
-                                      [fits[m].phi_rlp_raw for m in fitted_mu])
+                                      [fits[m].phi_peak for m in fitted_mu],
+                                      [fits[m].phi_peak_ci for m in fitted_mu],
+                                      [fits[m].phi_rlp for m in fitted_mu])
     models = {"supplement fit": ent.PAPER}
     eos_models = {"supplement fit": ent.PAPER}
     best = max(estimates, key=lambda e: e.mu)
     try:
-        used = fits[best.mu].estimator if best.mu in fits else "eq1"
+        used = fits[best.mu].estimator if best.mu in fits else "occupancy"
         models[f"measured S, mu = {best.mu:g}"] = measured_entropy(best, store.lattice.n, store.width, used)
     except AnalysisError as exc:
         notes.append(f"measured entropy unusable for tapping: {exc}")
     if best.mu in fits:
-        eos_models[f"fit, mu = {best.mu:g}"] = fits[best.mu].model
+        eos_models[f"power-law fit to measured S, mu = {best.mu:g}"] = fits[best.mu].model
+    if f"measured S, mu = {best.mu:g}" in models:
+        eos_models[f"measured S (bin differences), mu = {best.mu:g}"] = models[f"measured S, mu = {best.mu:g}"]
     figs["fig3a"] = figures.fig3a(os.path.join(out, "fig3a_transition.png"), models)
     figs["fig3b"] = figures.fig3b(os.path.join(out, "fig3b_taps.png"), models)
     figs["fig3c"] = figures.fig3c(os.path.join(out, "fig3c_steady.png"), models)
     figs["fig3d"] = figures.fig3d(os.path.join(out, "fig3d_eos.png"), eos_models)
+
+    # ---- robustness of phi_rlp to the estimator, and the loosest packs found
+    robust = {}
+    for e in estimates:
+        row = {}
+        for name in ent.ESTIMATORS:
+            try:
+                f = ent.fit_entropy(e, n=store.lattice.n, width=store.width, estimator=name)
+                row[name] = (f.phi_peak, f.phi_peak_ci, f.phi_rlp)
+            except AnalysisError:
+                row[name] = None
+        robust[e.mu] = row
+    loose = {}
+    for e in estimates:
+        r = store.results[e.mu]
+        phi = r.phi[r.settled]
+        loose[e.mu] = {"q001": float(np.quantile(phi, 0.001)), "q01": float(np.quantile(phi, 0.01)),
+                       "q05": float(np.quantile(phi, 0.05)), "median": float(np.median(phi)),
+                       "min": float(phi.min()), "crystal_fraction": float(np.mean(phi >= 0.87)),
+                       "unsettled_fraction": e.n_unsettled / max(e.n_rows, 1)}
 
     # ---- summary
     def fnum(x):
@@ -158,6 +175,13 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
         "phi_rlp": [fnum(fits[m].phi_rlp) if m in fits else None for m in mus_done],
         "phi_rlp_ci": [list(map(fnum, fits[m].phi_rlp_ci)) if m in fits else None for m in mus_done],
         "phi_rlp_raw": [fnum(fits[m].phi_rlp_raw) if m in fits else None for m in mus_done],
+        "phi_peak": [fnum(fits[m].phi_peak) if m in fits else None for m in mus_done],
+        "phi_peak_ci": [list(map(fnum, fits[m].phi_peak_ci)) if m in fits else None for m in mus_done],
+        "estimator": [fits[m].estimator if m in fits else None for m in mus_done],
+        "phi_peak_by_estimator": {repr(m): {k: (None if v is None else {"peak": fnum(v[0]), "ci": list(map(fnum, v[1])),
+                                                                        "power_law_argmax": fnum(v[2])})
+                                            for k, v in robust[m].items()} for m in mus_done},
+        "loosest_packs": {repr(m): loose[m] for m in mus_done},
         "phi_rvlp": None,
         "phi_rvlp_error": None,
         "fit": {repr(m): (fits[m].as_dict() if m in fits else None) for m in mus_done},
@@ -168,6 +192,8 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
         "n_distinct": [e.n_distinct for e in estimates],
         "n_distinct_single_linkage": [e.n_distinct_single for e in estimates],
         "omega_total": [fnum(e.omega.sum()) for e in estimates],
+        "occupancy_total": [fnum(e.occ[np.isfinite(e.occ)].sum()) for e in estimates],
+        "first_total": [fnum(e.first.sum()) for e in estimates],
         "chao_total": [fnum(e.chao.sum()) for e in estimates],
         "flagged_bins": [int(e.flagged.sum()) for e in estimates],
         "lattice_total": str(store.lattice.total),
@@ -180,6 +206,10 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
         "omega": {repr(e.mu): {"phi": e.centers.tolist(), "omega": e.omega.tolist(),
                                 "omega_err": e.omega_err.tolist(), "first": e.first.tolist(),
                                 "pair": e.pair.tolist(), "chao": e.chao.tolist(),
+                                "eq1": e.eq1.tolist(), "omega_lo95": e.omega_lo95.tolist(),
+                                "occupancy": [fnum(v) for v in e.occ], "occupancy_err": [fnum(v) for v in e.occ_err],
+                                "occupancy_lo95": e.occ_lo95.tolist(), "n_obs": e.n_obs.tolist(),
+                                "n_pairs": e.n_pairs.tolist(),
                                 "chao_err": e.chao_err.tolist(), "n_runs": e.n_runs.tolist(),
                                 "flagged": e.flagged.tolist()} for e in estimates},
     }
@@ -191,83 +221,96 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
     with open(os.path.join(out, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
     with open(os.path.join(out, "report.md"), "w") as fh:
-        fh.write(_report_md(store, estimates, fits, summary))
+        fh.write(_report_md(store, estimates, fits, summary, robust, loose))
     return summary
 
 
-def _report_md(store, estimates, fits, summary):
+def _ci(ci, nd=3):
+    lo, hi = ci
+    return "—" if not (math.isfinite(lo) and math.isfinite(hi)) else f"[{lo:.{nd}f}, {hi:.{nd}f}]"
+
+
+def _report_md(store, estimates, fits, summary, robust, loose):
     P = PAPER_NUMBERS
     L = []
     L.append(f"# Analysis of campaign `{store.campaign_id}`\n")
     L.append(f"Store: `{store.path}` — {'complete' if store.complete else '**partial** (campaign not complete)'}; "
              f"lattice: N = {store.lattice.n}, K = {store.lattice.resolution}, width = {store.width:g} D, "
-             f"{store.lattice.total:,} lattice-stable configurations.\n")
+             f"{store.lattice.total:,} lattice-stable configurations. φ bins of width {summary['bin_width']}, "
+             f"{summary['bootstrap']} bootstrap replicates.\n")
     if summary["warnings"]:
         L.append("## Warnings\n")
         L.extend(f"- {w}" for w in summary["warnings"])
         L.append("")
     L.append("## Runs and states per μ\n")
-    L.append("| μ | planned | stored | settled | unsettled (excluded) | distinct states (greedy; single linkage) | Σ Ω_μ (Eq. 1) | Σ Chao-Lin | bins flagged |")
-    L.append("|---|---|---|---|---|---|---|---|---|")
+    L.append("Distinct states: greedy (leader) clusters at δ = D/5 in start order; single linkage "
+             "(chains merged) in brackets. Σ over bins: T = first term (lattice configurations, an upper "
+             "bound on the number of states), Ω̂ = equal-basin likelihood estimate (bins with at least "
+             "one coincidence), Ω_lb = max(Eq. (1), Hill-2) lower bound. Crystal: φ_f ≥ 0.87.\n")
+    L.append("| μ | planned | settled | unsettled | distinct (single) | coincident pairs | Σ T | Σ Ω̂ | Σ Ω_lb | Σ Chao–Lin | bins with Eq. (1) < 0 | crystal | φ_f: min, 0.1 %, 1 %, median |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for e in estimates:
-        L.append(f"| {e.mu:g} | {e.n_planned} | {e.n_rows} | {e.n_settled} | {e.n_unsettled} | {e.n_distinct}; {e.n_distinct_single} | "
-                 f"{e.omega.sum():.4g} | {e.chao.sum():.4g} | {int(e.flagged.sum())} |")
+        lz = loose[e.mu]
+        L.append(f"| {e.mu:g} | {e.n_planned} | {e.n_settled} | {e.n_unsettled} ({100 * lz['unsettled_fraction']:.2f} %) | "
+                 f"{e.n_distinct} ({e.n_distinct_single}) | {int(e.n_pairs.sum()):,} | {e.first.sum():.3g} | "
+                 f"{e.occ[np.isfinite(e.occ)].sum():.3g} | {e.omega.sum():.3g} | {e.chao.sum():.3g} | "
+                 f"{int(((e.eq1 < 0) & (e.n_runs > 0)).sum())} of {int((e.n_runs > 0).sum())} | "
+                 f"{100 * lz['crystal_fraction']:.1f} % | {lz['min']:.3f}, {lz['q001']:.3f}, {lz['q01']:.3f}, {lz['median']:.3f} |")
     L.append("")
-    L.append("## Fits S(φ) = A (φ − φ_rvlp)^α (φ_rcp − φ)^β\n")
-    L.append("Fitted estimate: Eq. (1) where it leaves at least 6 bins with Ω > 1, else Chao–Lin "
-             "(column *Ω fitted*; see the notes).\n")
-    L.append("| μ | Ω fitted | A | φ_rvlp | φ_rcp | α | β | χ²/dof | φ_rlp (fit) | 95% CI | φ_rlp (raw argmax) |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("## φ_rlp(μ): where the measured entropy is maximal\n")
+    L.append("φ_peak = vertex of a weighted parabola through the bins within ±0.035 of the largest S = log Ω̂ "
+             "(95 % interval from a parametric bootstrap of the per-bin estimates); the same for the other "
+             "estimators. The paper's value at high friction is 0.772.\n")
+    names = list(ent.ESTIMATORS)
+    L.append("| μ | " + " | ".join(ent.ESTIMATORS[k] for k in names) + " |")
+    L.append("|---|" + "---|" * len(names))
+    for e in estimates:
+        cells = []
+        for k in names:
+            v = robust[e.mu].get(k)
+            cells.append("—" if v is None else f"{v[0]:.3f} {_ci(v[1])}")
+        L.append(f"| {e.mu:g} | " + " | ".join(cells) + " |")
+    L.append("")
+    L.append("## Fits S(φ) = A (φ − φ_rvlp)^α (φ_rcp − φ)^β (the supplement's form)\n")
+    L.append("Weighted least squares on log Ω̂ of the bins with a coincidence (errors floored at 2 % of "
+             "max S). χ²/dof ≫ 1 or parameters at a bound mean the form does not describe the data.\n")
+    L.append("| μ | estimate | A | φ_rvlp | φ_rcp | α | β | χ²/dof | argmax of fit | 95% CI |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|")
     for e in estimates:
         f = fits.get(e.mu)
         if f is None:
-            L.append(f"| {e.mu:g} | fit failed | | | | | | | | | |")
+            L.append(f"| {e.mu:g} | fit failed | | | | | | | | |")
             continue
         p, er = f.model.params(), f.errors
         pinned = er.get("at_bound", [])
         cell = lambda k, nd=3: f"{p[k]:.{nd}f} ± {er[k]:.{nd}f}" + (" (at bound)" if k in pinned else "")
-        label = {"eq1": "Eq. (1)", "chao": "Chao–Lin"}[f.estimator]
-        L.append(f"| {e.mu:g} | {label} | {cell('A', 2)} | {cell('phi_rvlp')} | {cell('phi_rcp')} | {cell('alpha')} | "
-                 f"{cell('beta')} | {f.chi2_red:.2f} | {f.phi_rlp:.4f} | [{f.phi_rlp_ci[0]:.4f}, {f.phi_rlp_ci[1]:.4f}] | "
-                 f"{f.phi_rlp_raw:.4f} |")
+        L.append(f"| {e.mu:g} | {ent.ESTIMATORS[f.estimator]} | {cell('A', 2)} | {cell('phi_rvlp')} | {cell('phi_rcp')} | "
+                 f"{cell('alpha')} | {cell('beta')} | {f.chi2_red:.2f} | {f.phi_rlp:.4f} | {_ci(f.phi_rlp_ci, 4)} |")
     L.append("")
     L.append("## Ours against the paper\n")
     hi = max(fits) if fits else None
-    ours_rlp = fits[hi].phi_rlp if hi is not None else float("nan")
-    ours_rvlp = fits[hi].model.phi_rvlp if hi is not None else float("nan")
-    ours_rcp = fits[hi].model.phi_rcp if hi is not None else float("nan")
     L.append("| quantity | paper | this campaign | note |")
     L.append("|---|---|---|---|")
-    L.append(f"| φ_rlp(μ → large) | {P['phi_rlp_high_mu']} | {_f(ours_rlp)} (μ = {hi}) | argmax of the fitted S at the largest μ |")
-    L.append(f"| φ_rvlp | {P['phi_rvlp']} | {_f(ours_rvlp)} | lower zero of the fitted S |")
-    L.append(f"| φ_rcp | ≈ {P['phi_rcp_crystal']} (crystallisation; supplement fit 0.87) | {_f(ours_rcp)} | upper zero of the fitted S |")
+    if hi is not None:
+        f = fits[hi]
+        L.append(f"| φ_rlp(μ → large) | {P['phi_rlp_high_mu']} | {_f(f.phi_peak, 3)} {_ci(f.phi_peak_ci)} (μ = {hi:g}) | max of the measured S |")
+        L.append(f"| φ_rvlp | {P['phi_rvlp']} | fit: {_f(f.model.phi_rvlp, 3)}; loosest 0.1 % of packs: {loose[hi]['q001']:.3f} | lower zero of the fitted S; see the notes |")
+        L.append(f"| crystallisation | ≈ {P['phi_rcp_crystal']} | crystal (φ_f ≥ 0.87) in {100 * loose[hi]['crystal_fraction']:.0f} % of runs at μ = {hi:g} | |")
     L.append(f"| lattice states | slightly more than 10^9 | {store.lattice.total:.4g} | exact count in /lattice |")
     L.append(f"| runs per μ | 2·10^4 | {', '.join(str(e.n_rows) for e in estimates)} | |")
     L.append(f"| φ where β_conf = 0 (supplement fit) | {P['phi_rlp_high_mu']} (quoted φ_rlp) | {ent.beta_zero(ent.PAPER):.4f} | "
-             "the supplement's own parameters put the maximum of S at (αφ_rcp + βφ_rvlp)/(α+β) = 0.802, not 0.772 |")
+             "the supplement's own parameters put the maximum of S at (αφ_rcp + βφ_rvlp)/(α+β) = 0.802 |")
     L.append("")
-    L.append("### Where and why the numbers may differ\n")
-    diffs = []
-    if hi is not None:
-        if abs(ours_rlp - P["phi_rlp_high_mu"]) > 0.01:
-            lo_ci, hi_ci = fits[hi].phi_rlp_ci
-            inside = "includes" if lo_ci <= P["phi_rlp_high_mu"] <= hi_ci else "excludes"
-            diffs.append(f"φ_rlp = {ours_rlp:.3f} (μ = {hi}) differs from 0.772 by {ours_rlp - 0.772:+.3f}; "
-                         f"its 95% interval [{lo_ci:.3f}, {hi_ci:.3f}] {inside} 0.772.")
-        if abs(ours_rvlp - P["phi_rvlp"]) > 0.01:
-            diffs.append(f"φ_rvlp = {ours_rvlp:.3f} differs from 0.675 by {ours_rvlp - 0.675:+.3f}.")
-    L.extend(f"- {d}" for d in diffs)
-    L.append("- The zeros φ_rvlp and φ_rcp of the fit are extrapolations where log Ω → 0 (one state per "
-             f"bin of width {summary['bin_width']}); they shift with the bin width and with the sample size "
-             "(edge bins hold a few runs with design weights ≫ 1), so they are less robust than φ_rlp.")
-    L.append("- The paper's A = 7 normalisation makes S vanish at the ends; its Ω is known only up to a "
-             "constant factor, while ours is an absolute count estimate (Horvitz–Thompson).")
-    if any(e.n_rows < P["runs_per_mu"] for e in estimates):
-        L.append("- Fewer runs per μ than the paper's 2·10^4: wider error bars, and the pair term "
-                 "(coincidences) is estimated from few pairs.")
-    if store.lattice.total < 1e8:
-        L.append("- This campaign's lattice is much smaller than the paper's (~10^9 states): a demo or "
-                 "reduced model, so the numbers are not expected to match.")
+    L.append("### Notes\n")
+    L.append("- Eq. (1) is second-order inclusion–exclusion; one sampled coincidence carries the pair weight "
+             "1/π_ij ≈ (N_k/m_k)², so wherever two runs of a bin reached the same minimum Eq. (1) is negative "
+             "(column *bins with Eq. (1) < 0*). The estimates used instead are defined in docs/analysis.md.")
+    L.append("- Ω̂ assumes that all minima of a bin have equally large basins of lattice configurations (the "
+             "paper's uniform-sampling ansatz); with unequal basins it estimates the effective number of "
+             "states (Hill number) and lies below the true count. Bins without any coincidence only bound "
+             "Ω from below (triangles in Fig. 1a).")
+    L.append("- The zeros φ_rvlp and φ_rcp of the fitted form are extrapolations where log Ω → 0 (one state "
+             "per bin), sensitive to the bin width and to the few runs of the edge bins.")
     L.append("- Our DEM is a re-implementation (Silbert et al. 2001 contact model; parameters in /dem); "
              "the paper does not give its stiffness, damping or rest criterion.")
     L.append("")

@@ -34,13 +34,63 @@ def test_census_is_exact(tmp_path):
     t, p, d = _census_sizes(pops[0.5], est.edges)
     assert np.allclose(est.first, t, rtol=1e-12)
     assert np.allclose(est.pair, p, rtol=1e-12)
-    assert np.allclose(est.omega, t - p)
+    assert np.allclose(est.eq1, t - p)
+    occupied = t > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = np.maximum(t - p, t * t / (t + 2 * p))
+    assert np.allclose(est.omega[occupied], bound[occupied])
+    assert np.all(est.omega[~occupied] == 0)
     assert np.array_equal(est.chao, d)                     # a census sees every state
     assert est.n_distinct == pops[0.5].n_classes
     # Eq. (1) is second-order inclusion-exclusion: a triple counts 3 - 3 = 0 (known limitation)
     size = np.bincount(pops[0.5].cls)
-    assert np.isclose(est.omega.sum(), np.sum(size - size * (size - 1) / 2))
+    assert np.isclose(est.eq1.sum(), np.sum(size - size * (size - 1) / 2))
     assert est.flagged.any()
+    # both branches are rigorous lower bounds: never above the true number of states of the bin
+    assert np.all(est.omega <= d + 1e-9)
+    assert np.all(est.omega_lo95 <= est.omega + 1e-9)
+
+
+def test_lower_bound_branches():
+    """max(T - P, T^2/(T + 2P)): exact for basins <= 2 (Bonferroni branch) and for equal basins
+    (Cauchy-Schwarz branch), continuous at P = T/2, 0 for an empty bin."""
+    # 7 states of one configuration + 5 of two: D = 12, T = 17, P = 5
+    assert omega.lower_bound(17.0, 5.0) == pytest.approx(12.0, rel=1e-15)
+    # 40 states of basin 9: D = 40, T = 360, P = 40 * 36 = 1440 (Eq. (1): -1080)
+    assert omega.lower_bound(360.0, 1440.0) == pytest.approx(40.0, rel=1e-15)
+    assert 360.0 - 1440.0 < 0
+    for t in (3.0, 10.0, 1e9):
+        assert omega.lower_bound(t, 0.5 * t) == pytest.approx(0.5 * t, rel=1e-15)
+    assert omega.lower_bound(0.0, 0.0) == 0.0
+    # mixed basins (1 x 1000, 50 x 1): D = 51 > bound > 0
+    t, p = 1050.0, 1000 * 999 / 2
+    assert 0 < omega.lower_bound(t, p) < 51
+    assert omega.poisson_upper(0) == pytest.approx(-np.log(0.05), rel=1e-12)   # 2.996
+
+
+def test_hill_branch_recovers_truth_where_eq1_is_negative(tmp_path):
+    """Every minimum has five lattice preimages, sampling fraction 0.3 (many coincidences, as in
+    a paper-size campaign's crystal bins): Eq. (1) is negative in every bin, the default
+    estimate recovers the known number of states within its bootstrap errors."""
+    counts = {s: int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 20 for s in range(260, 341, 4)}
+    svals = sorted(counts)
+    strata = [(svals[i], svals[i + 2]) for i in range(0, len(svals) - 2, 3)]
+    n_per = [int(0.3 * sum(counts[s] for s in svals if lo <= s <= hi)) for lo, hi in strata]
+    st, pops = _campaign(tmp_path, counts_by_s=counts, strata=strata, n_per_stratum=n_per,
+                         class_sizes=(5,), seed=11)
+    est = omega.estimate_omega(st, 0.5, n_boot=300, seed=3)
+    _, _, truth = _census_sizes(pops[0.5], est.edges)
+    full = (est.n_runs >= 20) & (truth > 0)
+    assert full.sum() >= 6
+    assert np.all(est.eq1[full] < 0)                       # Eq. (1) useless here
+    tot_err = est.boot_omega.sum(axis=1).std(ddof=1)
+    assert abs(est.omega.sum() - truth.sum()) < 3 * tot_err
+    assert tot_err < 0.1 * truth.sum()
+    z = (est.omega[full] - truth[full]) / est.omega_err[full]
+    assert np.mean(np.abs(z) < 2.5) >= 0.8
+    assert np.all(est.omega_lo95[full] < est.omega[full])
+    # the first term alone (the ansatz without duplicates) is 5x too large
+    assert est.first.sum() == pytest.approx(5 * truth.sum(), rel=0.1)
 
 
 def _zscores(est, truth, err):
@@ -115,9 +165,10 @@ def test_no_settled_runs_is_an_error(tmp_path):
         omega.estimate_omega(st, 3.0, n_boot=2)
 
 
-def test_entropy_fit_falls_back_to_chao_lin_where_eq1_breaks_down(tmp_path):
-    """Where Eq. (1) leaves too few positive bins (its pair term dominates, as in a paper-size
-    campaign), the fit uses the Chao-Lin estimate and says so; it fits log(chao) exactly."""
+def test_entropy_fit_falls_back_to_chao_lin_where_the_default_is_unusable(tmp_path):
+    """Where the default estimate leaves too few bins with Omega > 1, the fit uses the Chao-Lin
+    estimate and says so; it fits log(chao) exactly. Eq. (1) alone fails where its pair term
+    dominates."""
     from rvlp_analysis import entropy as ent
     counts = {s: int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 20 for s in range(260, 341, 4)}
     svals = sorted(counts)
@@ -126,14 +177,21 @@ def test_entropy_fit_falls_back_to_chao_lin_where_eq1_breaks_down(tmp_path):
     st, _ = _campaign(tmp_path, counts_by_s=counts, strata=strata, n_per_stratum=n_per,
                       class_sizes=(2,), seed=8)
     est = omega.estimate_omega(st, 0.5, n_boot=20, seed=2)
-    assert ent.fit_entropy_auto(est).estimator == "eq1"       # Eq. (1) works here
+    assert ent.fit_entropy_auto(est).estimator == "occupancy"  # the default estimate works here
+    assert ent.fit_entropy(est, estimator="eq1").n_bins >= 6
     direct = ent.fit_entropy(est, estimator="chao")
     good = est.chao > 1                                        # S = log(chao) > 0 is fitted
     assert direct.estimator == "chao" and direct.n_bins == int(good.sum())
     est.pair = est.first * 2.0                                 # inclusion-exclusion broken everywhere
-    est.omega = est.first - est.pair
+    est.eq1 = est.first - est.pair
+    with pytest.raises(AnalysisError, match="at least 6 bins"):
+        ent.fit_entropy(est, estimator="eq1")
+    est.occ = np.full_like(est.occ, np.inf)                    # no coincidence anywhere
+    est.boot_occ = np.full_like(est.boot_occ, np.inf)
     with pytest.raises(AnalysisError, match="at least 6 bins"):
         ent.fit_entropy(est)
+    assert ent.fit_entropy_auto(est).estimator == "omega"      # first fallback
+    est.omega = np.minimum(est.omega, 0.5)                     # < 1 state everywhere
     fb = ent.fit_entropy_auto(est)
     assert fb.estimator == "chao" and "Chao-Lin" in fb.message
     assert fb.phi_rlp == pytest.approx(direct.phi_rlp, abs=1e-12)
@@ -141,3 +199,56 @@ def test_entropy_fit_falls_back_to_chao_lin_where_eq1_breaks_down(tmp_path):
     assert lo <= fb.phi_rlp <= hi
     with pytest.raises(AnalysisError, match="unknown estimator"):
         ent.fit_entropy(est, estimator="bogus")
+
+
+def test_occupancy_mle_maximises_the_likelihood_and_is_consistent():
+    """The root of the score is the argmax of log L; Monte Carlo: D = 500 states, 300 uniform
+    runs -> the MLE is unbiased to 2 % and its Fisher error matches the spread to 20 %; the
+    edge cases (no coincidence, every state seen, one run) are what the formulas say."""
+    D, err = omega.occupancy_mle(100, 50)
+    grid = np.linspace(0.9 * D, 1.1 * D, 4001)
+    assert grid[np.argmax(omega.occupancy_loglik(grid, 100, 50))] == pytest.approx(D, rel=1e-4)
+    rng = np.random.default_rng(0)
+    est = [omega.occupancy_mle(300, len(np.unique(rng.integers(0, 500, 300))))[0] for _ in range(1500)]
+    assert np.mean(est) == pytest.approx(500, rel=0.02)
+    assert np.std(est) == pytest.approx(omega.occupancy_mle(300, 226)[1], rel=0.2)
+    assert omega.occupancy_mle(79, 79) == (float("inf"), float("inf"))
+    assert omega.occupancy_mle(4548, 5) == (5.0, 0.0)          # thousands of runs on 5 crystals
+    assert omega.occupancy_mle(1, 1) == (float("inf"), float("inf"))
+
+
+def test_occupancy_lower_limit_covers():
+    """The one-sided 95 % lower limit is below the truth in 95 % of repeated samples, and for no
+    coincidence in n runs it is ~ n(n-1)/(2 * 3.0)."""
+    rng = np.random.default_rng(1)
+    cover = [omega.occupancy_lower(100, len(np.unique(rng.integers(0, 300, 100)))) <= 300 for _ in range(400)]
+    assert 0.92 <= np.mean(cover) <= 0.98
+    assert omega.occupancy_lower(79, 79) == pytest.approx(79 * 78 / (2 * 2.996), rel=0.05)
+
+
+def test_occupancy_estimate_recovers_equal_basins_and_bootstrap_is_calibrated(tmp_path):
+    """Every minimum has 40 lattice preimages (equal basins, the estimator's assumption) and the
+    sampling fraction is 1/40 (about one run per state, many coincidences; a paper-size campaign
+    samples 2e-5 of the lattice, so basins are never exhausted): the per-bin occupancy MLE
+    recovers the known number of states within its errors, and the parametric bootstrap spread
+    agrees with the Fisher error. (With a sampling fraction comparable to 1/basin, sampling
+    without replacement makes coincidences rarer than the estimator assumes: not this regime.)"""
+    counts = {s: 10 * int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 200 for s in range(260, 341, 4)}
+    svals = sorted(counts)
+    strata = [(svals[i], svals[i + 2]) for i in range(0, len(svals) - 2, 3)]
+    n_per = [int(sum(counts[s] for s in svals if lo <= s <= hi) / 40) for lo, hi in strata]
+    st, pops = _campaign(tmp_path, counts_by_s=counts, strata=strata, n_per_stratum=n_per,
+                         class_sizes=(40,), seed=11)
+    est = omega.estimate_omega(st, 0.5, n_boot=200, seed=3)
+    _, _, truth = _census_sizes(pops[0.5], est.edges)
+    full = (est.n_runs >= 20) & (truth > 0) & np.isfinite(est.occ)
+    assert full.sum() >= 6
+    z = (est.occ[full] - truth[full]) / est.occ_err[full]
+    assert np.mean(np.abs(z) < 2.5) >= 0.8
+    assert abs(np.sum(est.occ[full]) - truth[full].sum()) < 3 * np.sqrt(np.sum(est.occ_err[full] ** 2))
+    boot_sd = est.boot_occ[:, full].std(axis=0, ddof=1)
+    assert np.median(boot_sd / est.occ_err[full]) == pytest.approx(1.0, abs=0.3)
+    assert np.all(est.occ_lo95[full] <= est.occ[full])
+    # Eq. (1) is useless here and the first term is 40x too large
+    assert np.all(est.eq1[full] < 0)
+    assert est.first[full].sum() == pytest.approx(40 * truth[full].sum(), rel=0.15)
