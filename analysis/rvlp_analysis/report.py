@@ -246,7 +246,8 @@ def _report_md(store, estimates, fits, summary, robust, loose):
     L.append("Distinct states: greedy (leader) clusters at δ = D/5 in start order; single linkage "
              "(chains merged) in brackets. Σ over bins: T = first term (lattice configurations, an upper "
              "bound on the number of states), Ω̂ = equal-basin likelihood estimate (bins with at least "
-             "one coincidence), Ω_lb = max(Eq. (1), Hill-2) lower bound. Crystal: φ_f ≥ 0.87.\n")
+             "one coincidence), Ω_lb = max(Eq. (1), Hill-2 bound) (equal to T in bins without a "
+             "coincidence, which dominate its sum). Crystal: φ_f ≥ 0.87.\n")
     L.append("| μ | planned | settled | unsettled | distinct (single) | coincident pairs | Σ T | Σ Ω̂ | Σ Ω_lb | Σ Chao–Lin | bins with Eq. (1) < 0 | crystal | φ_f: min, 0.1 %, 1 %, median |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for e in estimates:
