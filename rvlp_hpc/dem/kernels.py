@@ -125,6 +125,16 @@ def floor_contact(y, vx, vy, om, h, kn, kt, gn, gt, mu, hertz, frictional, dt, u
 
 
 # ------------------------------------------------------------------------------ neighbour lists
+@njit(cache=True, inline="always")
+def min_image(dx, width, hw):
+    """Minimum-image x separation in the periodic box (|dx| <= width/2 for |dx| < 1.5 width)."""
+    if dx > hw:
+        return dx - width
+    if dx < -hw:
+        return dx + width
+    return dx
+
+
 @njit(cache=True, error_model="numpy")
 def wrap_x(x, width):
     for i in range(x.shape[0]):
@@ -148,11 +158,7 @@ def build_brute(x, y, width, rc2):
             cnt = 0
         for i in range(n):
             for j in range(i + 1, n):
-                dx = x[i] - x[j]
-                if dx > hw:
-                    dx -= width
-                elif dx < -hw:
-                    dx += width
+                dx = min_image(x[i] - x[j], width, hw)
                 dy = y[i] - y[j]
                 if dx * dx + dy * dy < rc2:
                     if p == 1:
@@ -218,11 +224,7 @@ def build_cells(x, y, width, rc):
                     while i >= 0:
                         j = head[c2] if k > 0 else nxt[i]
                         while j >= 0:
-                            dx = x[i] - x[j]
-                            if dx > hw:
-                                dx -= width
-                            elif dx < -hw:
-                                dx += width
+                            dx = min_image(x[i] - x[j], width, hw)
                             dy = y[i] - y[j]
                             if dx * dx + dy * dy < rc2:
                                 if p == 1:
@@ -280,11 +282,7 @@ def compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
     for p in range(pi.shape[0]):
         i = pi[p]
         j = pj[p]
-        dx = x[i] - x[j]
-        if dx > hw:
-            dx -= width
-        elif dx < -hw:
-            dx += width
+        dx = min_image(x[i] - x[j], width, hw)
         dy = y[i] - y[j]
         r2 = dx * dx + dy * dy
         if r2 >= 1.0:
@@ -325,11 +323,7 @@ def elastic_energy(x, y, pi, pj, hx, hy, fh, width, kn, kt, hertz):
     for p in range(pi.shape[0]):
         i = pi[p]
         j = pj[p]
-        dx = x[i] - x[j]
-        if dx > hw:
-            dx -= width
-        elif dx < -hw:
-            dx += width
+        dx = min_image(x[i] - x[j], width, hw)
         dy = y[i] - y[j]
         r2 = dx * dx + dy * dy
         if r2 < 1.0:
@@ -366,11 +360,7 @@ def contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu
     hw = 0.5 * width
     m = 0
     for p in range(pi.shape[0]):
-        dx = x[pi[p]] - x[pj[p]]
-        if dx > hw:
-            dx -= width
-        elif dx < -hw:
-            dx += width
+        dx = min_image(x[pi[p]] - x[pj[p]], width, hw)
         dy = y[pi[p]] - y[pj[p]]
         if dx * dx + dy * dy < 1.0:
             m += 1
@@ -387,11 +377,7 @@ def contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu
     for p in range(pi.shape[0]):
         i = pi[p]
         j = pj[p]
-        dx = x[i] - x[j]
-        if dx > hw:
-            dx -= width
-        elif dx < -hw:
-            dx += width
+        dx = min_image(x[i] - x[j], width, hw)
         dy = y[i] - y[j]
         r2 = dx * dx + dy * dy
         if r2 < 1.0:
@@ -517,11 +503,7 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
             # without dissipation (the model has no rolling resistance); it is exempt from the rest test
             free[:] = True
             for p in range(pi.shape[0]):
-                dx = x[pi[p]] - x[pj[p]]
-                if dx > hw:
-                    dx -= width
-                elif dx < -hw:
-                    dx += width
+                dx = min_image(x[pi[p]] - x[pj[p]], width, hw)
                 dy = y[pi[p]] - y[pj[p]]
                 if dx * dx + dy * dy < 1.0:
                     free[pi[p]] = False
