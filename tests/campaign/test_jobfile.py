@@ -189,3 +189,20 @@ def test_run_directory_left_by_a_kill_during_setup_counts_as_new(tmp_path):
     (d / "checkpoint" / "lattice.json").write_text("{}")     # real campaign state: not new
     with pytest.raises(UserError, match="holds no campaign"):
         check_run_directory(job)
+
+
+JOBS = Path(__file__).resolve().parents[2] / "jobs"
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in JOBS.glob("*.toml")))
+def test_shipped_job_files_are_valid(name):
+    """Every job file in jobs/ parses and validates (a typo there would only surface on a cluster)."""
+    job = load_job(JOBS / name)
+    assert job.mus and job.lattice.n >= 1
+
+
+def test_paper_job_is_the_papers_campaign():
+    job = load_job(JOBS / "paper.toml")
+    assert (job.lattice.n, job.lattice.resolution, job.lattice.width, job.lattice.floor_rows) == (20, 5, 4, 2)
+    assert job.design.strata * job.design.starts_per_stratum == 20000
+    assert job.mus == (0.05, 0.2, 1.0, 2.0)
