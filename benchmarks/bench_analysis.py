@@ -47,10 +47,10 @@ def _translated(base, frac, rng):
     return out
 
 
-def bench_dedup(sizes, seed=0, translates=0.0, edges=False):
+def bench_dedup(sizes, seed=0, translates=0.0, edges=False, linkage="single"):
     search = "complete edge search (edges=True)" if edges else "edge-free search"
     print(f"### Deduplication (delta = D/5, periodic x; x-translate families: {translates:.0%} of packings; "
-          f"{search}, single linkage)\n")
+          f"{search}, {linkage} linkage)\n")
     print("| minima | true states | found states | pairs exactly tested | verified edges | time (s) | CPU time (s) | minima/s | brute-force check (subset) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
@@ -60,7 +60,7 @@ def bench_dedup(sizes, seed=0, translates=0.0, edges=False):
         pos = synthetic.jitter(base[idx], 0.45 * dedup.DELTA, 4.0, rng)
         del base
         t0, c0 = time.perf_counter(), time.process_time()
-        res = dedup.deduplicate(pos, 4.0, edges=edges)
+        res = dedup.deduplicate(pos, 4.0, edges=edges, linkage=linkage)
         dt, cpu = time.perf_counter() - t0, time.process_time() - c0   # CPU: the load-independent one
         true = len(np.unique(idx))
         if translates:      # whole families of the first 300 packings, then random draws
@@ -68,8 +68,8 @@ def bench_dedup(sizes, seed=0, translates=0.0, edges=False):
             sub = np.unique(np.concatenate([sub, rng.choice(n, size=min(n, 1500) - len(sub), replace=False)]))
         else:
             sub = rng.choice(n, size=min(n, 1500), replace=False)
-        bf = dedup.brute_force(pos[sub], 4.0)
-        fast_sub = dedup.deduplicate(pos[sub], 4.0, edges=edges)
+        bf = dedup.brute_force(pos[sub], 4.0, linkage=linkage)
+        fast_sub = dedup.deduplicate(pos[sub], 4.0, edges=edges, linkage=linkage)
         same = np.array_equal(bf.labels, fast_sub.labels)
         print(f"| {n:,} | {true:,} | {res.n_states:,} | {res.n_candidates:,} | {'-' if res.edges is None else f'{len(res.edges):,}'} | "
               f"{dt:.2f} | {cpu:.2f} | {n / dt:,.0f} | {'identical' if same else 'DIFFERENT'} (1,500) |")
@@ -164,6 +164,8 @@ def main():
                     help="fraction of packings replaced by families of 5 x-translates")
     ap.add_argument("--edges", action="store_true",
                     help="synthetic dedup: time the complete edge search instead of the edge-free one")
+    ap.add_argument("--linkage", choices=["single", "greedy"], default="single",
+                    help="synthetic dedup: the linkage timed (single linkage includes the greedy search)")
     ap.add_argument("--store", default=None,
                     help="a campaign store.h5: time the deduplication of its minima (both linkages)")
     ap.add_argument("--check-size", type=int, default=3000,
@@ -174,7 +176,7 @@ def main():
     if args.store:
         bench_store(args.store, args.check_size)
     if "dedup" not in args.skip and not args.store:
-        bench_dedup(args.sizes, translates=args.translates, edges=args.edges)
+        bench_dedup(args.sizes, translates=args.translates, edges=args.edges, linkage=args.linkage)
     if "quad" not in args.skip:
         bench_quadrature()
     if "estimator" not in args.skip:

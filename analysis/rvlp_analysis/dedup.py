@@ -28,19 +28,25 @@ crystal alone gives ~3e7 edges): labels identical to `_greedy` / `_components` o
 
 Edge-free greedy (`_leader`, exact)
 -----------------------------------
-Minima in blocks of growing size (64, 128, ..., 4096). A block's members are matched against the
-representatives found so far (candidates: k-d tree over the representatives' hashed sorted heights,
-radius delta; then the filters 4-6 below; irregular ones against all): a matched member takes the
-LOWEST-INDEX representative it is ~ to. The unmatched members are clustered among themselves by
-the same procedure (recursively; at most 64: all pairs), and their representatives appended.
-Exact, since every earlier representative has a lower index than any in-block one.
+Minima in blocks of doubling size (64, 128, 256, ...; no cap, so the k-d trees over the
+representatives are rebuilt O(log n) times per level). A block's members are matched against the
+representatives found so far, then the filters 4-6 below (irregular ones against all): a matched
+member takes the LOWEST-INDEX representative it is ~ to. The unmatched members are clustered
+among themselves by the same procedure (recursively; at most 64: all pairs), and their
+representatives appended. Exact, since every earlier representative has a lower index than any
+in-block one. Candidates (`_Search.pairs`): per x-anchor group (step 2 below; ~3x less work, as a
+query costs about in proportion to the tree size), a k-d tree over ALL N sorted heights and a
+k-nearest query bounded by delta, complete when it finds fewer than k = 16; members with k
+neighbours (the crystal's translates share their heights) are asked again with 8k, then by a
+range query. Measured (profile, 10^5 synthetic minima): the old range query on 6 heights
+returned ~25 false candidates per member and cost ~50 us; the k-d rebuilds were only ~0.2 s.
 
 Edge-free single linkage (`_single_fast`, exact)
 -----------------------------------------------
 Every greedy cluster is connected (members ~ their rep); two reps are never ~, so an edge joining
 clusters C1, C2 (reps r1, r2) has a non-rep end. Union-find over clusters of: (1) edges with an
-irregular end (exact test against every minimum); (2) non-rep ~ rep edges (k-d tree, radius
-delta); (3a) non-rep ~ non-rep, both clusters <= 32 members: k-d tree among their non-reps;
+irregular end (exact test against every minimum); (2) non-rep ~ rep edges (`_Search.pairs`, radius
+delta); (3a) non-rep ~ non-rep, both clusters <= 32 members: the same among their non-reps;
 (3b) otherwise (the crystal's clusters of thousands, whose internal pairs are the O(cluster^2)):
 H(a, r2) < 2 delta and H(b, r1) < 2 delta (triangle inequality); two k-d queries (radius 2 delta)
 and the exact H < 2 delta give these member sets for every cluster pair with a big cluster at
@@ -74,9 +80,9 @@ Complete edge search (edges=True, exact)
    exact (also in both edge-free searches).
 8. Connected components / leader clustering of the verified edges (scipy.sparse.csgraph).
 
-Steps 1 and 4-7 are shared by the edge-free searches (`_Search.verify`). Measured on the paper
-campaign store (20,000 minima per mu): 0.6-1.9 s CPU greedy, 2.4-6.4 s single linkage per mu
-(docs/benchmarks.md).
+Steps 1, 2 and 4-7 are shared by the edge-free searches (`_Search.pairs`, `_Search.verify`).
+Measured on the paper campaign store (20,000 minima per mu): 0.6-1.9 s CPU greedy, 1.7-5.5 s
+single linkage per mu (docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -245,7 +251,7 @@ def _hash_dims(sig, k):
     return np.array(ranks[:min(k, m)], dtype=np.int64)
 
 
-def _anchor_groups(p, sig, width, delta, n_anchors):
+def _anchor_groups(p, sig, width, delta, n_anchors, singletons=False):
     """Partition of the (regular) configurations into overlapping groups by the x of anchor disks.
 
     Anchor r (r = 0, 1, ...) of A is its disk of height rank N-1-r (the r-th highest), at height
@@ -256,7 +262,7 @@ def _anchor_groups(p, sig, width, delta, n_anchors):
     at most one grid: the anchor and b share a cell in at least one grid. A configuration is put in
     the group (g_0, cell_0, g_1, cell_1, ...) for every choice of a disk of W_r and a grid g_r per
     anchor; A's own anchors are one such choice. Hence every pair A ~ B shares a group.
-    Returns a list of sorted index arrays (groups of >= 2 configurations)."""
+    Returns a list of sorted index arrays (groups of >= 2 configurations; all with `singletons`)."""
     n, m = sig.shape
     ncx = int(np.floor(width / (2 * delta * (1 + 1e-9))))
     if n_anchors <= 0 or ncx < 2:
@@ -286,7 +292,7 @@ def _anchor_groups(p, sig, width, delta, n_anchors):
         cfg, key = key % n, key // n
     # key-major sorted, configurations ascending within a key
     cut = np.flatnonzero(np.diff(key)) + 1
-    return [g for g in np.split(cfg, cut) if len(g) > 1]
+    return [g for g in np.split(cfg, cut) if singletons or len(g) > 1]
 
 
 def _candidate_pairs(sig, delta, hash_dims):
@@ -391,17 +397,43 @@ def _hausdorff2(p, i, j, width, chunk=4096):
     return out
 
 
+def _unique(x):
+    """np.unique of an int64 array by sorting (numpy 2's hash-based unique is ~10x slower here)."""
+    x = np.sort(x)
+    return x[np.concatenate([[True], x[1:] != x[:-1]])] if len(x) else x
+
+
 class _Search:
     """Everything the edge-free searches share: wrapped positions, regularity, signatures, the
-    hashed dimensions and the cell bitsets at tolerance delta (and lazily at 2 and 3 delta)."""
+    cell bitsets at tolerance delta (and lazily at 2 and 3 delta), and the k-d candidate search.
 
-    def __init__(self, p, width, delta, hash_dims):
+    The k-d trees of the edge-free searches are over ALL N sorted heights by default (hash_dims=None;
+    the complete search hashes 6): a query then returns few false candidates (on synthetic sets ~1 per
+    member instead of ~25 on 6 heights), which is what makes the bounded k-nearest query of
+    `near` complete for almost every member."""
+
+    def __init__(self, p, width, delta, hash_dims=None, knn=16, min_grouped=2048):
         self.p, self.width, self.delta = p, width, delta
         self.regular = min_pair_distance(p, width) >= 2 * delta
         self.sig = signature(p)
-        self.dims = _hash_dims(self.sig, hash_dims)
+        # the sorted heights in the k-d trees (a superset of the candidates whatever the choice)
+        self.dims = _hash_dims(self.sig, self.sig.shape[1] if hash_dims is None else hash_dims)
+        self.knn = knn
+        self.min_grouped = min_grouped      # smaller trees: one query, not one per group
         self.cells = {1: CellBitsets(p, width, delta)}
         self.n_candidates = 0
+        # x-anchor groups of each regular configuration (_anchor_groups, one anchor), as CSR:
+        # the groups of configuration c are gkey[gptr[c]:gptr[c + 1]]; none for irregular ones
+        ncx = int(np.floor(width / (2 * delta * (1 + 1e-9))))
+        self.grouped = ncx >= 2
+        if self.grouped:
+            reg = np.nonzero(self.regular)[0]
+            groups = _anchor_groups(p[reg], self.sig[reg], width, delta, 1, singletons=True)
+            cfg = reg[np.concatenate(groups)]
+            key = np.repeat(np.arange(len(groups)), [len(g) for g in groups])
+            o = np.argsort(cfg, kind="stable")
+            self.gkey = key[o]
+            self.gptr = np.concatenate([[0], np.cumsum(np.bincount(cfg, minlength=len(p)))])
 
     def bitsets(self, k):
         """Cell bitsets valid for the test H < k delta (cells of size >= k delta)."""
@@ -411,6 +443,83 @@ class _Search:
 
     def tree(self, idx):
         return cKDTree(self.sig[idx][:, self.dims], leafsize=32, balanced_tree=False, compact_nodes=False)
+
+    def near(self, tree, tidx, q, radius, chunk=1 << 14):
+        """Every pair (a in q, b in tidx) whose sorted heights all differ by < radius (a superset:
+        Chebyshev distance <= radius (1 + 1e-9) on self.dims); `tree` = self.tree(tidx). Each a's
+        list is complete (so each pair is returned once).
+
+        A k-nearest query bounded by the radius returns ALL of a's neighbours within it when it
+        finds fewer than k: one cheap query per member (k = self.knn; ~15 us at 10^5 minima),
+        where a range query on 20 dimensions costs ~10x more when it finds few pairs. Members
+        with k neighbours within the radius (the crystal's x-translates share their sorted
+        heights) are asked again with 8k, and those still full get the range query (dual tree),
+        which is efficient when it returns many pairs."""
+        r = radius * (1 + 1e-9)
+        ci, cj = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+        for kk in (self.knn, 8 * self.knn):
+            kk = min(kk, len(tidx))
+            if kk == 0 or len(q) == 0:
+                break
+            full = [np.zeros(0, np.int64)]
+            for s in range(0, len(q), chunk):
+                qq = q[s:s + chunk]
+                d, nb = tree.query(self.sig[qq][:, self.dims], k=kk, p=np.inf, distance_upper_bound=r)
+                d, nb = d.reshape(len(qq), kk), nb.reshape(len(qq), kk)
+                hit = np.isfinite(d)
+                more = hit[:, -1] if kk < len(tidx) else np.zeros(len(qq), bool)  # maybe > kk
+                rows, cols = np.nonzero(hit & ~more[:, None])
+                ci.append(qq[rows])
+                cj.append(tidx[nb[rows, cols]])
+                full.append(qq[more])
+            q = np.concatenate(full)
+        for s in range(0, len(q), 4096):
+            ff = q[s:s + 4096]
+            sd = self.tree(ff).sparse_distance_matrix(tree, r, p=np.inf, output_type="ndarray")
+            ci.append(ff[sd["i"]])
+            cj.append(tidx[sd["j"]])
+        return np.concatenate(ci).astype(np.int64), np.concatenate(cj).astype(np.int64)
+
+    def _groups_of(self, idx):
+        cnt = self.gptr[idx + 1] - self.gptr[idx]
+        pos = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(self.gptr[idx], cnt)
+        key, cfg = self.gkey[pos], np.repeat(idx, cnt)
+        o = np.argsort(key, kind="stable")
+        key, cfg = key[o], cfg[o]
+        cut = np.flatnonzero(np.diff(key)) + 1
+        return dict(zip(key[np.concatenate([[0], cut])].tolist(), np.split(cfg, cut))) if len(key) else {}
+
+    def range_pairs(self, tidx, q, radius, hash_dims=6):
+        """Range query (dual tree) on `hash_dims` sorted heights: where most members have many
+        neighbours (radius 2 delta among the crystal's translates) it beats `near` on all N."""
+        d = _hash_dims(self.sig, hash_dims)
+        tree = lambda i: cKDTree(self.sig[i][:, d], leafsize=32, balanced_tree=False, compact_nodes=False)
+        sd = tree(q).sparse_distance_matrix(tree(tidx), radius, p=np.inf, output_type="ndarray")
+        return q[sd["i"]].astype(np.int64), tidx[sd["j"]].astype(np.int64)
+
+    def pairs(self, tidx, q, radius):
+        """`near` for regular configurations tidx, q: every pair within radius on the sorted heights.
+
+        For radius delta (the test A ~ B) and a large tidx, per x-anchor group (every pair A ~ B
+        shares one, `_anchor_groups`): a query costs about in proportion to the tree size (the
+        sorted heights are too many dimensions for a k-d tree to be logarithmic), and each
+        configuration is in ~2.5 of ~18 groups, so ~3x less work. A pair sharing several groups
+        is returned once."""
+        if radius > self.delta:         # 2 delta (single linkage, step 3b): many neighbours
+            return self.range_pairs(tidx, q, radius)
+        if not self.grouped or len(tidx) < self.min_grouped:
+            return self.near(self.tree(tidx), tidx, q, radius)
+        gt, gq = self._groups_of(tidx), self._groups_of(q)
+        ci, cj = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+        for g, qg in gq.items():
+            tg = gt.get(g)
+            if tg is not None:
+                a, b = self.near(self.tree(tg), tg, qg, radius)
+                ci.append(a)
+                cj.append(b)
+        n = len(self.p)
+        pk = _unique(np.concatenate(ci) * n + np.concatenate(cj))
+        return pk // n, pk % n
 
     def verify(self, i, j, k=1, reg_sig=True):
         """The pairs (i, j) with H(A_i, A_j) < k delta (for k > 1 also their H^2). The sorted-height
@@ -431,17 +540,17 @@ class _Search:
 
 
 def _pairs_to(s: _Search, members, reps, k=1):
-    """Candidate pairs (member, rep) for H < k delta: a k-d tree over the regular reps' hashed
-    sorted heights (radius k delta, Chebyshev) for regular members; every pair involving an
+    """Candidate pairs (member, rep) for H < k delta: a k-d tree over the regular reps' sorted
+    heights (`_Search.near`, radius k delta) for regular members; every pair involving an
     irregular configuration."""
     reg = s.regular
     mreg, mirr = members[reg[members]], members[~reg[members]]
     rreg, rirr = reps[reg[reps]], reps[~reg[reps]]
     ci, cj = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
     if len(mreg) and len(rreg):
-        sd = s.tree(mreg).sparse_distance_matrix(s.tree(rreg), k * s.delta, p=np.inf, output_type="ndarray")
-        ci.append(mreg[sd["i"]])
-        cj.append(rreg[sd["j"]])
+        a, b = s.pairs(rreg, mreg, k * s.delta)
+        ci.append(a)
+        cj.append(b)
     if len(mirr) and len(reps):
         ci.append(np.repeat(mirr, len(reps)))
         cj.append(np.tile(reps, len(mirr)))
@@ -454,7 +563,7 @@ def _pairs_to(s: _Search, members, reps, k=1):
 _NONE = np.iinfo(np.int64).max
 
 
-def _leader(s: _Search, idx, first_block=64, max_block=4096):
+def _leader(s: _Search, idx, first_block=64, max_block=None):
     """Greedy (leader) clustering of the minima `idx` (sorted global indices) in index order.
 
     Returns (reps, rep_of): the representatives (sorted) and the representative of each of `idx`.
@@ -487,7 +596,7 @@ def _leader(s: _Search, idx, first_block=64, max_block=4096):
         out[~matched] = rep_new
         reps = np.concatenate([reps, new_reps])
         start += len(blk)
-        size = min(2 * size, max_block)
+        size = 2 * size if max_block is None else min(2 * size, max_block)
     return reps, rep_of
 
 
@@ -553,9 +662,8 @@ def _single_fast(s: _Search, labels, k, reps, pair_chunk=1 << 16, small=32):
     big = size > small
     sm = nonrep[~big[labels[nonrep]]]
     if len(sm) > 1:
-        pr = s.tree(sm).query_pairs(s.delta, p=np.inf, output_type="ndarray").astype(np.int64)
-        ci, cj = sm[pr[:, 0]], sm[pr[:, 1]]
-        other = labels[ci] != labels[cj]
+        ci, cj = s.pairs(sm, sm, s.delta)
+        other = (ci < cj) & (labels[ci] != labels[cj])      # each list complete: every pair once
         ei, ej = s.verify(ci[other], cj[other])
         for x, y in np.unique(np.stack([labels[ei], labels[ej]], axis=1), axis=0):
             union(x, y)
@@ -566,7 +674,7 @@ def _single_fast(s: _Search, labels, k, reps, pair_chunk=1 << 16, small=32):
     ci = np.concatenate([x[0] for x in parts])
     cj = np.concatenate([x[1] for x in parts])
     other = labels[ci] != labels[cj]
-    pk = np.unique(ci[other] * n + cj[other])
+    pk = _unique(ci[other] * n + cj[other])
     ci, cj, h2 = s.verify(pk // n, pk % n, k=2)     # valid: a, b, r2 are regular
     # directed entries (member cluster, rep cluster) -> unordered pairs needing both directions
     cm, cr = labels[ci], labels[cj]
@@ -601,7 +709,7 @@ def _single_fast(s: _Search, labels, k, reps, pair_chunk=1 << 16, small=32):
     return comp[labels].astype(np.int64), len(roots)
 
 
-def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *, hash_dims: int = 6,
+def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *, hash_dims: int | None = None,
                 x_anchors: int = 1, linkage: str = "single", edges: bool = False) -> DedupResult:
     """Distinct states of minima `positions` (n, N, 2), in D: greedy clusters or connected components.
 
@@ -633,7 +741,7 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *, hash_dim
         sig = signature(p[reg])
         found = []
         for grp in _anchor_groups(p[reg], sig, width, delta, x_anchors):
-            gi, gj = _candidate_pairs(sig[grp], delta, hash_dims)
+            gi, gj = _candidate_pairs(sig[grp], delta, 6 if hash_dims is None else hash_dims)
             gi, gj = _filter_signature(sig, grp[gi], grp[gj], delta)
             found.append(gi * len(reg) + gj)
         found = np.unique(np.concatenate(found)) if found else np.zeros(0, np.int64)

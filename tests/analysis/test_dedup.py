@@ -436,3 +436,111 @@ def test_single_linkage_joins_clusters_only_through_their_non_representatives(co
     s = dedup.deduplicate(pos, W, linkage="single")
     assert g.labels[:4].tolist() == [0, 1, 0, 1]
     assert s.labels[:4].tolist() == [0, 0, 0, 0]
+
+
+# ---- the k-d candidate search of the edge-free searches: bounded k-nearest query, its range-query
+# fallback, x-anchor groups, and blocks that keep doubling (no cap) ----
+
+def _search(pos, **kw):
+    return dedup._Search(dedup._check(pos, W, D), W, D, **kw)
+
+
+def _edge_free(s, first_block=64):
+    """Both edge-free linkages on a prepared _Search (greedy from _leader with `first_block`)."""
+    n = len(s.p)
+    reps, rep_of = dedup._leader(s, np.arange(n, dtype=np.int64), first_block)
+    labels, k = np.searchsorted(reps, rep_of).astype(np.int64), len(reps)
+    single = dedup._single_fast(s, labels, k, reps)
+    return {"greedy": (labels, k), "single": single}
+
+
+def _ties_set(rng):
+    """Ballistic draws, crystal translates (20 configurations with identical sorted heights each:
+    more than any small k) and planted near-duplicates, shuffled."""
+    pos, _ = _spread(rng, 80, 240)
+    planted, _ = _planted(rng, n_base=10, copies=3)
+    pos = np.concatenate([pos, planted, _crystal_family(rng, 150)])
+    return pos[rng.permutation(len(pos))]
+
+
+@pytest.mark.parametrize("knn", [1, 2, 16])
+@pytest.mark.parametrize("hash_dims", [None, 6])
+def test_near_returns_every_pair_within_the_radius(knn, hash_dims):
+    """Against a brute-force Chebyshev scan: complete for every query whether its k-nearest
+    query found fewer than k (complete), exactly k (asked again with 8k) or more than 8k
+    neighbours (range query). With knn=1 most crystal members have > 8 neighbours."""
+    rng = np.random.default_rng(18)
+    pos = _ties_set(rng)
+    s = _search(pos, hash_dims=hash_dims, knn=knn)
+    n = len(pos)
+    tidx, q = np.arange(0, n, 2), np.arange(n)
+    feats = s.sig[:, s.dims]
+    for radius in (D, 2 * D):
+        ci, cj = s.near(s.tree(tidx), tidx, q, radius)
+        got = np.unique(ci * n + cj)
+        assert len(got) == len(ci)                          # every pair once
+        cheb = np.abs(feats[q][:, None, :] - feats[tidx][None, :, :]).max(axis=2)
+        a, b = np.nonzero(cheb < radius)
+        want = np.unique(q[a] * n + tidx[b])
+        assert np.all(np.isin(want, got))                   # complete (< radius)
+        extra = got[~np.isin(got, want)]
+        assert np.all(np.abs(feats[extra // n] - feats[extra % n]).max(axis=1) <= radius * (1 + 1e-9))
+        counts = np.bincount(ci, minlength=n)
+        if knn == 1:                                        # the fallbacks were exercised
+            assert np.any(counts > 1) and np.any(counts > 8)
+
+
+def test_anchor_grouped_pairs_keep_every_edge():
+    """s.pairs per x-anchor group (forced for any tree size) keeps every pair A ~ B (brute
+    force) between the two sets, once, and fewer candidates than the ungrouped query."""
+    rng = np.random.default_rng(19)
+    pos = _ties_set(rng)
+    n = len(pos)
+    s = _search(pos, knn=2, min_grouped=0)
+    reg = np.nonzero(s.regular)[0]
+    tidx, q = reg[::2], reg
+    ci, cj = s.pairs(tidx, q, D)
+    assert len(np.unique(ci * n + cj)) == len(ci)
+    e = dedup.brute_force(pos, W).edges
+    e = np.concatenate([e, e[:, ::-1]])
+    e = e[np.isin(e[:, 0], q) & np.isin(e[:, 1], tidx)]
+    assert len(e) > 100
+    assert np.all(np.isin(e[:, 0] * n + e[:, 1], ci * n + cj))
+    ui, _ = s.near(s.tree(tidx), tidx, q, D)
+    assert len(ci) < len(ui)
+
+
+@pytest.mark.parametrize("knn,min_grouped,first_block", [(1, 0, 64), (2, 0, 4), (16, 2048, 8), (1, 10 ** 9, 2)])
+def test_edge_free_exact_with_forced_fallbacks_groups_and_deep_blocks(knn, min_grouped, first_block):
+    """Both linkages = brute force with every candidate path forced: k-nearest fallbacks (knn 1,
+    2), grouped queries for every tree (min_grouped 0), and tiny first blocks (2, 4, 8: blocks
+    double without a cap, so the unmatched members of a block recurse many levels deep)."""
+    rng = np.random.default_rng(20)
+    pos = _ties_set(rng)
+    ref = _reference(pos)
+    got = _edge_free(_search(pos, knn=knn, min_grouped=min_grouped), first_block)
+    for link in ("greedy", "single"):
+        assert got[link][1] == ref[link][1], link
+        assert np.array_equal(got[link][0], ref[link][0]), link
+
+
+@pytest.mark.parametrize("knn,min_grouped", [(1, 0), (1, 10 ** 9), (16, 0)])
+def test_lowest_index_rep_when_the_nearest_heights_are_a_later_rep(knn, min_grouped):
+    """x (index 1990, and 700) is ~ ra (index 5) and rb (index 300), and its sorted heights are
+    nearer rb's (a disk raised by 0.7 delta; rb: by 1.2 delta). With knn=1 the k-nearest query
+    returns rb only and is full: x must still join ra (the lowest index), not the nearest."""
+    rng = np.random.default_rng(21)
+    pos, _ = _spread(rng, 900, 2100)
+    a = synthetic.ballistic_packings(1, rng=rng)[0]
+    top = int(np.argmax(a[:, 1]))
+    ra, rb, x = a, _move(a, top, (0.0, 1.2 * D)), _move(a, top, (0.0, 0.7 * D))
+    assert dedup.same_state(x, ra) and dedup.same_state(x, rb) and not dedup.same_state(ra, rb)
+    pos[5], pos[300], pos[1990], pos[700] = ra, rb, x, x
+    s = _search(pos, knn=knn, min_grouped=min_grouped)
+    assert np.abs(s.sig[1990] - s.sig[300]).max() < np.abs(s.sig[1990] - s.sig[5]).max()
+    got = _edge_free(s)
+    ref = _reference(pos)
+    for link in ("greedy", "single"):
+        assert np.array_equal(got[link][0], ref[link][0]), link
+    g = got["greedy"][0]
+    assert g[1990] == g[700] == g[5] != g[300]
