@@ -177,28 +177,53 @@ def occupancy_bootstrap(n_runs, occ, n_boot, rng):
     return out
 
 
-def occupancy_lower(n, d, cl=0.95):
+def _occupied_moments(D, n):
+    """Mean and variance of the number of distinct states hit by n uniform draws over D states."""
+    D = float(D)
+    q1 = np.exp(n * np.log1p(-1.0 / D))
+    q2 = np.exp(n * np.log1p(-2.0 / D)) if D > 2 else 0.0
+    mean = D * (1.0 - q1)
+    var = D * (D - 1.0) * q2 + D * q1 - D * D * q1 * q1
+    return mean, max(var, 0.0)
+
+
+def occupancy_lower(n, d, cl=0.95, exact_max_runs=4000):
     """One-sided lower confidence limit of the number of equally likely states given n runs
-    and d distinct states: the smallest D whose probability of at least d distinct states is >= 1 - cl."""
+    and d distinct states: the smallest D whose probability of at least d distinct states is
+    >= 1 - cl. Exact (Markov chain on the number seen) up to `exact_max_runs` runs; above, a
+    Poisson law for the number of repeats n - d when they are few (<= 10 % of n), else the normal
+    approximation of the number of occupied states (exact mean and variance, continuity
+    correction); both within 2 % of the exact limit there (tested)."""
     from scipy.optimize import brentq
+    from scipy.stats import norm
     n, d = int(n), int(d)
     if d <= 1:
         return float(d)
-    if n > 20000:
-        raise AnalysisError(f"occupancy_lower: n = {n} runs in one bin is beyond the exact recursion")
 
-    def p_at_least(D):
-        # P(distinct >= d) for n uniform draws over D states (Markov chain on the number seen)
-        p = np.zeros(d + 1)
-        p[0] = 1.0
-        for _ in range(n):
+    if n <= exact_max_runs:
+        def p_at_least(D):
+            p = np.zeros(d + 1)
+            p[0] = 1.0
             k = np.arange(d + 1)
-            stay = p * k / D
-            move = p * (1.0 - k / D)
-            p = stay
-            p[1:] += move[:-1]
-            p[d] += move[d]            # absorbing: d or more seen
-        return p[d]
+            for _ in range(n):
+                move = p * (1.0 - k / D)
+                p = p * k / D
+                p[1:] += move[:-1]
+                p[d] += move[d]            # absorbing: d or more seen
+            return p[d]
+    elif n - d <= 0.1 * n:
+        # few repeats: the number of repeats n - X is nearly Poisson (mean n - E[X])
+        from scipy.stats import poisson
+
+        def p_at_least(D):
+            mean, _ = _occupied_moments(D, n)
+            return float(poisson.cdf(n - d, max(n - mean, 1e-300)))
+    else:
+        def p_at_least(D):
+            mean, var = _occupied_moments(D, n)
+            if var <= 0:
+                return 1.0 if mean >= d - 0.5 else 0.0
+            return float(norm.sf((d - 0.5 - mean) / np.sqrt(var)))
 
     lo, hi = float(d), float(d)
     while p_at_least(hi) < 1.0 - cl:

@@ -252,3 +252,15 @@ def test_occupancy_estimate_recovers_equal_basins_and_bootstrap_is_calibrated(tm
     # Eq. (1) is useless here and the first term is 40x too large
     assert np.all(est.eq1[full] < 0)
     assert est.first[full].sum() == pytest.approx(40 * truth[full].sum(), rel=0.15)
+
+
+@pytest.mark.parametrize("n,d", [(3000, 3000), (3000, 2999), (3000, 2900), (3000, 2700), (3000, 2600), (3000, 1500), (3000, 60)])
+def test_occupancy_lower_normal_approximation_matches_exact(n, d):
+    """Above exact_max_runs the lower limit uses the normal approximation of the occupancy
+    distribution (Poisson repeats when few): within 2 % of the exact recursion; bins with tens of
+    thousands of runs (a crystal) are handled."""
+    exact = omega.occupancy_lower(n, d)
+    approx = omega.occupancy_lower(n, d, exact_max_runs=0)
+    assert approx == pytest.approx(exact, rel=0.02)
+    assert omega.occupancy_lower(40000, 25) == pytest.approx(25.0)
+    assert omega.occupancy_lower(40000, 39000) > omega.occupancy_mle(40000, 39000)[0] * 0.8
