@@ -23,6 +23,19 @@ def _census_sizes(pop, edges):
     return t, p, d
 
 
+def _gaussian_design(fraction, scale=1, floor=20):
+    """Lattice counts Gaussian in S (peak 300 * scale + floor), strata of three S values, and
+    `fraction` of every stratum sampled (a scalar, or one per stratum)."""
+    counts = {s: scale * int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + floor
+              for s in range(260, 341, 4)}
+    svals = sorted(counts)
+    strata = [(svals[i], svals[i + 2]) for i in range(0, len(svals) - 2, 3)]
+    pops_k = [sum(counts[s] for s in svals if lo <= s <= hi) for lo, hi in strata]
+    fr = np.broadcast_to(np.asarray(fraction, float), (len(strata),))
+    n_per = [int(f * p) for f, p in zip(fr, pops_k)]
+    return dict(counts_by_s=counts, strata=strata, n_per_stratum=n_per)
+
+
 def test_census_is_exact(tmp_path):
     """Every configuration sampled: T^ and P^ are exact counts; T - P = sum (c - c(c-1)/2)."""
     counts = {s: 30 + (s % 7) for s in range(300, 330, 3)}
@@ -72,11 +85,7 @@ def test_hill_branch_recovers_truth_where_eq1_is_negative(tmp_path):
     """Every minimum has five lattice preimages, sampling fraction 0.3 (many coincidences, as in
     a paper-size campaign's crystal bins): Eq. (1) is negative in every bin, the default
     estimate recovers the known number of states within its bootstrap errors."""
-    counts = {s: int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 20 for s in range(260, 341, 4)}
-    svals = sorted(counts)
-    strata = [(svals[i], svals[i + 2]) for i in range(0, len(svals) - 2, 3)]
-    n_per = [int(0.3 * sum(counts[s] for s in svals if lo <= s <= hi)) for lo, hi in strata]
-    st, pops = _campaign(tmp_path, counts_by_s=counts, strata=strata, n_per_stratum=n_per,
+    st, pops = _campaign(tmp_path, **_gaussian_design(0.3),
                          class_sizes=(5,), seed=11)
     est = omega.estimate_omega(st, 0.5, n_boot=300, seed=3)
     _, _, truth = _census_sizes(pops[0.5], est.edges)
@@ -101,13 +110,7 @@ def _zscores(est, truth, err):
 def test_eq1_recovers_truth_under_stratified_design(tmp_path):
     """Class sizes 1 or 2 (Eq. 1 is exact in expectation), unequal sampling fractions per
     stratum, 10 % unsettled runs excluded: the truth is within the bootstrap error bars."""
-    counts = {s: int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 20 for s in range(260, 341, 4)}
-    svals = sorted(counts)
-    strata = [(svals[i], svals[i + 2]) for i in range(0, len(svals) - 2, 3)]
-    pops_k = [sum(counts[s] for s in svals if lo <= s <= hi) for lo, hi in strata]
-    fracs = np.linspace(0.2, 0.6, len(strata))
-    n_per = [int(f * p) for f, p in zip(fracs, pops_k)]
-    st, pops = _campaign(tmp_path, counts_by_s=counts, strata=strata, n_per_stratum=n_per,
+    st, pops = _campaign(tmp_path, **_gaussian_design(np.linspace(0.2, 0.6, 7)),
                          class_sizes=(1, 2), size_probs=(0.5, 0.5), unsettled=0.1, seed=7)
     est = omega.estimate_omega(st, 0.5, n_boot=300, seed=1)
     res = st.results[0.5]
@@ -124,11 +127,7 @@ def test_eq1_recovers_truth_under_stratified_design(tmp_path):
 def test_both_estimators_recover_truth_homogeneous_classes(tmp_path):
     """Every minimum has exactly two lattice preimages, uniform sampling fraction 0.3:
     Eq. (1) and Chao-Lin both recover the known number of distinct states."""
-    counts = {s: int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 20 for s in range(260, 341, 4)}
-    svals = sorted(counts)
-    strata = [(svals[i], svals[i + 2]) for i in range(0, len(svals) - 2, 3)]
-    n_per = [int(0.3 * sum(counts[s] for s in svals if lo <= s <= hi)) for lo, hi in strata]
-    st, pops = _campaign(tmp_path, counts_by_s=counts, strata=strata, n_per_stratum=n_per,
+    st, pops = _campaign(tmp_path, **_gaussian_design(0.3),
                          class_sizes=(2,), seed=8)
     est = omega.estimate_omega(st, 0.5, n_boot=300, seed=2)
     _, _, truth = _census_sizes(pops[0.5], est.edges)
@@ -170,11 +169,7 @@ def test_entropy_fit_falls_back_to_chao_lin_where_the_default_is_unusable(tmp_pa
     estimate and says so; it fits log(chao) exactly. Eq. (1) alone fails where its pair term
     dominates."""
     from rvlp_analysis import entropy as ent
-    counts = {s: int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 20 for s in range(260, 341, 4)}
-    svals = sorted(counts)
-    strata = [(svals[i], svals[i + 2]) for i in range(0, len(svals) - 2, 3)]
-    n_per = [int(0.3 * sum(counts[s] for s in svals if lo <= s <= hi)) for lo, hi in strata]
-    st, _ = _campaign(tmp_path, counts_by_s=counts, strata=strata, n_per_stratum=n_per,
+    st, _ = _campaign(tmp_path, **_gaussian_design(0.3),
                       class_sizes=(2,), seed=8)
     est = omega.estimate_omega(st, 0.5, n_boot=20, seed=2)
     assert ent.fit_entropy_auto(est).estimator == "occupancy"  # the default estimate works here
@@ -233,11 +228,7 @@ def test_occupancy_estimate_recovers_equal_basins_and_bootstrap_is_calibrated(tm
     recovers the known number of states within its errors, and the parametric bootstrap spread
     agrees with the Fisher error. (With a sampling fraction comparable to 1/basin, sampling
     without replacement makes coincidences rarer than the estimator assumes: not this regime.)"""
-    counts = {s: 10 * int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 200 for s in range(260, 341, 4)}
-    svals = sorted(counts)
-    strata = [(svals[i], svals[i + 2]) for i in range(0, len(svals) - 2, 3)]
-    n_per = [int(sum(counts[s] for s in svals if lo <= s <= hi) / 40) for lo, hi in strata]
-    st, pops = _campaign(tmp_path, counts_by_s=counts, strata=strata, n_per_stratum=n_per,
+    st, pops = _campaign(tmp_path, **_gaussian_design(1 / 40, scale=10, floor=200),
                          class_sizes=(40,), seed=11)
     est = omega.estimate_omega(st, 0.5, n_boot=200, seed=3)
     _, _, truth = _census_sizes(pops[0.5], est.edges)
