@@ -517,11 +517,7 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
             ushift = 0.0
             for i in range(n):
                 u += vx[i]
-                ddx = x[i] - xw[i]
-                if ddx > hw:
-                    ddx -= width
-                elif ddx < -hw:
-                    ddx += width
+                ddx = min_image(x[i] - xw[i], width, hw)
                 ushift += ddx
             u /= n
             ushift /= n
@@ -541,11 +537,7 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                     continue
                 if k > ke:
                     ke = k
-                ddx = x[i] - xw[i]
-                if ddx > hw:
-                    ddx -= width
-                elif ddx < -hw:
-                    ddx += width
+                ddx = min_image(x[i] - xw[i], width, hw)
                 ddx -= ushift
                 ddy = y[i] - yw[i]
                 d2 = ddx * ddx + ddy * ddy
