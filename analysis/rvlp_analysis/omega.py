@@ -89,8 +89,6 @@ class OmegaEstimate:
     n_pairs: np.ndarray = None      # coincident pairs of sampled runs (same state) per bin
     occ: np.ndarray = None          # equal-basin (occupancy) maximum-likelihood number of states
     occ_err: np.ndarray = None      # its standard error (observed Fisher information); inf: no coincidence
-    boot_runs: np.ndarray = None    # (B, bins) distinct runs drawn / distinct states among them,
-    boot_obs: np.ndarray = None     # per bootstrap replicate
     boot_occ: np.ndarray = None     # (B, bins) parametric bootstrap of occ (see occupancy_bootstrap)
     occ_lo95: np.ndarray = None     # one-sided 95 % lower limit of the number of states (all bins)
     n_planned: int = 0
@@ -346,28 +344,17 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         p = np.bincount(cbi, weights=ps, minlength=nb + 1)[:nb]
         return t, p
 
-    def counts(mult):
-        """Distinct runs drawn and distinct states among them per bin (copies of one run are one
-        run: they carry no coincidence information), for the occupancy fit."""
-        drawn = (mult > 0).astype(float)
-        runs = np.bincount(run_bin, weights=drawn, minlength=nb + 1)[:nb]
-        seen = np.bincount(cls, weights=drawn, minlength=n_cls) > 0
-        obs = np.bincount(cbi, weights=seen.astype(float), minlength=nb + 1)[:nb]
-        return runs, obs
-
     first, pair = terms(np.ones(n_settled))
     omega = lower_bound(first, pair)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(round(mu * 1e6)),)))
     groups = [np.nonzero(strat == s)[0] for s in range(k)]
     bt, bp = np.zeros((n_boot, nb)), np.zeros((n_boot, nb))
-    b_runs, b_obs = np.zeros((n_boot, nb)), np.zeros((n_boot, nb))
     for b in range(n_boot):
         mult = np.zeros(n_settled)
         for g in groups:
             if len(g):
                 mult += np.bincount(g[rng.integers(0, len(g), len(g))], minlength=n_settled)
         bt[b], bp[b] = terms(mult)
-        b_runs[b], b_obs[b] = counts(mult)
     boot = lower_bound(bt, bp)
     boot_eq1 = bt - bp
     sd = (lambda a: a.std(axis=0, ddof=1)) if n_boot > 1 else (lambda a: np.zeros(nb))
@@ -408,7 +395,7 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         first_err=sd(bt), pair_err=sd(bp), flagged=flagged, n_runs=n_runs, n_obs=n_obs,
         chao=chao, chao_err=chao_err, f1=f1, f2=f2, boot_omega=boot, eq1=first - pair,
         eq1_err=sd(boot_eq1), boot_eq1=boot_eq1, omega_lo95=omega_lo95,
-        n_pairs=n_pairs.astype(np.int64), occ=occ, occ_err=occ_err, occ_lo95=occ_lo95, boot_runs=b_runs, boot_obs=b_obs,
+        n_pairs=n_pairs.astype(np.int64), occ=occ, occ_err=occ_err, occ_lo95=occ_lo95,
         boot_occ=boot_occ,
         n_planned=int(res.planned),
         n_rows=int(res.n_rows), n_settled=n_settled, n_unsettled=int(res.n_rows - n_settled),
