@@ -148,7 +148,9 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
         row = {}
         for name in ent.ESTIMATORS:
             try:
-                f = ent.fit_entropy(e, n=store.lattice.n, width=store.width, estimator=name)
+                done = fits.get(e.mu)
+                f = done if done is not None and done.estimator == name else \
+                    ent.fit_entropy(e, n=store.lattice.n, width=store.width, estimator=name)
                 row[name] = (f.phi_peak, f.phi_peak_ci, f.phi_rlp)
             except AnalysisError:
                 row[name] = None
