@@ -53,6 +53,16 @@ def dense_pack(n, width):
     return np.array(pos[:n])
 
 
+def _starts(count, starts_file, seed):
+    """(starts, count, description): the first `count` lattice starts of `starts_file`, else
+    `count` deposition starts of 20 disks."""
+    if starts_file:
+        from rvlp_hpc.dem.io import read_starts
+        starts = read_starts(starts_file)[0][:count]
+        return starts, len(starts), f"lattice starts from {os.path.basename(starts_file)}"
+    return deposition_starts(count, 20, seed=seed), count, "deposition starts"
+
+
 def cpu(f, *a, **k):
     t = time.process_time()
     out = f(*a, **k)
@@ -85,14 +95,7 @@ def throughput():
 
 
 def steps_distribution(count, starts_file=None):
-    if starts_file:
-        from rvlp_hpc.dem.io import read_starts
-        starts = read_starts(starts_file)[0][:count]
-        count = len(starts)
-        kind = f"lattice starts from {os.path.basename(starts_file)}"
-    else:
-        starts = deposition_starts(count, 20, seed=2024)
-        kind = "deposition starts"
+    starts, count, kind = _starts(count, starts_file, seed=2024)
     print(f"\n### Steps per sedimentation at the defaults ({count} {kind}, N = 20)\n")
     print("| mu | settled | step_limit | unstable | mean steps | median | p90 | max | CPU s / sedimentation | phi_f mean |")
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -228,14 +231,7 @@ def lammps_phi(count, mu=0.5, starts_file=None):
         print("\n(LAMMPS not installed: phi_f comparison skipped)")
         return
     from scipy.stats import ks_2samp, mannwhitneyu
-    if starts_file:
-        from rvlp_hpc.dem.io import read_starts
-        starts = read_starts(starts_file)[0][:count]
-        count = len(starts)
-        kind = f"lattice starts from {os.path.basename(starts_file)}"
-    else:
-        starts = deposition_starts(count, 20, seed=99)
-        kind = "deposition starts"
+    starts, count, kind = _starts(count, starts_file, seed=99)
     m = ContactModel(mu=mu)
     p = SettleParams()
     ours = np.array([settle(s, m, params=p).phi for s in starts])

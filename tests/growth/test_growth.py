@@ -171,32 +171,33 @@ def test_relaxation_band_and_bridge_bookkeeping():
     assert bridge_contacts_intact(p, kind, 10.0) == 0.5       # first pair touches, second does not
 
 
+def _bridge(pack, i):
+    """Disk positions of the bridge whose alpha is disk i, as periodic images near alpha:
+    (A, alpha, beta, B), B None when beta rests on the floor."""
+    pos, w = pack.positions, pack.width
+    al = pos[i]
+    a = image_near(al, pos[pack.supports[i, 0]], w)
+    be = image_near(al, pos[i + 1], w)
+    b_id = pack.supports[i + 1, 1]
+    return a, al, be, (None if b_id == FLOOR else image_near(be, pos[b_id], w))
+
+
 def test_paper_rule_growth_keeps_only_paper_bridges():
     """With bridge_rule="paper" every bridge also passes the (pure Python) geometric rule."""
     from rvlp_hpc.growth.statics import paper_bridge_rule
 
     pack = grow(GrowthParams(n=1200, width=12, p_bridge=0.8, seed=9, bridge_rule="paper"))
     exact = grow(GrowthParams(n=1200, width=12, p_bridge=0.8, seed=9))
-    pos, w = pack.positions, pack.width
     alphas = np.flatnonzero(pack.kind == KIND_ALPHA)
     assert alphas.size > 50
     for i in alphas:
-        al = pos[i]
-        a = image_near(al, pos[pack.supports[i, 0]], w)
-        be = image_near(al, pos[i + 1], w)
-        b_id = pack.supports[i + 1, 1]
-        b = be - [0.0, 1.0] if b_id == FLOOR else image_near(be, pos[b_id], w)
-        assert paper_bridge_rule(a, al, be, b)
+        a, al, be, b = _bridge(pack, i)
+        assert paper_bridge_rule(a, al, be, be - [0.0, 1.0] if b is None else b)
     # the exact rule alone accepts bridges the geometric rule refuses
     n_bad = 0
     for i in np.flatnonzero(exact.kind == KIND_ALPHA):
-        p = exact.positions
-        al = p[i]
-        a = image_near(al, p[exact.supports[i, 0]], w)
-        be = image_near(al, p[i + 1], w)
-        b_id = exact.supports[i + 1, 1]
-        b = be - [0.0, 1.0] if b_id == FLOOR else image_near(be, p[b_id], w)
-        n_bad += not paper_bridge_rule(a, al, be, b)
+        a, al, be, b = _bridge(exact, i)
+        n_bad += not paper_bridge_rule(a, al, be, be - [0.0, 1.0] if b is None else b)
     assert n_bad > 0
     with pytest.raises(UserError, match="bridge_rule"):
         GrowthParams(bridge_rule="sloppy")
@@ -206,16 +207,11 @@ def test_n_min_margin_is_respected():
     from rvlp_hpc.growth.statics import bridge_forces
 
     pack = grow(GrowthParams(n=1000, width=12, p_bridge=0.7, seed=2, n_min=0.3))
-    pos, w = pack.positions, pack.width
     alphas = np.flatnonzero(pack.kind == KIND_ALPHA)
     assert alphas.size > 30
     for i in alphas:
-        al = pos[i]
-        a = image_near(al, pos[pack.supports[i, 0]], w)
-        be = image_near(al, pos[i + 1], w)
-        b_id = pack.supports[i + 1, 1]
-        b = (0.0, 0.0) if b_id == FLOOR else image_near(be, pos[b_id], w)
-        f = bridge_forces(*a, *al, *be, *b, b_id == FLOOR)
+        a, al, be, b = _bridge(pack, i)
+        f = bridge_forces(*a, *al, *be, *((0.0, 0.0) if b is None else b), b is None)
         assert min(f[0], f[2], f[4]) >= 0.3 - 1e-12
     with pytest.raises(UserError, match="n_min"):
         GrowthParams(n_min=-0.1)
