@@ -13,6 +13,7 @@ from . import figures
 from . import tapping as tap
 from .errors import AnalysisError, AnalysisWarning
 from .omega import default_edges, estimate_omega, lattice_density
+from .reportlock import ReportLock
 from .store import open_store
 
 PAPER_NUMBERS = {
@@ -79,6 +80,11 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
     run_dir = os.fspath(run_dir)
     if not os.path.isdir(run_dir):
         raise AnalysisError(f"{run_dir}: not a run directory")
+    with ReportLock(run_dir):        # one report writes analysis/ at a time
+        return _run_report(run_dir, bin_width=bin_width, n_boot=n_boot, seed=seed, mus=mus, force=force)
+
+
+def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force):
     store = open_store(run_dir)
     out = os.path.join(run_dir, "analysis")
     _check_run_dir(run_dir, store, out, force)

@@ -144,6 +144,44 @@ def _group(f, name):
     return f[name]
 
 
+def _job_mus(job_toml) -> list:
+    """The friction coefficients the store's job lists ([] if it has no readable job)."""
+    import tomllib
+    try:
+        mus = tomllib.loads(str(job_toml)).get("dem", {}).get("mu", [])
+        return [float(m) for m in mus] if isinstance(mus, list) else []
+    except (tomllib.TOMLDecodeError, TypeError, ValueError, AttributeError):
+        return []
+
+
+def _check_sources(f, path, campaign_id):
+    """A store stitched from shards (virtual datasets) reads only shards of its own campaign.
+
+    Without this a missing shard reads as HDF5's fill value (start_id 0 many times) and a shard
+    copied in from another campaign reads as if it were this campaign's."""
+    import h5py
+    names = set()
+    for group in f["results"].values():
+        ds = group.get("start_id") if isinstance(group, h5py.Group) else None
+        if isinstance(ds, h5py.Dataset) and ds.is_virtual:
+            names |= {src.file_name for src in ds.virtual_sources()}
+    here = os.path.dirname(os.path.abspath(path))
+    for name in sorted(names):
+        src = name if os.path.isabs(name) else os.path.join(here, name)
+        if not os.path.isfile(src):
+            raise AnalysisError(f"store refers to {name}, which is missing (a shard deleted or moved?)")
+        try:
+            with h5py.File(src, "r", locking=False) as shard:
+                owner = shard.attrs.get("campaign_id")
+        except OSError as exc:
+            raise AnalysisError(f"{name} cannot be read (truncated or corrupt): "
+                                f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
+        owner = owner.decode() if isinstance(owner, bytes) else owner
+        if owner != campaign_id:
+            raise AnalysisError(f"{name} belongs to campaign {owner}, the store to {campaign_id} "
+                                "(a shard copied in from another campaign?)")
+
+
 def open_store(path, *, load_positions: bool = True) -> Store:
     """Open `path` (a store.h5 or a run directory containing one) and validate it."""
     import h5py
@@ -176,7 +214,9 @@ def _read(f, path, load_positions) -> Store:
     if fmt != FORMAT:
         raise AnalysisError(f"not an rvlp campaign store (root attribute format = {fmt!r}, "
                             f"expected {FORMAT!r})")
-    version = _attr(f, "format_version", "store root", int)
+    version = _attr(f, "format_version", "store root")
+    if isinstance(version, (bool, np.bool_)) or not isinstance(version, (int, np.integer)):
+        raise AnalysisError(f"store root attribute 'format_version' must be an integer, got {version!r}")
     if version != FORMAT_VERSION:
         raise AnalysisError(f"store format_version {version} is not supported (this reader: {FORMAT_VERSION})")
     warnings = []
@@ -252,6 +292,7 @@ def _read(f, path, load_positions) -> Store:
     width = float(f["dem"].attrs.get("width", lattice.width)) if "dem" in f else lattice.width
 
     g = _group(f, "results")
+    _check_sources(f, path, str(attrs.get("campaign_id", "")))
     results = {}
     for name in g:
         rg = g[name]
@@ -276,6 +317,11 @@ def _read(f, path, load_positions) -> Store:
         phi = _ds(rg, "phi", where, dtype_kind="float", length=r)[order]
         phil = _ds(rg, "phi_lattice", where, dtype_kind="float", length=r)[order] \
             if "phi_lattice" in rg else starts.phi_lattice[sid[order]]
+        wrong = np.flatnonzero(phil != starts.phi_lattice[sid[order]])
+        if len(wrong):
+            raise AnalysisError(f"store {where}: the row of start_id {int(sid[order][wrong[0]])} was not "
+                                "sedimented from that start (its phi_lattice differs from /starts): rows "
+                                "of another campaign?")
         if load_positions:
             pos = _ds(rg, "positions", where, ndim=3, dtype_kind="float", length=r)[order]
             if pos.shape[1:] != (lattice.n, 2):
@@ -298,6 +344,13 @@ def _read(f, path, load_positions) -> Store:
         results[mu] = MuResults(mu, planned, name, sid[order], status, phi, phil, pos, extra)
     if not results:
         raise AnalysisError("store has no /results/mu_* groups yet (campaign not started?)")
+    missing = [m for m in _job_mus(attrs.get("job_toml", "")) if m not in results]
+    if missing:
+        listed = ", ".join(f"{m:g}" for m in missing)
+        if complete:
+            raise AnalysisError(f"store is marked complete but has no results for mu = {listed}, which "
+                                "its job lists (a /results group deleted?)")
+        warnings.append(f"no results yet for mu = {listed} of the job")
     if not complete:
         warnings.insert(0, "campaign is not complete (store attribute complete = false): "
                            "analysing the runs stored so far")

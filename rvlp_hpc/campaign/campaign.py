@@ -26,11 +26,12 @@ import numpy as np
 from rvlp_hpc import __version__
 from rvlp_hpc.campaign import faults
 from rvlp_hpc.campaign.executor import WorkQueue, sleepy_barrier, sleepy_bcast
-from rvlp_hpc.campaign.jobfile import Job, compare
+from rvlp_hpc.campaign.jobfile import Job, check_run_directory, compare
 from rvlp_hpc.campaign.helper import LocalWorker
 from rvlp_hpc.campaign.progress import Log, Progress, write_json_atomic
-from rvlp_hpc.campaign.store import (FORMAT, FORMAT_VERSION, STATUS_CODE, UNITS, fixed_strings,
-                                     make_backend, resolve_backend_name)
+from rvlp_hpc.campaign.runlock import RunLock
+from rvlp_hpc.campaign.store import (FORMAT, FORMAT_VERSION, STATUS_CODE, UNITS, check_shard_owner,
+                                     fixed_strings, make_backend, resolve_backend_name)
 from rvlp_hpc.campaign.units import UnitRunner, _uniform_below, draw_ranks  # noqa: F401 (re-exported)
 from rvlp_hpc.errors import UserError
 
@@ -89,15 +90,24 @@ class Campaign:
         self.local = None            # rank 0's local worker process (only with other ranks)
         self.log = Log(self.run_dir / "log.txt") if self.rank == 0 else (lambda msg: None)
         self.coordinated = False     # True when every rank knows about the error being raised
+        self.lock = None             # rank 0's RunLock, held for the whole run
+        self.campaign_id = job.campaign_id()
 
     # every rank calls run(); rank 0 decides, the others follow
     def run(self) -> int:
         err = None
         if self.rank == 0:
             try:
-                self._setup()
+                self._lock_and_setup()
             except UserError as exc:
                 err = str(exc)
+        try:
+            return self._run(err)
+        finally:
+            if self.lock is not None:
+                self.lock.release()
+
+    def _run(self, err) -> int:
         err, self.backend_name, self.root_attrs = sleepy_bcast(
             self.comm, (err, getattr(self, "backend_name", None), getattr(self, "root_attrs", None)))
         if err:
@@ -122,11 +132,19 @@ class Campaign:
         return 0
 
     # -- rank 0: the run directory ------------------------------------------------------------
+    def _lock_and_setup(self):
+        resolve_backend_name(self.job.run.backend)     # refused before anything is created
+        self.lock = RunLock(self.run_dir).acquire()
+        # decided again under the lock: another run may have set the directory up meanwhile
+        self.mode = check_run_directory(self.job)
+        self._setup()
+
     def _setup(self):
         job = self.job
         self.ck.mkdir(parents=True, exist_ok=True)
         backend = resolve_backend_name(job.run.backend)
         job_json = self.ck / "job.json"
+        self._check_checkpoints_owned()
         if self.mode == "resume":
             old = json.loads(job_json.read_text())
             bad, extends = compare(old["content"], job.content())
@@ -155,10 +173,42 @@ class Campaign:
         self.log(f"rvlp-hpc {__version__}: {'resuming' if self.mode == 'resume' else 'starting'} campaign "
                  f"{job.campaign_id()} in {self.run_dir} with {self.size} rank(s), backend {backend}")
 
+    def _check_checkpoints_owned(self):
+        """Every checkpoint, shard and store carries the campaign id: one copied in from another
+        campaign is refused before anything is written (a missing id, as in an unreadable file,
+        only means recomputing; a shard without one is refused)."""
+        def owner_json(path):
+            try:
+                data = json.loads(path.read_text())
+            except (OSError, ValueError):
+                return None
+            return data.get("campaign_id") if isinstance(data, dict) else None
+
+        def owner_h5(path):
+            try:
+                with h5py.File(path, "r") as f:
+                    return f.attrs.get("campaign_id")
+            except Exception:  # noqa: BLE001 - unreadable: rewritten from the stratum checkpoints
+                return None
+
+        found = [(p, owner_json(p)) for p in [self.ck / "lattice.json", self.ck / "progress.json",
+                                              *sorted((self.ck / "starts").glob("stratum-*.json"))]]
+        if (self.ck / "static.h5").exists():
+            found.append((self.ck / "static.h5", owner_h5(self.ck / "static.h5")))
+        if (self.run_dir / "store.h5").is_file():
+            found.append((self.run_dir / "store.h5", owner_h5(self.run_dir / "store.h5")))
+        for path, owner in found:
+            if owner is not None and owner != self.campaign_id:
+                raise UserError(f"{path} belongs to campaign {owner}, this run directory holds campaign "
+                                f"{self.campaign_id}; move it out of {path.parent}")
+        for shard in sorted((self.run_dir / "shards").glob("rank-*.h5")):
+            check_shard_owner(shard, self.campaign_id, self.run_dir)
+
     @property
     def progress(self) -> Progress:
         if not hasattr(self, "_progress"):
-            self._progress = Progress(self.ck / "progress.json", self.log, self.job.run.progress_interval)
+            self._progress = Progress(self.ck / "progress.json", self.log, self.job.run.progress_interval,
+                                      self.campaign_id)
         return self._progress
 
     def _checkpoint_due(self) -> bool:
@@ -201,7 +251,8 @@ class Campaign:
             self.progress.begin("lattice", n_pref, len(done))
 
             def save():
-                write_json_atomic(path, {"n_prefixes": n_pref, "depth": self.job.run.prefix_depth,
+                write_json_atomic(path, {"campaign_id": self.campaign_id,
+                                         "n_prefixes": n_pref, "depth": self.job.run.prefix_depth,
                                          "complete": len(done) == n_pref,
                                          "done": {str(k): v for k, v in sorted(done.items())}})
                 faults.point("checkpoint.lattice_saved", self.rank)
@@ -245,9 +296,11 @@ class Campaign:
                 f = sdir / f"stratum-{k:04d}.json"
                 try:
                     d = json.loads(f.read_text())
-                    if (d["s_lo"], d["s_hi"], int(d["population"]), d["n"]) == (lo, hi, pop, n_starts[k]):
+                    owner = d.get("campaign_id")
+                    if (d["s_lo"], d["s_hi"], int(d["population"]), d["n"]) == (lo, hi, pop, n_starts[k]) \
+                            and owner == self.campaign_id:
                         done[k] = d
-                except (OSError, ValueError, KeyError, TypeError):
+                except (OSError, ValueError, KeyError, TypeError, AttributeError):
                     pass
             units = [(k, lo, hi, pop, n_starts[k]) for k, (lo, hi, pop) in enumerate(strata) if k not in done]
             self.progress.begin("starts", len(strata), len(done))
@@ -257,7 +310,7 @@ class Campaign:
         with WorkQueue(self.comm, local=self.local) as pool:
             for _, (k, n, rows) in pool.map(self.runner.draw, units):
                 lo, hi, pop = strata[k]
-                d = {"s_lo": lo, "s_hi": hi, "population": str(pop), "n": n,
+                d = {"campaign_id": self.campaign_id, "s_lo": lo, "s_hi": hi, "population": str(pop), "n": n,
                      "rank": [r for r, _, _ in rows], "height_sum": [s for _, s, _ in rows],
                      "sites": [np.asarray(x).tolist() for _, _, x in rows]}
                 write_json_atomic(sdir / f"stratum-{k:04d}.json", d)
@@ -295,10 +348,12 @@ class Campaign:
             else:
                 m = old_pos.shape[0]
                 if m > S or not np.array_equal(old_pos, pos[:m]):
-                    raise RuntimeError("the starts of the extended design do not begin with the stored ones")
+                    raise UserError(f"{static}: the starts of the extended design do not begin with the "
+                                    "stored ones (the run directory was modified by hand)")
         hs, counts = hist
         tmp = static.with_name(f"static.h5.{os.getpid()}.tmp")
         with h5py.File(tmp, "w") as f:
+            f.attrs["campaign_id"] = self.campaign_id
             g = f.create_group("lattice")
             for key, value in model.as_dict().items():
                 g.attrs[key] = value
@@ -342,7 +397,8 @@ class Campaign:
         job = self.job
         with h5py.File(self.ck / "static.h5", "r") as f:
             planned = f["starts/start_id"].shape[0]
-        backend = make_backend(self.backend_name, self.run_dir, self.comm, self.model.n, log=self.log)
+        backend = make_backend(self.backend_name, self.run_dir, self.comm, self.model.n, self.campaign_id,
+                               log=self.log)
         units, err = [], None
         if self.rank == 0:
             try:

@@ -34,7 +34,7 @@ def register(subparsers, name):
         p.set_defaults(func=cmd_run)
     elif name == "status":
         p = subparsers.add_parser("status", help="show the progress of a campaign run directory",
-                                  description="Units done/total, rate and ETA of every stage of a campaign.")
+                                  description="Units done/total of every stage of a campaign, read from its checkpoints and committed store rows (checked); rate and ETA of a live run. Exit status 0 consistent, 1 damage found, 2 not a run directory.")
         p.add_argument("run_dir", help="the campaign's run directory (run.directory of its job file)")
         p.set_defaults(func=cmd_status)
     else:  # pragma: no cover
@@ -42,9 +42,10 @@ def register(subparsers, name):
 
 
 def cmd_status(args) -> int:
-    from rvlp_hpc.campaign.progress import status_text
-    print(status_text(args.run_dir))
-    return 0
+    from rvlp_hpc.campaign.status import inspect
+    text, code = inspect(args.run_dir)
+    print(text)
+    return code
 
 
 def cmd_run(args) -> int:

@@ -5,7 +5,8 @@
 kills (SIGKILL, no clean-up of any kind) the process of MPI rank <rank> the <nth> time (1-based)
 it passes the named point. With ``:all`` it instead freezes (SIGSTOP) at that point and creates
 the file named by RVLP_FAULT_MARKER, for the test to SIGKILL every process of the job at once
-(mpiexec puts every rank in its own session, so no rank can kill the others by group). The points are named where they are placed, e.g. ``lattice.unit``,
+(mpiexec puts every rank in its own session, so no rank can kill the others by group). With
+``:pause`` it freezes the same way but goes on normally after SIGCONT (a run held alive). The points are named where they are placed, e.g. ``lattice.unit``,
 ``starts.unit``, ``sediment.row_written`` (a row's data written, its commit mark not yet),
 ``sediment.committed``, ``checkpoint.tmp_written`` (a checkpoint file written, not yet renamed),
 ``store.published``.
@@ -25,7 +26,7 @@ def _spec():
     if _SPEC is None:
         raw = os.environ.get("RVLP_FAULT", "")
         parts = raw.split(":") if raw else []
-        _SPEC = (parts[0], int(parts[1]), int(parts[2]), len(parts) > 3 and parts[3] == "all") \
+        _SPEC = (parts[0], int(parts[1]), int(parts[2]), parts[3] if len(parts) > 3 else "") \
             if len(parts) >= 3 else ()
     return _SPEC
 
@@ -36,12 +37,14 @@ def point(name: str, rank: int) -> None:
         return
     _COUNTS[name] = _COUNTS.get(name, 0) + 1
     if _COUNTS[name] == spec[1]:
-        if spec[3]:
+        if spec[3] in ("all", "pause"):
             marker = os.environ.get("RVLP_FAULT_MARKER")
             if marker:
                 with open(marker, "w") as fh:
                     fh.write(f"{name} {os.getpid()}\n")
             os.kill(os.getpid(), signal.SIGSTOP)
+            if spec[3] == "pause":      # SIGCONT resumes the run as if nothing had happened
+                return
         if KILL_PARENT:
             os.kill(os.getppid(), signal.SIGKILL)
         os.kill(os.getpid(), signal.SIGKILL)

@@ -47,13 +47,15 @@ class Log:
 class Progress:
     """Units done/total, rate and ETA of the running stage; persisted to progress.json."""
 
-    def __init__(self, path: Path, log: Log, interval: float):
+    def __init__(self, path: Path, log: Log, interval: float, campaign_id: str):
         self.path, self.log, self.interval = path, log, interval
         try:
             self.state = json.loads(path.read_text())
         except (OSError, ValueError):
             self.state = {}
-        self.state.setdefault("stages", {})
+        if not isinstance(self.state, dict) or not isinstance(self.state.get("stages"), dict):
+            self.state = {"stages": {}}      # torn or foreign: the stages restart their counts
+        self.state["campaign_id"] = campaign_id
 
     def begin(self, stage: str, total: int, done: int):
         self.stage, self.total, self.done0, self.done = stage, total, done, done
@@ -108,44 +110,6 @@ class Progress:
         self.state["complete"] = bool(complete)
         self.state["updated"] = time.time()
         write_json_atomic(self.path, self.state)
-
-
-def status_text(run_dir: Path) -> str:
-    """What `rvlp status RUN_DIR` prints."""
-    from rvlp_hpc.errors import UserError
-    run_dir = Path(run_dir)
-    job_json = run_dir / "checkpoint" / "job.json"
-    if not run_dir.is_dir():
-        raise UserError(f"{run_dir} is not a directory")
-    if not job_json.is_file():
-        raise UserError(f"{run_dir} is not a campaign run directory (no checkpoint/job.json)")
-    try:
-        job = json.loads(job_json.read_text())
-    except ValueError:
-        raise UserError(f"{job_json} is corrupt") from None
-    try:
-        prog = json.loads((run_dir / "checkpoint" / "progress.json").read_text())
-    except (OSError, ValueError):
-        prog = {"stages": {}}
-    lines = [f"campaign {job.get('campaign_id', '?')} in {run_dir}  (backend {job.get('backend', '?')})"]
-    updated = prog.get("updated")
-    for stage in STAGES:
-        st = prog["stages"].get(stage)
-        if st is None:
-            lines.append(f"  {stage:9s} not started")
-            continue
-        total, done = st["total"], st["done"]
-        pct = 100.0 * done / total if total else 100.0
-        rate = f"{st['rate']:.3g} units/s" if st.get("rate") else "- units/s"
-        eta = "done" if done >= total else f"ETA {fmt_duration(st.get('eta_s'))}"
-        lines.append(f"  {stage:9s} {done}/{total} units ({pct:.1f}%)  {rate}  {eta}")
-    if prog.get("complete"):
-        lines.append("  complete: every planned unit is in store.h5")
-    elif updated:
-        age = time.time() - updated
-        lines.append(f"  not complete; last progress {fmt_duration(age)} ago"
-                     + ("  (no live run? `rvlp run` on the job file resumes it)" if age > 120 else ""))
-    return "\n".join(lines)
 
 
 def stderr(msg: str) -> None:

@@ -83,6 +83,19 @@ def copy_static(static_path: Path, f):
                 src.copy(src[name], f, name=name)
 
 
+def check_shard_owner(path: Path, campaign_id: str, run_dir: Path):
+    """A shard of another campaign is refused (not recomputed over: it is somebody's data)."""
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            fmt, owner = f.attrs.get("format"), f.attrs.get("campaign_id")
+    except Exception:  # noqa: BLE001 - unreadable: recovery reports it as corrupt
+        return
+    if fmt == FORMAT + "-shard" and owner != campaign_id:
+        what = f"belongs to campaign {owner}" if owner is not None else "carries no campaign id"
+        raise UserError(f"shard {Path(path).relative_to(run_dir)} {what}, this run directory holds "
+                        f"campaign {campaign_id}; move it out of {Path(path).parent}")
+
+
 def _atomic_path(path: Path) -> Path:
     return path.with_name(path.name + f".{os.getpid()}.tmp")
 
@@ -92,8 +105,9 @@ class StoreBackend:
 
     name = "?"
 
-    def __init__(self, run_dir: Path, comm, n_disks: int, log=print, rank=None):
+    def __init__(self, run_dir: Path, comm, n_disks: int, campaign_id: str, log=print, rank=None):
         self.run_dir, self.comm, self.n, self.log = Path(run_dir), comm, n_disks, log
+        self.campaign_id = str(campaign_id)     # every file written carries it; readers check it
         self.rank = comm.Get_rank() if comm is not None else int(rank)
         self.fields = result_fields(n_disks)
 
@@ -140,6 +154,7 @@ class ShardsBackend(StoreBackend):
         self.rows = {}                 # (shard file name, mu) -> committed rows
         done = {float(m): set() for m in mus}
         for path in self._shards():
+            self._check_owner(path)
             try:
                 found = self._validate(path, planned)
             except Exception as exc:   # noqa: BLE001 - any failure to read back means corrupt
@@ -159,6 +174,9 @@ class ShardsBackend(StoreBackend):
                 done[mu].update(ids)
                 self.rows[(path.name, mu)] = len(ids)
         return done
+
+    def _check_owner(self, path: Path):
+        check_shard_owner(path, self.campaign_id, self.run_dir)
 
     def _validate(self, path: Path, planned: int) -> dict[float, list[int]]:
         out = {}
@@ -193,6 +211,7 @@ class ShardsBackend(StoreBackend):
         # no HDF5 file lock: readers of store.h5 may read the committed rows while the run goes on
         self.file = h5py.File(path, "a", locking=False)
         self.file.attrs["format"] = FORMAT + "-shard"
+        self.file.attrs["campaign_id"] = self.campaign_id
         results = self.file.require_group("results")
         self.groups = {}
         for mu in mus:
@@ -268,12 +287,17 @@ class MpioBackend(StoreBackend):
             with h5py.File(self.store_path, "r") as f:
                 if f.attrs.get("format") != FORMAT:
                     raise ValueError("not an rvlp store")
+                if f.attrs.get("campaign_id") != self.campaign_id:
+                    raise UserError(f"store.h5 belongs to campaign {f.attrs.get('campaign_id')}, this run "
+                                    f"directory holds campaign {self.campaign_id}; move it out of {self.run_dir}")
                 for name, g in f["results"].items():
                     ids = g["start_id"][()]
                     for fname, _, _ in self.fields:
                         g[fname][()]               # read everything back: catches truncation
                     ids = ids[ids >= 0]
                     done[float(g.attrs["mu"])] = set(int(s) for s in ids)
+        except UserError:
+            raise
         except Exception as exc:  # noqa: BLE001
             aside = self.store_path.with_name(f"store.h5.corrupt-{int(time.time())}")
             os.replace(self.store_path, aside)
@@ -333,15 +357,9 @@ class MpioBackend(StoreBackend):
                 f.attrs["complete"] = True
 
 
-def make_backend(name: str, run_dir, comm, n_disks, log=print) -> StoreBackend:
-    if name == "auto":
-        name = "mpio" if mpio_available() else "shards"
-    if name == "mpio":
-        if not mpio_available():
-            raise UserError("run.backend = \"mpio\" needs h5py built with parallel HDF5 "
-                            "(h5py.get_config().mpi is False); use backend = \"shards\" or \"auto\"")
-        return MpioBackend(run_dir, comm, n_disks, log)
-    return ShardsBackend(run_dir, comm, n_disks, log)
+def make_backend(name: str, run_dir, comm, n_disks, campaign_id, log=print) -> StoreBackend:
+    cls = MpioBackend if resolve_backend_name(name) == "mpio" else ShardsBackend
+    return cls(run_dir, comm, n_disks, campaign_id, log)
 
 
 def resolve_backend_name(name: str) -> str:

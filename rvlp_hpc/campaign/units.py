@@ -100,7 +100,8 @@ class UnitRunner:
             backend.open(mus)
 
     def open_own_shard(self, run_dir, mus):
-        self.begin_sediment(run_dir, mus, ShardsBackend(run_dir, None, self.model.n, rank=self.rank))
+        self.begin_sediment(run_dir, mus, ShardsBackend(run_dir, None, self.model.n, self.job.campaign_id(),
+                                                        rank=self.rank))
 
     def end_sediment(self):
         if self.writer is not None:
