@@ -23,6 +23,7 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+from rvlp_hpc.campaign.runlock import LOCK_NAME
 from rvlp_hpc.errors import UserError
 
 BACKENDS = ("auto", "shards", "mpio")
@@ -273,7 +274,7 @@ def check_run_directory(job: Job) -> str:
         os.rmdir(tempfile.mkdtemp(prefix=".rvlp-probe-", dir=probe))
     except OSError as exc:
         raise UserError(f"run.directory {d} is not writable ({probe}: {exc.strerror})") from None
-    if not d.exists() or not any(d.iterdir()):
+    if not d.exists() or all(e.name == LOCK_NAME for e in d.iterdir()):
         return "new"
     saved = d / "checkpoint" / "job.json"
     if not saved.is_file() and _only_setup_leftovers(d):
@@ -299,6 +300,6 @@ def _only_setup_leftovers(d: Path) -> bool:
         if entry.name == "checkpoint" and entry.is_dir():
             if any(not p.name.endswith(".tmp") for p in entry.iterdir()):
                 return False
-        elif entry.name not in ("job.toml", "log.txt"):
+        elif entry.name not in ("job.toml", "log.txt", LOCK_NAME):
             return False
     return True
