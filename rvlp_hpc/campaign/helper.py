@@ -47,9 +47,9 @@ def _main(conn, job_text, job_source, parent_pid):
             elif kind == "stage":
                 stage, args = msg[1], msg[2]
                 if stage == "sediment":
-                    run_dir, mus, own_shard = args
-                    if own_shard:
-                        runner.open_own_shard(run_dir, mus)
+                    run_dir, mus, own_writer = args     # own_writer: a backend name, or None
+                    if own_writer:
+                        runner.open_own_writer(run_dir, mus, own_writer)
                     else:
                         runner.begin_sediment(run_dir, mus, None)
                 fn = runner.function(stage)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import sys
 import time
@@ -29,25 +30,27 @@ def write_json_atomic(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
-class Log:
-    """Rank 0's log: every message to run_dir/log.txt (timestamped) and to stdout."""
-
-    def __init__(self, path: Path | None, *, echo=True):
-        self.path, self.echo = path, echo
-
-    def __call__(self, message: str) -> None:
-        stamp = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())
-        if self.path is not None:
-            with open(self.path, "a") as fh:
-                fh.write(f"{stamp}Z {message}\n")
-        if self.echo:
-            print(message, flush=True)
+def campaign_log(path: Path | None, *, echo: bool = True):
+    """Rank 0's log: every message to `path` (UTC-timestamped) and to stdout; returns log(message)."""
+    logger = logging.getLogger(f"rvlp.campaign.{os.getpid()}.{path}")
+    logger.setLevel(logging.INFO)
+    logger.propagate = False
+    logger.handlers.clear()
+    if path is not None:
+        fh = logging.FileHandler(path, delay=True)      # nothing written until a message
+        stamp = logging.Formatter("%(asctime)sZ %(message)s", "%Y-%m-%d %H:%M:%S")
+        stamp.converter = time.gmtime
+        fh.setFormatter(stamp)
+        logger.addHandler(fh)
+    if echo:
+        logger.addHandler(logging.StreamHandler(sys.stdout))
+    return logger.info
 
 
 class Progress:
     """Units done/total, rate and ETA of the running stage; persisted to progress.json."""
 
-    def __init__(self, path: Path, log: Log, interval: float, campaign_id: str):
+    def __init__(self, path: Path, log, interval: float, campaign_id: str):
         self.path, self.log, self.interval = path, log, interval
         try:
             self.state = json.loads(path.read_text())

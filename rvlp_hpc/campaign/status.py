@@ -19,7 +19,7 @@ import h5py
 
 from rvlp_hpc.campaign.progress import STAGES, fmt_duration
 from rvlp_hpc.campaign.runlock import describe, lock_state
-from rvlp_hpc.campaign.store import FORMAT, mu_group
+from rvlp_hpc import storeformat as fmt
 from rvlp_hpc.errors import UserError
 
 
@@ -128,7 +128,7 @@ class _Inspector:
             name = f"shards/{path.name}"
             try:
                 with h5py.File(path, "r", locking=False) as f:
-                    if f.attrs.get("format") != FORMAT + "-shard":
+                    if f.attrs.get("format") != fmt.SHARD:
                         raise ValueError("not an rvlp shard")
                     if not self._owned(name, f.attrs.get("campaign_id")):
                         continue
@@ -142,7 +142,7 @@ class _Inspector:
                             raise ValueError("duplicate or out-of-range start ids")
                         twice = done.setdefault(mu, set()) & ids
                         if twice:
-                            self.problem(f"start {min(twice)} of {mu_group(mu)} is committed in two shards")
+                            self.problem(f"start {min(twice)} of {fmt.mu_group(mu)} is committed in two shards")
                         done[mu] |= ids
             except Exception as exc:  # noqa: BLE001
                 if self.live:
@@ -167,13 +167,13 @@ class _Inspector:
             if not h5py.is_hdf5(path):
                 raise ValueError("not an HDF5 file")
             with h5py.File(path, "r", locking=False) as f:
-                if f.attrs.get("format") != FORMAT:
+                if f.attrs.get("format") != fmt.STORE:
                     raise ValueError("not an rvlp store")
                 if not self._owned("store.h5", f.attrs.get("campaign_id")):
                     return committed
                 rows, missing_sources = {}, set()
                 for mu in self.mus:
-                    g = f.get(f"results/{mu_group(mu)}")
+                    g = f.get(f"results/{fmt.mu_group(mu)}")
                     if g is None:
                         continue
                     ds = g["start_id"]

@@ -25,49 +25,18 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from rvlp_hpc import storeformat as fmt
 from rvlp_hpc.campaign import faults
 from rvlp_hpc.errors import UserError
-
-FORMAT = "rvlp-store"
-FORMAT_VERSION = 1
-UNITS = "length D (disk diameter), mass m (disk mass), g = 1, time tau = sqrt(D/g), force mg"
-STATUS_NAMES = ("settled", "step_limit", "unstable")
-STATUS_CODE = {name: i for i, name in enumerate(STATUS_NAMES)}
-STATIC_GROUPS = ("lattice", "design", "starts", "dem")
-
-
-def mu_group(mu: float) -> str:
-    return "mu_" + repr(float(mu))
-
-
-def result_fields(n: int):
-    """(name, dtype, per-row shape) of every /results/mu_* dataset, in writing order.
-
-    `start_id` comes last: in the mpio backend it is the row's commit mark.
-    """
-    return [("status", np.int8, ()), ("phi", np.float64, ()), ("phi_lattice", np.float64, ()),
-            ("positions", np.float64, (n, 2)), ("angles", np.float64, (n,)),
-            ("steps", np.int64, ()), ("sim_time", np.float64, ()), ("wall_time", np.float64, ()),
-            ("mu_min", np.float64, ()), ("coordination", np.float64, ()),
-            ("max_force_residual", np.float64, ()), ("sliding_fraction", np.float64, ()),
-            ("start_id", np.int64, ())]
-
 
 def mpio_available() -> bool:
     return bool(h5py.get_config().mpi)
 
 
-def fixed_strings(values) -> np.ndarray:
-    """Decimal strings as fixed-length ASCII (parallel HDF5 cannot write variable-length data)."""
-    values = [str(v) for v in values]
-    width = max([1] + [len(v) for v in values])
-    return np.array(values, dtype=f"S{width}")
-
-
 def _set_group_attrs(group, mu, planned):
     group.attrs["mu"] = float(mu)
     group.attrs["planned"] = int(planned)
-    group.attrs["status_names"] = ", ".join(f"{i} {s}" for i, s in enumerate(STATUS_NAMES))
+    group.attrs["status_names"] = ", ".join(f"{i} {s}" for i, s in enumerate(fmt.STATUS_NAMES))
 
 
 def write_root_attrs(f, attrs: dict, complete: bool):
@@ -78,7 +47,7 @@ def write_root_attrs(f, attrs: dict, complete: bool):
 
 def copy_static(static_path: Path, f):
     with h5py.File(static_path, "r") as src:
-        for name in STATIC_GROUPS:
+        for name in fmt.SHARED_GROUPS:
             if name in src:
                 src.copy(src[name], f, name=name)
 
@@ -87,10 +56,10 @@ def check_shard_owner(path: Path, campaign_id: str, run_dir: Path):
     """A shard of another campaign is refused (not recomputed over: it is somebody's data)."""
     try:
         with h5py.File(path, "r", locking=False) as f:
-            fmt, owner = f.attrs.get("format"), f.attrs.get("campaign_id")
+            kind, owner = f.attrs.get("format"), f.attrs.get("campaign_id")
     except Exception:  # noqa: BLE001 - unreadable: recovery reports it as corrupt
         return
-    if fmt == FORMAT + "-shard" and owner != campaign_id:
+    if kind == fmt.SHARD and owner != campaign_id:
         what = f"belongs to campaign {owner}" if owner is not None else "carries no campaign id"
         raise UserError(f"shard {Path(path).relative_to(run_dir)} {what}, this run directory holds "
                         f"campaign {campaign_id}; move it out of {Path(path).parent}")
@@ -101,15 +70,20 @@ def _atomic_path(path: Path) -> Path:
 
 
 class StoreBackend:
-    """Interface. Rank 0 calls recover/prepare/publish; every rank calls open/write/close."""
+    """Interface. Rank 0 calls recover/prepare/committed/checkpoint/publish; every rank calls
+    open/write_rows/close. What differs between the modes stays in here: the campaign never asks
+    which one it has."""
 
     name = "?"
+    # whether a process that computes rows without MPI (rank 0's local worker) writes them itself
+    # (True) or hands them to rank 0's `committed` (False)
+    worker_writes_own_rows = False
 
     def __init__(self, run_dir: Path, comm, n_disks: int, campaign_id: str, log=print, rank=None):
         self.run_dir, self.comm, self.n, self.log = Path(run_dir), comm, n_disks, log
         self.campaign_id = str(campaign_id)     # every file written carries it; readers check it
         self.rank = comm.Get_rank() if comm is not None else int(rank)
-        self.fields = result_fields(n_disks)
+        self.fields = fmt.result_fields(n_disks)
 
     @property
     def store_path(self) -> Path:
@@ -118,19 +92,26 @@ class StoreBackend:
     def recover(self, mus, planned) -> dict[float, set[int]]:  # rank 0, before anybody writes
         raise NotImplementedError
 
-    def prepare(self, static_path, mus, planned, root_attrs):  # rank 0
+    def prepare(self, static_path, mus, planned, root_attrs):  # rank 0, before anybody writes
         raise NotImplementedError
 
-    def open(self, mus):                                        # every rank
+    def open(self, mus, writer=True):                           # every rank (collective for mpio)
+        """`writer=False`: this process writes no rows itself (rank 0 with a local worker)."""
         raise NotImplementedError
 
-    def write_rows(self, mu, rows: list[dict]):                # the rank that computed them
+    def write_rows(self, mu, rows: list[dict]):                # the process that computed them
+        """Commit the rows of one work unit; returns what rank 0's `committed` needs."""
         raise NotImplementedError
 
     def close(self):
         raise NotImplementedError
 
-    def note(self, ack):                                        # rank 0: a worker's commit report
+    def committed(self, mu, payload):                           # rank 0, per finished unit
+        """`payload`: what the unit's worker returned — write_rows' report, or the rows
+        themselves from a worker that does not write its own."""
+        raise NotImplementedError
+
+    def checkpoint(self):                                       # rank 0, every checkpoint_interval
         pass
 
     def publish(self, complete: bool):                          # rank 0, when store.h5 is free
@@ -140,6 +121,7 @@ class StoreBackend:
 # -- shards --------------------------------------------------------------------------------------
 class ShardsBackend(StoreBackend):
     name = "shards"
+    worker_writes_own_rows = True       # rank 0's local worker appends to rank 0's shard
     CHUNK_ROWS = 64
 
     def shard_path(self, rank: int) -> Path:
@@ -169,7 +151,7 @@ class ShardsBackend(StoreBackend):
                     done[mu] = set()
                 dup = done[mu].intersection(ids)
                 if dup:
-                    raise UserError(f"store: start {min(dup)} of {mu_group(mu)} is in two shards; "
+                    raise UserError(f"store: start {min(dup)} of {fmt.mu_group(mu)} is in two shards; "
                                     "the run directory was modified by hand")
                 done[mu].update(ids)
                 self.rows[(path.name, mu)] = len(ids)
@@ -181,7 +163,7 @@ class ShardsBackend(StoreBackend):
     def _validate(self, path: Path, planned: int) -> dict[float, list[int]]:
         out = {}
         with h5py.File(path, "r+") as f:
-            if f.attrs.get("format") != FORMAT + "-shard":
+            if f.attrs.get("format") != fmt.SHARD:
                 raise ValueError("not an rvlp shard")
             for name, group in f["results"].items():
                 mu = float(group.attrs["mu"])
@@ -204,18 +186,21 @@ class ShardsBackend(StoreBackend):
     def prepare(self, static_path, mus, planned, root_attrs):
         self.static_path, self.mus, self.planned, self.root_attrs = static_path, list(mus), planned, root_attrs
         (self.run_dir / "shards").mkdir(exist_ok=True)
+        self.publish(complete=False)    # the recovered rows are readable at once
 
-    def open(self, mus):
+    def open(self, mus, writer=True):
+        if not writer:
+            return
         path = self.shard_path(self.rank)
         path.parent.mkdir(parents=True, exist_ok=True)
         # no HDF5 file lock: readers of store.h5 may read the committed rows while the run goes on
         self.file = h5py.File(path, "a", locking=False)
-        self.file.attrs["format"] = FORMAT + "-shard"
+        self.file.attrs["format"] = fmt.SHARD
         self.file.attrs["campaign_id"] = self.campaign_id
         results = self.file.require_group("results")
         self.groups = {}
         for mu in mus:
-            g = results.require_group(mu_group(mu))
+            g = results.require_group(fmt.mu_group(mu))
             if "rows" not in g.attrs:
                 g.attrs["mu"] = float(mu)
                 for fname, dtype, shape in self.fields:
@@ -244,9 +229,13 @@ class ShardsBackend(StoreBackend):
             self.file.close()
             self.file = None
 
-    def note(self, ack):
-        shard, mu, rows = ack
+    def committed(self, mu, payload):
+        shard, mu, rows = payload       # write_rows' report: the shard's committed row count
         self.rows[(shard, mu)] = max(rows, self.rows.get((shard, mu), 0))
+
+    def checkpoint(self):
+        self.publish(complete=False)
+        faults.point("store.published", self.rank)
 
     def publish(self, complete):
         tmp = _atomic_path(self.store_path)
@@ -256,7 +245,7 @@ class ShardsBackend(StoreBackend):
             results = f.create_group("results")
             shards = sorted({s for s, _ in self.rows})
             for mu in self.mus:
-                g = results.create_group(mu_group(mu))
+                g = results.create_group(fmt.mu_group(mu))
                 _set_group_attrs(g, mu, self.planned)
                 parts = [(s, self.rows[(s, float(mu))]) for s in shards if self.rows.get((s, float(mu)), 0)]
                 total = sum(r for _, r in parts)
@@ -267,7 +256,7 @@ class ShardsBackend(StoreBackend):
                     layout = h5py.VirtualLayout(shape=(total, *shape), dtype=dtype)
                     off = 0
                     for shard, rows in parts:
-                        src = h5py.VirtualSource(f"shards/{shard}", f"results/{mu_group(mu)}/{fname}",
+                        src = h5py.VirtualSource(f"shards/{shard}", f"results/{fmt.mu_group(mu)}/{fname}",
                                                  shape=(rows, *shape), dtype=dtype)
                         layout[off:off + rows] = src[0:rows]
                         off += rows
@@ -285,7 +274,7 @@ class MpioBackend(StoreBackend):
             return done
         try:
             with h5py.File(self.store_path, "r") as f:
-                if f.attrs.get("format") != FORMAT:
+                if f.attrs.get("format") != fmt.STORE:
                     raise ValueError("not an rvlp store")
                 if f.attrs.get("campaign_id") != self.campaign_id:
                     raise UserError(f"store.h5 belongs to campaign {f.attrs.get('campaign_id')}, this run "
@@ -311,13 +300,13 @@ class MpioBackend(StoreBackend):
         self.static_path, self.mus, self.planned, self.root_attrs = static_path, list(mus), planned, root_attrs
         with h5py.File(self.store_path, "a") as f:
             write_root_attrs(f, root_attrs, complete=False)
-            for name in STATIC_GROUPS:
+            for name in fmt.SHARED_GROUPS:
                 if name in f:
                     del f[name]
             copy_static(static_path, f)
             results = f.require_group("results")
             for mu in mus:
-                g = results.require_group(mu_group(mu))
+                g = results.require_group(fmt.mu_group(mu))
                 _set_group_attrs(g, mu, planned)
                 for fname, dtype, shape in self.fields:
                     old = g.get(fname)
@@ -332,9 +321,10 @@ class MpioBackend(StoreBackend):
                         del g[fname]
                     g.create_dataset(fname, data=data)
 
-    def open(self, mus):
+    def open(self, mus, writer=True):
+        # collective, also without rows of its own: rank 0 writes its local worker's rows
         self.file = h5py.File(self.store_path, "r+", driver="mpio", comm=self.comm)
-        self.groups = {float(m): self.file["results"][mu_group(m)] for m in mus}
+        self.groups = {float(m): self.file["results"][fmt.mu_group(m)] for m in mus}
 
     def write_rows(self, mu, rows: list[dict]):
         g = self.groups[float(mu)]
@@ -345,6 +335,11 @@ class MpioBackend(StoreBackend):
                     faults.point("sediment.row_written", self.rank)
                 g[fname][s] = row[fname]   # start_id last: the commit mark
         return None
+
+    def committed(self, mu, payload):
+        if payload:                     # rows of rank 0's local worker, which has no MPI
+            self.write_rows(mu, payload)
+            faults.point("sediment.committed", self.rank)
 
     def close(self):
         if getattr(self, "file", None) is not None:
@@ -360,6 +355,14 @@ class MpioBackend(StoreBackend):
 def make_backend(name: str, run_dir, comm, n_disks, campaign_id, log=print) -> StoreBackend:
     cls = MpioBackend if resolve_backend_name(name) == "mpio" else ShardsBackend
     return cls(run_dir, comm, n_disks, campaign_id, log)
+
+
+def make_worker_writer(name: str, run_dir, n_disks, campaign_id, rank: int) -> StoreBackend:
+    """The writer of a process outside MPI (rank 0's local worker), for a backend whose workers
+    write their own rows (`worker_writes_own_rows`)."""
+    if name != "shards":
+        raise ValueError(f"the {name} backend takes the rows of a worker outside MPI through rank 0")
+    return ShardsBackend(run_dir, None, n_disks, campaign_id, rank=rank)
 
 
 def resolve_backend_name(name: str) -> str:

@@ -7,40 +7,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from rvlp_hpc import storeformat as fmt
 from rvlp_hpc.campaign import faults
-from rvlp_hpc.campaign.store import STATUS_CODE, ShardsBackend
-
-STARTS_STREAM = 1      # spawn_key[0] of the starts' random streams
-
-
-def _uniform_below(rng: np.random.Generator, n: int) -> int:
-    """Exactly uniform integer in [0, n) for any Python int n (rejection on 62-bit limbs)."""
-    if n <= 2 ** 62:
-        return int(rng.integers(n))
-    bits = n.bit_length()
-    while True:
-        r, got = 0, 0
-        while got < bits:
-            r = (r << 62) | int(rng.integers(2 ** 62))
-            got += 62
-        r >>= got - bits
-        if r < n:
-            return r
-
-
-def draw_ranks(seed: int, stratum: int, population: int, n_draws: int) -> list[int]:
-    """n_draws distinct indices in [0, population), uniform without replacement, prefix-stable:
-    the first m draws are the same for every n_draws >= m."""
-    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(STARTS_STREAM, stratum))))
-    seen, out = set(), []
-    if n_draws > population:
-        raise ValueError("more draws than the population")
-    while len(out) < n_draws:
-        r = _uniform_below(rng, population)
-        if r not in seen:
-            seen.add(r)
-            out.append(r)
-    return out
+from rvlp_hpc.campaign.store import make_worker_writer
+from rvlp_hpc.lattice.sampling import stratum_draws
 
 
 class UnitRunner:
@@ -72,7 +42,7 @@ class UnitRunner:
     def draw(self, unit):
         k, s_lo, s_hi, population, n_draws = unit
         sampler = self.sampler()
-        ranks = draw_ranks(self.job.design.seed, k, population, n_draws)
+        ranks = stratum_draws(self.job.design.seed, k, population, n_draws)
         sums = list(range(s_lo, s_hi + 1))
         cum, acc = [], 0
         for s in sums:
@@ -99,9 +69,10 @@ class UnitRunner:
         if backend is not None:
             backend.open(mus)
 
-    def open_own_shard(self, run_dir, mus):
-        self.begin_sediment(run_dir, mus, ShardsBackend(run_dir, None, self.model.n, self.job.campaign_id(),
-                                                        rank=self.rank))
+    def open_own_writer(self, run_dir, mus, backend_name):
+        """The writer of a process outside MPI (rank 0's local worker): its rank's own shard."""
+        self.begin_sediment(run_dir, mus, make_worker_writer(backend_name, run_dir, self.model.n,
+                                                             self.job.campaign_id(), self.rank))
 
     def end_sediment(self):
         if self.writer is not None:
@@ -116,14 +87,9 @@ class UnitRunner:
         for sid in ids:
             faults.point("sediment.start", self.rank)
             res = settle(self.start_pos[sid], model, width=float(self.model.width), params=self.job.settle)
-            row = {"start_id": sid, "status": STATUS_CODE[res.status], "phi": res.phi,
-                   "phi_lattice": self.start_phi[sid], "positions": res.positions, "angles": res.angles,
-                   "steps": res.steps, "sim_time": res.sim_time, "wall_time": res.wall_time,
-                   "mu_min": res.mu_min, "coordination": res.coordination,
-                   "max_force_residual": res.max_force_residual, "sliding_fraction": res.sliding_fraction}
-            rows.append(row)
-        if self.writer is None:
-            return mu, ids, ("rows", rows)
-        ack = self.writer.write_rows(mu, rows)
+            rows.append(fmt.result_row(sid, self.start_phi[sid], res))
+        if self.writer is None:         # rank 0 commits them (StoreBackend.committed)
+            return mu, ids, rows
+        report = self.writer.write_rows(mu, rows)
         faults.point("sediment.committed", self.rank)
-        return mu, ids, ("ack", ack)
+        return mu, ids, report

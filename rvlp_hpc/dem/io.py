@@ -22,12 +22,12 @@ import os
 
 import numpy as np
 
+from rvlp_hpc import storeformat as fmt
 from rvlp_hpc.dem.model import MOMENT_OF_INERTIA, ContactModel, SettleParams
 from rvlp_hpc.dem.sediment import STATUS_NAMES, Contacts, SettleResult
 from rvlp_hpc.errors import UserError
 
-FORMAT = "rvlp-dem-minimum"
-UNITS = "length D (disk diameter), mass m (disk mass), g = 1, time tau = sqrt(D/g), force mg"
+FORMAT = fmt.MINIMUM
 SCALARS = ("phi", "steps", "sim_time", "wall_time", "mu_min", "coordination", "max_force_residual",
            "max_torque_residual", "sliding_fraction", "rattlers", "instant_force_residual",
            "instant_torque_residual")
@@ -87,8 +87,8 @@ def write_minima(path: str, results: list[SettleResult], start_ids, starts, mode
     n = results[0].positions.shape[0]
     tmp = path + ".tmp"
     with h5py.File(tmp, "w") as f:
-        f.attrs.update({"format": FORMAT, "format_version": 1, "units": UNITS, "width": width, "n": n,
-                        "moment_of_inertia": MOMENT_OF_INERTIA, "source": source})
+        f.attrs.update(fmt.root_attrs(FORMAT, width=width, n=n, moment_of_inertia=MOMENT_OF_INERTIA,
+                                      source=source))
         f.attrs.update(model.as_attrs())
         f.attrs.update(params.as_attrs())
         f["start_id"] = np.asarray(start_ids, np.int64)

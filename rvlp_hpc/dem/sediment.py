@@ -8,10 +8,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rvlp_hpc.dem import kernels as K
+from rvlp_hpc.storeformat import STATUS_NAMES
 from rvlp_hpc.dem.model import ContactModel, SettleParams
 from rvlp_hpc.errors import UserError
 
-STATUS_NAMES = ("settled", "step_limit", "unstable")
 REASONS = ("", "non-finite state (NaN/inf)", "overlap beyond max_overlap", "energy growth")
 BRUTE_MAX_N = 64          # all-pairs list build up to this N, cell list above
 MIN_WIDTH = 2.5           # D; minimum image needs width > 2 (1 + skin)

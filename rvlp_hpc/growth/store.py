@@ -15,14 +15,12 @@ import os
 
 import numpy as np
 
-from rvlp_hpc import __version__
+from rvlp_hpc import storeformat as fmt
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.growth.pack import Pack
 from rvlp_hpc.growth.params import GrowthParams
 
-FORMAT = "rvlp-pack"
-FORMAT_VERSION = 1
-UNITS = "length D (disk diameter), mass m (disk mass), g = 1, time tau = sqrt(D/g), force mg"
+FORMAT, FORMAT_VERSION = fmt.PACK, fmt.FORMAT_VERSION
 
 
 def _h5py():
@@ -37,10 +35,7 @@ def write_pack(path, pack: Pack, band_lo: float, band_hi: float, phi_band: float
         raise UserError(f"{path} exists; refusing to overwrite it (pass --force to replace it)")
     tmp = f"{path}.tmp-{os.getpid()}"
     with h5py.File(tmp, "w") as f:
-        f.attrs["format"] = FORMAT
-        f.attrs["format_version"] = FORMAT_VERSION
-        f.attrs["units"] = UNITS
-        f.attrs["software_version"] = __version__
+        f.attrs.update(fmt.root_attrs(FORMAT))
         for k, v in pack.params.as_attrs().items():
             f.attrs[f"param_{k}"] = v
         if band is not None:

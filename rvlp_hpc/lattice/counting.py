@@ -1,6 +1,7 @@
 """Exact counting: the histogram Ω_L(S), prefixes (the campaign's work decomposition) and subtrees."""
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -80,29 +81,25 @@ def replay_prefix(transfer, rows):
 def _transfer(model: LatticeModel, engine: str = "auto"):
     """The transfer engine: 'compiled' (Numba, default) or 'reference' (plain Python)."""
     if engine == "reference":
-        from rvlp_hpc.lattice.reference import ReferenceTransfer
-        return _cached(("reference", model), lambda: ReferenceTransfer(model))
+        return _engine("reference", model)
     if engine in ("auto", "compiled"):
         try:
-            from rvlp_hpc.lattice.compiled import CompiledTransfer
+            return _engine("compiled", model)
         except ImportError:  # the compiled engine is optional during development
             if engine == "compiled":
                 raise
             return _transfer(model, "reference")
-        return _cached(("compiled", model), lambda: CompiledTransfer(model))
     raise UserError(f"lattice: unknown engine {engine!r} (use 'compiled' or 'reference')")
 
 
-_CACHE: dict = {}
-
-
-def _cached(key, make):
+@functools.lru_cache(maxsize=4)
+def _engine(kind: str, model: LatticeModel):
     # One engine per model and process: prefixes/count_subtree/Sampler on a worker share the memo.
-    if key not in _CACHE:
-        if len(_CACHE) >= 4:
-            _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = make()
-    return _CACHE[key]
+    if kind == "reference":
+        from rvlp_hpc.lattice.reference import ReferenceTransfer
+        return ReferenceTransfer(model)
+    from rvlp_hpc.lattice.compiled import CompiledTransfer
+    return CompiledTransfer(model)
 
 
 def count(model: LatticeModel, engine: str = "auto") -> Histogram:

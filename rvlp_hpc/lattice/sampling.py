@@ -160,7 +160,7 @@ def uniform_int(rng: np.random.Generator, bound: int) -> int:
     bound = int(bound)
     if bound <= 0:
         raise ValueError("empty range")
-    if bound < 2**62:
+    if bound <= 2**62:
         return int(rng.integers(0, bound))
     nbits = bound.bit_length()
     limbs = -(-nbits // 62)
@@ -185,6 +185,50 @@ def distinct_uniform_ints(rng: np.random.Generator, bound: int, count: int) -> l
     while len(chosen) < count:
         chosen.add(uniform_int(rng, bound))
     return sorted(chosen)
+
+
+# -- the campaigns' stratified design (rvlp_hpc.campaign draws through these) ----------------------
+STARTS_STREAM = 1      # spawn_key[0] of the strata's random streams
+
+
+def make_strata(height_sum, counts, n_strata: int):
+    """Equal-width bins of S over [S_min, S_max]; empty bins are dropped.
+
+    Returns a list of (s_lo, s_hi, population) with exact integer populations.
+    """
+    hs = [int(s) for s in height_sum]
+    lo, hi = min(hs), max(hs)
+    span = hi - lo + 1
+    k = min(n_strata, span)
+    bounds = [lo + (span * i) // k for i in range(k + 1)]
+    strata = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        pop = sum(int(c) for s, c in zip(hs, counts) if a <= s < b)
+        if pop > 0:
+            strata.append((a, b - 1, pop))
+    return strata
+
+
+def stratum_draws(seed: int, stratum: int, population: int, n_draws: int) -> list[int]:
+    """n_draws distinct indices in [0, population), uniform without replacement, prefix-stable:
+    the first m draws are the same for every n_draws >= m, and each stratum has its own stream
+    SeedSequence(seed, spawn_key=(STARTS_STREAM, stratum)), so the draws depend on no rank count."""
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(STARTS_STREAM, stratum))))
+    if n_draws > population:
+        raise ValueError("more draws than the population")
+    seen, out = set(), []
+    while len(out) < n_draws:
+        r = uniform_int(rng, population)
+        if r not in seen:
+            seen.add(r)
+            out.append(r)
+    return out
+
+
+def start_order(n_starts: list[int]) -> list[tuple[int, int]]:
+    """(draw, stratum) of start ids 0, 1, ...: draw-major, so that more starts per stratum only
+    appends ids."""
+    return [(j, k) for j in range(max(n_starts, default=0)) for k in range(len(n_starts)) if j < n_starts[k]]
 
 
 def sample_starts(model: LatticeModel, count: int, seed: int, phi_min=None, phi_max=None,

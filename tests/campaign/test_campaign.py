@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rvlp_hpc.campaign.jobfile import load_job
-from rvlp_hpc.campaign.store import STATUS_CODE, result_fields
+from rvlp_hpc.storeformat import STATUS_CODE, result_fields
 
 from .conftest import (BACKEND, RVLP, assert_same_store, env_for, kill_all, mpiexec_cmd, own_lines,
                        rvlp_run, rvlp_run_killed_all, store_content, write_job)

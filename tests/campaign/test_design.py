@@ -4,8 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from rvlp_hpc.campaign.campaign import make_strata, start_order
-from rvlp_hpc.campaign.units import _uniform_below, draw_ranks
+from rvlp_hpc.lattice.sampling import make_strata, start_order, stratum_draws, uniform_int
 
 
 def test_strata_partition_the_support_and_sum_the_populations():
@@ -22,14 +21,14 @@ def test_strata_partition_the_support_and_sum_the_populations():
 
 
 def test_draws_without_replacement_and_prefix_stable():
-    a = draw_ranks(11, 2, 1000, 50)
+    a = stratum_draws(11, 2, 1000, 50)
     assert len(set(a)) == 50 and all(0 <= r < 1000 for r in a)
-    assert draw_ranks(11, 2, 1000, 80)[:50] == a              # more starts only append
-    assert draw_ranks(11, 3, 1000, 50) != a                   # each stratum its own stream
-    assert draw_ranks(12, 2, 1000, 50) != a
-    assert sorted(draw_ranks(5, 0, 7, 7)) == list(range(7))   # the whole population
+    assert stratum_draws(11, 2, 1000, 80)[:50] == a              # more starts only append
+    assert stratum_draws(11, 3, 1000, 50) != a                   # each stratum its own stream
+    assert stratum_draws(12, 2, 1000, 50) != a
+    assert sorted(stratum_draws(5, 0, 7, 7)) == list(range(7))   # the whole population
     with pytest.raises(ValueError):
-        draw_ranks(5, 0, 7, 8)
+        stratum_draws(5, 0, 7, 8)
 
 
 def test_draws_are_uniform():
@@ -37,20 +36,20 @@ def test_draws_are_uniform():
     n, pop, k = 4000, 7, 3
     freq = np.zeros(pop)
     for seed in range(n):
-        for r in draw_ranks(seed, 0, pop, k):
+        for r in stratum_draws(seed, 0, pop, k):
             freq[r] += 1
     expected = n * k / pop
     chi2 = float(np.sum((freq - expected) ** 2 / expected))
     assert chi2 < 22.5          # chi-square, 6 dof: P(chi2 > 22.5) ~ 1e-3
     # and the first draw alone is uniform
-    first = np.bincount([draw_ranks(s, 1, pop, 1)[0] for s in range(n)], minlength=pop)
+    first = np.bincount([stratum_draws(s, 1, pop, 1)[0] for s in range(n)], minlength=pop)
     assert float(np.sum((first - n / pop) ** 2 / (n / pop))) < 22.5
 
 
-def test_uniform_below_big_integers():
+def test_uniform_int_big_integers():
     rng = np.random.default_rng(3)
     big = 3 * 2 ** 100 + 1
-    xs = [_uniform_below(rng, big) for _ in range(2000)]
+    xs = [uniform_int(rng, big) for _ in range(2000)]
     assert all(0 <= x < big for x in xs)
     # the top third of the range [2^101, 3*2^100] is hit ~1/3 of the time
     top = sum(x >= 2 * 2 ** 100 for x in xs) / len(xs)
