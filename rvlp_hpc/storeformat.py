@@ -12,6 +12,7 @@ with ``ds.asstr()[()]``.
 from __future__ import annotations
 
 import functools
+import math
 import os
 import subprocess
 
@@ -79,6 +80,18 @@ def result_row(start_id: int, phi_lattice: float, res) -> dict:
     row = {name: getattr(res, name) for name, _, _ in result_fields(0)
            if name not in ("start_id", "status", "phi_lattice")}
     return {**row, "start_id": start_id, "status": STATUS_CODE[res.status], "phi_lattice": phi_lattice}
+
+
+# -- the volume fraction every file records ---------------------------------------------------------
+def phi_of_height(n, width, h):
+    """φ = N·π/4 / (width·h) for N disks of D = 1 filling a height h of a box `width` wide."""
+    return n * math.pi / 4.0 / (width * h)
+
+
+def phi_h2y(positions, width: float) -> float:
+    """The project's φ: h = 2⟨y⟩ of the disk centres (docs/architecture.md), so E = ½ N m g h."""
+    positions = np.asarray(positions)
+    return float(phi_of_height(positions.shape[0], width, 2.0 * float(np.mean(positions[:, 1]))))
 
 
 # -- the shared groups ---------------------------------------------------------------------------

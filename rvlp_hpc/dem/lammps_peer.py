@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from rvlp_hpc.dem.model import ContactModel, SettleParams
+from rvlp_hpc.storeformat import phi_h2y
 
 
 def available() -> bool:
@@ -149,9 +150,7 @@ def lammps_settle(positions, model, *, width=4.0, params=SettleParams(), chunk=2
         wall = time.perf_counter() - t0
         pos = s[:, :2].copy()
         pos[:, 0] %= width
-        n = pos.shape[0]
-        phi = n * np.pi / 4 / (width * 2 * pos[:, 1].mean())
-        return pos, phi, scene.steps, wall
+        return pos, phi_h2y(pos, width), scene.steps, wall
     finally:
         scene.close()
 

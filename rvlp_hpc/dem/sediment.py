@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rvlp_hpc.dem import kernels as K
-from rvlp_hpc.storeformat import STATUS_NAMES
+from rvlp_hpc.storeformat import STATUS_NAMES, phi_h2y
 from rvlp_hpc.dem.model import ContactModel, SettleParams
 from rvlp_hpc.errors import UserError
 
@@ -68,10 +68,7 @@ class SettleResult:
         return STATUS_NAMES.index(self.status)
 
 
-def phi_of(positions: np.ndarray, width: float) -> float:
-    """phi = N pi/4 / (width h), h = 2 <y> (docs/architecture.md)."""
-    n = positions.shape[0]
-    return n * math.pi / 4.0 / (width * 2.0 * float(np.mean(positions[:, 1])))
+phi_of = phi_h2y        # φ = N π/4 / (width h), h = 2⟨y⟩ (rvlp_hpc.storeformat)
 
 
 def mu_min_of(contacts: Contacts) -> float:

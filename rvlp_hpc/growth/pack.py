@@ -16,6 +16,7 @@ from rvlp_hpc.errors import UserError
 from rvlp_hpc.growth.kernels import (FLOOR, KIND_ALPHA, KIND_BETA, KIND_FIRST, KIND_SINGLE, NONE,
                                      grow_kernel)
 from rvlp_hpc.growth.params import Band, GrowthParams
+from rvlp_hpc.storeformat import phi_h2y
 
 KIND_NAMES = {KIND_FIRST: "first", KIND_SINGLE: "single", KIND_ALPHA: "alpha", KIND_BETA: "beta"}
 STAT_NAMES = ("moves_single", "bridges", "bridge_attempts", "rejected_alpha_overlap",
@@ -114,6 +115,4 @@ def band_phi(positions: np.ndarray, width: float, lo: float, hi: float) -> float
     return float(area.sum() / (width * (hi - lo)))
 
 
-def phi_h(positions: np.ndarray, width: float) -> float:
-    """The project-wide phi = N pi/4 / (width h), h = 2<y> (docs/architecture.md)."""
-    return float(len(positions) * math.pi / 4 / (width * 2 * positions[:, 1].mean()))
+phi_h = phi_h2y          # the project-wide φ, h = 2⟨y⟩ (rvlp_hpc.storeformat)

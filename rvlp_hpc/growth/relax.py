@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rvlp_hpc.dem.sediment import periodic_displacement
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.growth.pack import band_phi, surface_profile
 
@@ -50,12 +51,6 @@ class RelaxResult:
     @property
     def delta_phi(self) -> float:
         return self.phi_after - self.phi_before
-
-
-def periodic_displacement(a, b, width):
-    d = np.asarray(b, float) - np.asarray(a, float)
-    d[:, 0] -= width * np.round(d[:, 0] / width)
-    return np.hypot(d[:, 0], d[:, 1])
 
 
 def bridge_contacts_intact(positions, kind, width, tol=1e-4) -> float:

@@ -10,7 +10,6 @@ Readers check the format and refuse other or truncated files with a UserError.
 """
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
@@ -49,7 +48,7 @@ def write_pack(path, pack: Pack, band_lo: float, band_hi: float, phi_band: float
         g["supports"].attrs["meaning"] = "ids of the disks a disk was placed against; -1 floor, -2 none"
         g.create_dataset("mu_required", data=pack.mu_required)
         g.attrs.update(n=pack.n, width=pack.width, phi_band=phi_band, band_lo=band_lo,
-                       band_hi=band_hi, phi_h=float(pack.n * math.pi / 4 / (pack.width * 2 * pack.positions[:, 1].mean())),
+                       band_hi=band_hi, phi_h=fmt.phi_h2y(pack.positions, pack.width),
                        bridge_fraction=pack.bridge_fraction, wall_time=pack.wall_time)
         for k, v in pack.stats.items():
             g.attrs[f"stat_{k}"] = v

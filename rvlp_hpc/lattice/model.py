@@ -12,13 +12,13 @@ Rules (each a parameter of :class:`LatticeModel`):
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
 from rvlp_hpc.errors import UserError
+from rvlp_hpc.storeformat import phi_of_height
 
 # Row occupations are bit masks of width·K bits, held in int64 by the compiled kernels.
 MAX_COLUMNS = 62
@@ -93,12 +93,12 @@ class LatticeModel:
         """Volume fraction from S = Σ j: h = 2⟨y⟩ = 1 + 2S/(nK), φ = n·π/4 / (width·h)."""
         s = np.asarray(height_sum, dtype=float)
         h = 1.0 + 2.0 * s / (self.n * self.resolution)
-        out = self.n * math.pi / 4.0 / (self.width * h)
+        out = phi_of_height(self.n, self.width, h)
         return float(out) if out.ndim == 0 else out
 
     def height_sum_of_phi(self, phi: float) -> float:
         """Inverse of :meth:`phi` (a real number; S is an integer in the model)."""
-        h = self.n * math.pi / 4.0 / (self.width * phi)
+        h = phi_of_height(self.n, self.width, phi)     # the map h <-> φ is its own inverse
         return (h - 1.0) * self.n * self.resolution / 2.0
 
     def positions(self, sites) -> np.ndarray:
