@@ -6,11 +6,13 @@ this module only wires them together and turns `UserError` into one line and exi
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import sys
 
 from rvlp_hpc import __version__
+from rvlp_hpc.cliargs import NEGATIVE_NUMBER, one_line
 from rvlp_hpc.errors import UserError
 
 # (module, help) for each subsystem; imported lazily so that `rvlp lattice` does not pay for the DEM.
@@ -25,6 +27,10 @@ SUBSYSTEMS = {
 
 class _Parser(argparse.ArgumentParser):
     """argparse that reports bad flags as one line (argparse already exits 2)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBER   # `--dt -1e-4` is a value, not a flag
 
     def error(self, message):  # pragma: no cover - exercised through the CLI tests
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -60,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except UserError as exc:
-        print(f"rvlp: error: {exc}", file=sys.stderr)
+        print(f"rvlp: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("rvlp: interrupted", file=sys.stderr)
@@ -69,6 +75,13 @@ def main(argv: list[str] | None = None) -> int:
         # `rvlp ... | head`: the reader went away; not an error of ours, and no traceback.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as exc:
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT) and "No space left" not in str(exc):
+            raise
+        # disk full: every file is written to a temporary name and renamed, so what exists is intact
+        print(f"rvlp: error: no space left on the device ({exc.filename or 'while writing'}); "
+              "free space and run the command again", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import warnings
 
@@ -20,29 +21,62 @@ from . import __version__
 from .errors import AnalysisError, AnalysisWarning
 
 
+# Sizes refused up front (docs/analysis.md, "Limits"), each with the reason its message gives:
+MAX_BOOTSTRAP = (10_000, "more replicates do not sharpen a 95 % interval: the Monte Carlo error of "
+                         "its bounds, 2.7 sigma/sqrt(B) for a normal estimate, is 0.7 % of its width")
+MAX_TAPS = (10_000, "0.13 ms per tap; a sequence reaches its steady state within ~100 taps")
+MAX_POINTS = (1_000_000, "10^8 points took 35 s and 5.6 GB; 10^6 draw any curve smoothly")
+BIN_WIDTH = (1e-3, 0.1)    # narrower: 10^3+ bins of single minima; wider: too few bins for a fit
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # "-1e-4", "-inf" are values, not flags (argparse's own pattern knows only "-1", "-.5")
+        self._negative_number_matcher = re.compile(
+            r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
     def error(self, message):
         self.exit(2, f"rvlp-analyze: error: {message}\n")
 
 
-def _positive(text):
+def _number(text, *, minimum=None, maximum=None, positive=False, integer=False, why=""):
+    """argparse type: a finite number (an integer if `integer`) in [minimum, maximum]."""
     try:
-        v = float(text)
+        v = int(text) if integer else float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (np.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"not {'an integer' if integer else 'a number'}: {text!r}") from None
+    if not np.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    if positive and not v > 0:
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    if minimum is not None and v < minimum:
+        raise argparse.ArgumentTypeError(f"must be >= {minimum:g}, got {text!r}")
+    if maximum is not None and v > maximum:
+        raise argparse.ArgumentTypeError(f"must be <= {maximum:,}{' (' + why + ')' if why else ''}, got {text!r}")
     return v
 
 
-def _count(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
-    return v
+def _positive(text):
+    return _number(text, positive=True)
+
+
+def _count(limit):
+    maximum, why = limit
+    return lambda text: _number(text, minimum=1, maximum=maximum, integer=True, why=why)
+
+
+def _bin_width(text):
+    return _number(text, minimum=BIN_WIDTH[0], maximum=BIN_WIDTH[1],
+                   why="wider bins leave too few across the phi range of the packs for a fit")
+
+
+def _mu(text):
+    return _number(text, minimum=0)
+
+
+def _seed(text):
+    return _number(text, minimum=0, integer=True)
 
 
 def _models(args):
@@ -50,10 +84,15 @@ def _models(args):
     from . import entropy as ent
     from .report import entropy_from_run, measured_entropy
     if args.entropy == "paper":
+        for flag, value in (("--mu", args.mu), ("--bin-width", args.bin_width)):
+            if value is not None:
+                raise AnalysisError(f"{flag} applies to the entropy of a run (--entropy RUN_DIR), "
+                                    "not to --entropy paper")
         return "paper", ent.PAPER, ent.PAPER
     if not os.path.isdir(args.entropy):
         raise AnalysisError(f"--entropy must be 'paper' or a run directory, got {args.entropy!r}")
-    store, mu, est, fit = entropy_from_run(args.entropy, args.mu, bin_width=args.bin_width)
+    store, mu, est, fit = entropy_from_run(args.entropy, args.mu,
+                                           bin_width=0.01 if args.bin_width is None else args.bin_width)
     used = fit.estimator if fit is not None else "omega"
     return f"{args.entropy} (mu = {mu:g})", measured_entropy(est, store.lattice.n, store.width, used), \
         (fit.model if fit is not None else None)
@@ -146,10 +185,10 @@ def build_parser():
 
     r = sub.add_parser("report", help="analyse a run directory into RUN_DIR/analysis/")
     r.add_argument("run_dir", metavar="RUN_DIR")
-    r.add_argument("--bin-width", type=_positive, default=0.01, help="phi bin width (default 0.01)")
-    r.add_argument("--bootstrap", type=_count, default=200, help="bootstrap replicates (default 200)")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--mu", type=float, action="append", help="analyse only this mu (repeatable)")
+    r.add_argument("--bin-width", type=_bin_width, default=0.01, help="phi bin width (default 0.01)")
+    r.add_argument("--bootstrap", type=_count(MAX_BOOTSTRAP), default=200, help="bootstrap replicates (default 200)")
+    r.add_argument("--seed", type=_seed, default=0)
+    r.add_argument("--mu", type=_mu, action="append", help="analyse only this mu (repeatable)")
     r.add_argument("--force", action="store_true", help="overwrite an analysis of another campaign")
     r.add_argument("--json", action="store_true", help="print summary.json (without tables)")
     r.set_defaults(func=cmd_report)
@@ -159,22 +198,23 @@ def build_parser():
         t = sub.add_parser(name, help=helptext)
         t.add_argument("--entropy", default="paper",
                        help="'paper' (the supplement's fit) or a RUN_DIR (its measured S)")
-        t.add_argument("--mu", type=float, default=None, help="mu of the run's entropy (default: largest)")
-        t.add_argument("--bin-width", type=_positive, default=0.01)
+        t.add_argument("--mu", type=_mu, default=None, help="mu of the run's entropy (default: largest)")
+        t.add_argument("--bin-width", type=_bin_width, default=None, help="phi bin width of the run's "
+                       "entropy (default 0.01)")
         t.add_argument("--json", action="store_true")
         if name == "tapping":
             t.add_argument("--dphi", type=_positive, required=True, help="tap intensity delta phi")
-            t.add_argument("--n-taps", type=_count, default=60)
+            t.add_argument("--n-taps", type=_count(MAX_TAPS), default=60)
             t.add_argument("--phi0", type=_positive, default=None, help="initial phi (default phi_rvlp)")
         else:
-            t.add_argument("--points", type=_count, default=200)
+            t.add_argument("--points", type=_count(MAX_POINTS), default=200)
             t.add_argument("--convention", choices=["paper", "derived"], default="paper",
                            help="dphi/dE: the supplement's -16 phi^2/(N^2 pi) or the derived -32 (see docs)")
         t.set_defaults(func=func)
 
     d = sub.add_parser("dedup", help="count distinct states (delta = D/5) per mu")
     d.add_argument("run_dir", metavar="RUN_DIR")
-    d.add_argument("--mu", type=float, default=None)
+    d.add_argument("--mu", type=_mu, default=None)
     d.add_argument("--delta", type=_positive, default=0.2)
     d.add_argument("--linkage", choices=["greedy", "single"], default="greedy",
                    help="distinct states: greedy representatives (default) or connected components")
@@ -202,7 +242,7 @@ def main(argv=None):
             warnings.showwarning = _show_warning
             return int(args.func(args) or 0)
     except AnalysisError as exc:
-        print(f"rvlp-analyze: error: {exc}", file=sys.stderr)
+        print(f"rvlp-analyze: error: {' '.join(str(exc).split())}", file=sys.stderr)   # one line, also for HDF5's texts
         return 2
     except KeyboardInterrupt:
         print("rvlp-analyze: interrupted", file=sys.stderr)

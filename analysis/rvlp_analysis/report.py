@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import tempfile
 import warnings
 
 import numpy as np
@@ -45,6 +46,30 @@ def _check_run_dir(run_dir, store, out, force):
                                 f"refusing to overwrite it (use --force)")
 
 
+FIGURE_FILES = {"fig1a": "fig1a_omega.png", "fig1b": "fig1b_phi_rlp.png", "fig3a": "fig3a_transition.png",
+                "fig3b": "fig3b_taps.png", "fig3c": "fig3c_steady.png", "fig3d": "fig3d_eos.png"}
+
+
+REPORT_BYTES = 4 * 2**20     # six figures (30-300 KB each), summary.json and report.md, generously
+
+
+def _check_writable(run_dir):
+    """Refuse, before any work, a report that could not write RUN_DIR/analysis/."""
+    out = os.path.join(run_dir, "analysis")
+    if os.path.lexists(out) and not os.path.isdir(out):
+        raise AnalysisError(f"{out} exists and is not a directory; move it away to write the report")
+    where = out if os.path.isdir(out) else run_dir
+    try:   # os.access says yes to root everywhere, also on a read-only mount: really create a file
+        with tempfile.TemporaryFile(dir=where):
+            pass
+    except OSError as exc:
+        raise AnalysisError(f"cannot write the report into {where} ({exc.strerror})") from None
+    st = os.statvfs(where)
+    if st.f_bavail * st.f_frsize < REPORT_BYTES:
+        raise AnalysisError(f"the report needs about {REPORT_BYTES >> 20} MiB of disk space, {where} has "
+                            f"{st.f_bavail * st.f_frsize >> 10} KiB free; free space first")
+
+
 def entropy_from_run(run_dir, mu=None, *, bin_width=0.01, n_boot=50, seed=0):
     """(store, mu, OmegaEstimate, EntropyFit or None) for one mu of a run directory."""
     store = open_store(run_dir)
@@ -80,6 +105,7 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
     run_dir = os.fspath(run_dir)
     if not os.path.isdir(run_dir):
         raise AnalysisError(f"{run_dir}: not a run directory")
+    _check_writable(run_dir)
     with ReportLock(run_dir):        # one report writes analysis/ at a time
         return _run_report(run_dir, bin_width=bin_width, n_boot=n_boot, seed=seed, mus=mus, force=force)
 
@@ -124,10 +150,10 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force):
     lat_edges = default_edges(store.lattice.phi, bin_width)
     lat_c = 0.5 * (lat_edges[1:] + lat_edges[:-1])
     lat_counts = lattice_density(store, lat_edges)
-    figs = {"fig1a": figures.fig1a(os.path.join(out, "fig1a_omega.png"), lat_c, lat_counts, estimates, fits)}
+    figs = {"fig1a": figures.fig1a(os.path.join(out, FIGURE_FILES["fig1a"]), lat_c, lat_counts, estimates, fits)}
     fitted_mu = [m for m in fits]
     if fitted_mu:
-        figs["fig1b"] = figures.fig1b(os.path.join(out, "fig1b_phi_rlp.png"), fitted_mu,
+        figs["fig1b"] = figures.fig1b(os.path.join(out, FIGURE_FILES["fig1b"]), fitted_mu,
                                       [fits[m].phi_peak for m in fitted_mu],
                                       [fits[m].phi_peak_ci for m in fitted_mu],
                                       [fits[m].phi_rlp for m in fitted_mu])
@@ -143,10 +169,13 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force):
         eos_models[f"power-law fit to measured S, mu = {best.mu:g}"] = fits[best.mu].model
     if f"measured S, mu = {best.mu:g}" in models:
         eos_models[f"measured S (bin differences), mu = {best.mu:g}"] = models[f"measured S, mu = {best.mu:g}"]
-    figs["fig3a"] = figures.fig3a(os.path.join(out, "fig3a_transition.png"), models)
-    figs["fig3b"] = figures.fig3b(os.path.join(out, "fig3b_taps.png"), models)
-    figs["fig3c"] = figures.fig3c(os.path.join(out, "fig3c_steady.png"), models)
-    figs["fig3d"] = figures.fig3d(os.path.join(out, "fig3d_eos.png"), eos_models)
+    figs["fig3a"] = figures.fig3a(os.path.join(out, FIGURE_FILES["fig3a"]), models)
+    figs["fig3b"] = figures.fig3b(os.path.join(out, FIGURE_FILES["fig3b"]), models)
+    figs["fig3c"] = figures.fig3c(os.path.join(out, FIGURE_FILES["fig3c"]), models)
+    figs["fig3d"] = figures.fig3d(os.path.join(out, FIGURE_FILES["fig3d"]), eos_models)
+    for key, name in FIGURE_FILES.items():   # a figure this report could not draw: no stale one of an earlier report
+        if key not in figs and os.path.isfile(os.path.join(out, name)):
+            os.remove(os.path.join(out, name))
 
     # ---- robustness of phi_rlp to the estimator, and the loosest packs found
     robust = {}

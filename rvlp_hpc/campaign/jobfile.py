@@ -14,19 +14,24 @@ written: every problem is a UserError whose one-line message names the key (``de
 """
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import math
 import os
-import tempfile
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from rvlp_hpc.campaign.runlock import LOCK_NAME
+from rvlp_hpc.cliargs import MAX_SEED, check_free_space, unwritable_reason
 from rvlp_hpc.errors import UserError
 
 BACKENDS = ("auto", "shards", "mpio")
+# Limits refused up front (docs/campaign.md, "Limits"): deeper prefixes multiply the stage-1 units
+# without making the count faster; more starts than this do not fit rank 0's memory.
+MAX_PREFIX_DEPTH = 8
+MAX_STARTS = 10_000_000
 # Keys that may change between sessions of one campaign without changing its results.
 OPERATIONAL_KEYS = ("run.checkpoint_interval", "run.progress_interval", "run.batch_size", "run.backend")
 # (run.backend may be restated, e.g. "auto" -> "shards", but the stored backend must be kept.)
@@ -37,11 +42,13 @@ def _type_name(value) -> str:
             list: "a list", dict: "a table"}.get(type(value), type(value).__name__)
 
 
-def _want_int(key, value, *, minimum=None):
+def _want_int(key, value, *, minimum=None, maximum=None, why=""):
     if isinstance(value, bool) or not isinstance(value, int):
         raise UserError(f"{key} must be an integer, got {_type_name(value)} ({value!r})")
     if minimum is not None and value < minimum:
         raise UserError(f"{key} must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise UserError(f"{key} must be <= {maximum:,} ({why}), got {value:,}")
     return value
 
 
@@ -84,6 +91,8 @@ def _dataclass_from(table: str, cls, data: dict, *, exclude=()):
         msg = str(exc)
         if msg.startswith(f"{table}: "):
             msg = msg[len(table) + 2:]
+        if msg.startswith(f"{table}."):       # the key is named already (RunConfig, DesignConfig)
+            raise UserError(msg) from None
         raise UserError(f"{table}.{msg}" if msg.split(" ")[0] in names else f"{table}: {msg}") from None
 
 
@@ -106,7 +115,8 @@ class RunConfig:
         object.__setattr__(self, "progress_interval",
                            _want_float("run.progress_interval", self.progress_interval, positive=True))
         _want_int("run.batch_size", self.batch_size, minimum=1)
-        _want_int("run.prefix_depth", self.prefix_depth, minimum=0)
+        _want_int("run.prefix_depth", self.prefix_depth, minimum=0, maximum=MAX_PREFIX_DEPTH,
+                  why="N = 20: 1,860 units at depth 3, 28,220 at depth 8; deeper only adds scheduling")
 
 
 @dataclass(frozen=True)
@@ -118,9 +128,13 @@ class DesignConfig:
     starts_per_stratum: int = 10        # capped by the stratum's population (no replacement)
 
     def __post_init__(self):
-        _want_int("design.seed", self.seed, minimum=0)
+        _want_int("design.seed", self.seed, minimum=0, maximum=MAX_SEED, why="stored as a 64-bit integer")
         _want_int("design.strata", self.strata, minimum=1)
         _want_int("design.starts_per_stratum", self.starts_per_stratum, minimum=1)
+        if self.strata * self.starts_per_stratum > MAX_STARTS:
+            raise UserError(f"design.strata x design.starts_per_stratum = {self.strata * self.starts_per_stratum:,} "
+                            f"starts exceeds the maximum {MAX_STARTS:,} (rank 0 holds every start, "
+                            f"N x 16 B of positions each; the paper's campaign has 2*10^4)")
 
 
 @dataclass(frozen=True)
@@ -198,7 +212,7 @@ def parse_job(text: str, source: str = "<job>") -> Job:
     if "dem" not in data or "mu" not in data["dem"]:
         raise UserError("dem.mu is required (the list of friction coefficients)")
 
-    from rvlp_hpc.dem.model import ContactModel, SettleParams
+    from rvlp_hpc.dem.model import ContactModel, SettleParams, check_time_step
     from rvlp_hpc.lattice.model import LatticeModel
 
     run_d, lat_d, des_d, dem_d = (data.get(t, {}) for t in ("run", "lattice", "design", "dem"))
@@ -227,10 +241,7 @@ def parse_job(text: str, source: str = "<job>") -> Job:
         _dataclass_from("dem", ContactModel, {**contact_d, "mu": m})
     settle = _dataclass_from("dem", SettleParams,
                              {k: v for k, v in dem_d.items() if k in [f.name for f in fields(SettleParams)]})
-    limit = contact.stability_limit(settle.max_overlap)
-    if settle.dt >= limit:
-        raise UserError(f"dem.dt = {settle.dt:g} tau exceeds the integrator's stability limit "
-                        f"{limit:.3g} tau for kn = {contact.kn:g}, gamma_n = {contact.gamma_n:g}")
+    check_time_step(contact, settle, "dem.dt")
     return Job(run=run, lattice=lattice, design=design, contact=contact, settle=settle,
                mus=mus, text=text, source=source)
 
@@ -259,21 +270,21 @@ def check_run_directory(job: Job) -> str:
     not writable, is not a directory, or holds something else (another campaign, other files).
     """
     d = job.run_dir
-    if d.exists() and not d.is_dir():
-        raise UserError(f"run.directory {d} exists and is not a directory")
-    probe = d
+    probe = d                  # the run directory, or its nearest existing ancestor
     while not probe.exists():
+        if os.path.lexists(probe):   # exists() is False for a dangling symlink or a symlink loop
+            raise UserError(f"run.directory {d}: {_broken_link(probe)}")
         if probe.parent == probe:
             break
         probe = probe.parent
-    if probe.exists() and not probe.is_dir():
+    if probe == d and not d.is_dir():
+        raise UserError(f"run.directory {d} exists and is not a directory")
+    if not probe.is_dir():
         raise UserError(f"run.directory {d}: {probe} is not a directory")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise UserError(f"run.directory {d} is not writable ({probe} denies write access)")
-    try:   # os.access says yes to root everywhere: probe with an empty directory, removed at once
-        os.rmdir(tempfile.mkdtemp(prefix=".rvlp-probe-", dir=probe))
-    except OSError as exc:
-        raise UserError(f"run.directory {d} is not writable ({probe}: {exc.strerror})") from None
+    reason = unwritable_reason(probe)
+    if reason:
+        raise UserError(f"run.directory {d} is not writable ({reason})")
+    check_free_space(probe, disk_estimate(job), f"run.directory {d}: the campaign")
     if not d.exists() or all(e.name == LOCK_NAME for e in d.iterdir()):
         return "new"
     saved = d / "checkpoint" / "job.json"
@@ -292,6 +303,28 @@ def check_run_directory(job: Job) -> str:
         raise UserError(f"run.directory {d} holds a different campaign (id {old_id}); the job file "
                         f"differs in: {', '.join(bad)} (only more starts or another mu may be added)")
     return "resume"
+
+
+def disk_estimate(job: Job) -> int:
+    """Bytes the finished run directory needs, generously: a fixed 2 MiB (checkpoints, HDF5
+    metadata, the lattice histogram) plus twice every planned result row and start."""
+    n, starts = job.lattice.n, job.design.strata * job.design.starts_per_stratum
+    row = 24 * n + 100          # positions (n, 2) and angles (n,) in float64, plus the scalars
+    start = 16 * n + 100        # positions and the exact rank
+    return 2 * 2**20 + 2 * starts * (len(job.mus) * row + start)
+
+
+def _broken_link(path: Path) -> str:
+    try:
+        os.stat(path)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            return f"{path} is a symbolic link loop"
+    try:
+        target = os.readlink(path)
+    except OSError:
+        return f"{path} cannot be resolved"
+    return f"{path} is a dangling symbolic link (its target {target} does not exist)"
 
 
 def _only_setup_leftovers(d: Path) -> bool:

@@ -5,6 +5,8 @@ import argparse
 import os
 import time
 
+from rvlp_hpc.cliargs import check_input, check_output
+
 
 def _indices(text: str, count: int) -> list[int]:
     from rvlp_hpc.errors import UserError
@@ -48,24 +50,27 @@ def register(subparsers, name: str) -> None:
     w.add_argument("file")
     w.add_argument("--row", type=int, default=0, help="which result row of the file")
     w.add_argument("--out", default=None, help="PNG path (default FILE-ROW.png)")
+    w.add_argument("--overwrite", action="store_true", help="overwrite an existing PNG")
     w.set_defaults(func=cmd_show)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
 def cmd_settle(args) -> int:
     from rvlp_hpc.dem.io import read_starts, write_minima
-    from rvlp_hpc.dem.model import ContactModel, SettleParams
+    from rvlp_hpc.dem.model import ContactModel, SettleParams, check_time_step
     from rvlp_hpc.dem.sediment import settle
-    from rvlp_hpc.errors import UserError
 
     model = ContactModel(mu=args.mu, kn=args.kn, kt_over_kn=args.kt_over_kn, gamma_n=args.gamma_n,
                          gamma_t=args.gamma_t, law=args.law)
     params = SettleParams(dt=args.dt, max_steps=args.max_steps)
-    if os.path.exists(args.out) and not args.overwrite:
-        raise UserError(f"{args.out} exists; refusing to overwrite it (pass --overwrite)")
+    check_time_step(model, params, "--dt")
+    check_input(args.inp, "--in")
     starts, file_width, ids = read_starts(args.inp)
     width = args.width if args.width is not None else (file_width or 4.0)
     idx = _indices(args.index, starts.shape[0])
+    # per minimum: positions, angles, the start, and ~3 contacts per disk (i, j, fn, ft, normal)
+    check_output(args.out, "--out", overwrite=args.overwrite, overwrite_flag="--overwrite",
+                 size=64 * 1024 + len(idx) * 200 * starts.shape[1])
     results = []
     t0 = time.perf_counter()
     for k, i in enumerate(idx):
@@ -86,11 +91,13 @@ def cmd_show(args) -> int:
     from rvlp_hpc.dem.plot import show_minimum
     from rvlp_hpc.errors import UserError
 
+    check_input(args.file, "FILE")
     data = read_minima(args.file)
     r = data["positions"].shape[0]
     if not 0 <= args.row < r:
         raise UserError(f"--row {args.row} out of range: {args.file} has {r} result(s)")
     out = args.out or f"{os.path.splitext(args.file)[0]}-{args.row}.png"
+    check_output(out, "--out", overwrite=args.overwrite, overwrite_flag="--overwrite", image=True)
     show_minimum(data, args.row, out)
     print(f"wrote {out}")
     return 0

@@ -153,3 +153,11 @@ class SettleParams:
 
     def as_attrs(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def check_time_step(contact: ContactModel, settle: SettleParams, name: str = "dt") -> None:
+    """Refuse a time step at or above the integrator's stability limit (job files and `dem settle`)."""
+    limit = contact.stability_limit(settle.max_overlap)
+    if settle.dt >= limit:
+        raise UserError(f"{name} = {settle.dt:g} tau exceeds the integrator's stability limit "
+                        f"{limit:.3g} tau for kn = {contact.kn:g}, gamma_n = {contact.gamma_n:g}")

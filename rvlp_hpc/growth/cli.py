@@ -9,6 +9,7 @@ import math
 import os
 import sys
 
+from rvlp_hpc.cliargs import check_distinct, check_input, check_output, seed
 from rvlp_hpc.errors import UserError
 
 
@@ -18,7 +19,7 @@ def register(subparsers, name):
     g = p.add_argument_group("growth")
     g.add_argument("--n", type=int, default=None, help="number of disks (> 0)")
     g.add_argument("--width", type=float, default=50.0, help="box width in D, periodic (>= 2; default 50)")
-    g.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    g.add_argument("--seed", type=seed, default=1, help="random seed (default 1)")
     g.add_argument("--p-bridge", type=float, default=0.5,
                    help="probability that a move tries an n = 2 bridge (default 0.5)")
     g.add_argument("--mu-max", type=float, default=math.inf,
@@ -67,12 +68,16 @@ def run_grow(args) -> int:
         raise UserError("--n is required (number of disks to grow), or use --relax PACK")
     if args.out is None:
         raise UserError("--out is required (the pack file to write)")
-    if os.path.exists(args.out) and not args.force:
-        raise UserError(f"{args.out} exists; refusing to overwrite it (pass --force to replace it)")
     params = GrowthParams(n=args.n, width=args.width, p_bridge=args.p_bridge, mu_max=args.mu_max,
                           max_tries=args.max_tries, seed=args.seed,
                           bridge_rule=args.bridge_rule, n_min=args.n_min)
     band = Band(floor_margin=args.floor_margin, top_margin=args.top_margin)
+    # positions, kind, supports, mu_required: ~50 B per disk
+    check_output(args.out, "--out", overwrite=args.force, size=64 * 1024 + 64 * params.n)
+    png = _png_path(args, os.path.splitext(args.out)[0] + ".png")
+    if png:   # checked before the growth: a bad --plot must not leave a pack without its picture
+        check_distinct({"--out": args.out, "--plot": png})
+        check_output(png, "--plot", overwrite=args.force, image=True)
     pack = grow(params)
     lo, hi = band_limits(pack.positions, pack.width, band)
     phi = band_phi(pack.positions, pack.width, lo, hi)
@@ -84,7 +89,6 @@ def run_grow(args) -> int:
           f"n=1 moves: {pack.stats['moves_single']}")
     print(f"phi = {phi:.4f} in the band {lo:.2f} <= y <= {hi:.2f} D   (phi_h = {phi_h(pack.positions, pack.width):.4f})")
     print(f"wrote {args.out}")
-    png = _png_path(args, os.path.splitext(args.out)[0] + ".png")
     if png:
         from rvlp_hpc.growth.plot import plot_pack
         plot_pack(png, pack.positions, pack.kind, pack.width, (lo, hi),
@@ -110,8 +114,13 @@ def run_relax(args) -> int:
         raise UserError("--relax needs --mu (the DEM friction coefficient)")
     if not (math.isfinite(args.mu) and args.mu > 0):
         raise UserError(f"--mu must be a finite number > 0, got {args.mu!r}")
+    check_input(args.relax, "--relax")
     pack, attrs = read_pack(args.relax)
     check_relaxed_free(args.relax, args.mu, overwrite=args.force)
+    png = _png_path(args, os.path.splitext(args.relax)[0] + f"_relaxed_mu_{args.mu:g}.png")
+    if png:
+        check_distinct({"--relax": args.relax, "--plot": png})
+        check_output(png, "--plot", overwrite=args.force, image=True)
     from rvlp_hpc.dem import ContactModel, SettleParams
     model = ContactModel(mu=args.mu, gamma_t=DEFAULT_GAMMA_T if args.gamma_t is None else args.gamma_t)
     params = SettleParams() if args.max_steps is None else SettleParams(max_steps=args.max_steps)
@@ -132,7 +141,6 @@ def run_relax(args) -> int:
           f"{100 * res.moved_fraction:.2f}% of disks moved > 0.1 D; "
           f"{100 * res.bridges_intact:.1f}% of the bridges keep their alpha-beta contact")
     print(f"wrote {args.relax}:{group}")
-    png = _png_path(args, os.path.splitext(args.relax)[0] + f"_relaxed_mu_{args.mu:g}.png")
     if png:
         from rvlp_hpc.growth.plot import plot_before_after
         plot_before_after(png, pack.positions, res.positions, pack.kind, pack.width, band,

@@ -7,6 +7,10 @@ from dataclasses import asdict, dataclass
 from rvlp_hpc.errors import UserError
 
 BRIDGE_RULES = ("exact", "paper")
+# Refused up front (docs/growth.md): the growth takes ~9 us and ~100 B per disk (measured: 5·10^6
+# disks in 45 s, 0.5 GB resident) and its column grid ~60 B per D of width (10^7 D: 0.78 GB).
+MAX_N = 10_000_000
+MAX_WIDTH = 1_000_000.0
 
 
 def _number(name, value, *, integer=False, allow_inf=False):
@@ -55,9 +59,14 @@ class GrowthParams:
         _number("n", self.n, integer=True)
         if self.n <= 0:
             raise UserError(f"n must be a positive number of disks, got {self.n!r}")
+        if self.n > MAX_N:
+            raise UserError(f"n = {self.n:,} disks exceeds the maximum {MAX_N:,} (~9 us and ~100 B per disk)")
         _number("width", self.width)
         if self.width < 2:
             raise UserError(f"width must be >= 2 D (a disk must not touch its own periodic image), got {self.width!r}")
+        if self.width > MAX_WIDTH:
+            raise UserError(f"width = {self.width:g} D exceeds the maximum {MAX_WIDTH:g} D "
+                            "(the column grid costs ~60 B per D)")
         _number("p_bridge", self.p_bridge)
         if not 0 <= self.p_bridge <= 1:
             raise UserError(f"p_bridge must be in [0, 1], got {self.p_bridge!r}")

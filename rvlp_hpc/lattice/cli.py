@@ -3,29 +3,35 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
+from rvlp_hpc.cliargs import check_distinct, check_free_space, check_input, check_output, integer, real, seed
 from rvlp_hpc.errors import UserError
 
 
-def _model_args(p: argparse.ArgumentParser, n_default=20) -> None:
-    p.add_argument("--n", type=int, default=n_default, help="number of disks (default %(default)s)")
-    p.add_argument("--resolution", "-K", type=int, default=5,
-                   help="lattice sites per diameter K (default %(default)s)")
-    p.add_argument("--tau", type=float, default=0.7,
-                   help="contact tolerance in lattice units, 0 <= tau < 1 (default %(default)s)")
-    p.add_argument("--width", type=int, default=4, help="box width in D (default %(default)s)")
-    p.add_argument("--floor-rows", type=int, default=2,
-                   help="rows j < floor-rows are stable by the floor (default %(default)s)")
+MODEL_FLAGS = {"n": "--n", "resolution": "--resolution", "tau": "--tau", "width": "--width",
+               "floor_rows": "--floor-rows"}
+
+
+def _model_args(p: argparse.ArgumentParser) -> None:
+    # Defaults are LatticeModel's (None here: `show --in` must know which flags were given).
+    p.add_argument("--n", type=int, default=None, help="number of disks (default 20)")
+    p.add_argument("--resolution", "-K", type=int, default=None,
+                   help="lattice sites per diameter K (default 5)")
+    p.add_argument("--tau", type=float, default=None,
+                   help="contact tolerance in lattice units, 0 <= tau < 1 (default 0.7)")
+    p.add_argument("--width", type=int, default=None, help="box width in D (default 4)")
+    p.add_argument("--floor-rows", type=int, default=None,
+                   help="rows j < floor-rows are stable by the floor (default 2)")
     p.add_argument("--engine", choices=("auto", "compiled", "reference"), default="auto",
                    help="auto (default: compiled if available), compiled (Numba) or reference (plain Python)")
 
 
 def _model(args):
     from rvlp_hpc.lattice.model import LatticeModel
-    return LatticeModel(n=args.n, resolution=args.resolution, tau=args.tau, width=args.width,
-                        floor_rows=args.floor_rows)
+    return LatticeModel(**{k: getattr(args, k) for k in MODEL_FLAGS if getattr(args, k) is not None})
 
 
 def register(subparsers, name: str) -> None:
@@ -42,9 +48,9 @@ def register(subparsers, name: str) -> None:
     s = sub.add_parser("sample", help="uniform sample of stable configurations to HDF5")
     _model_args(s)
     s.add_argument("--count", type=int, required=True, help="number of configurations")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--phi-min", type=float, default=None)
-    s.add_argument("--phi-max", type=float, default=None)
+    s.add_argument("--seed", type=seed, default=0)
+    s.add_argument("--phi-min", type=real(allow_inf=True), default=None)
+    s.add_argument("--phi-max", type=real(allow_inf=True), default=None)
     s.add_argument("--out", required=True, help="output HDF5 file (/lattice, /design, /starts)")
     s.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     s.set_defaults(func=cmd_sample)
@@ -53,20 +59,23 @@ def register(subparsers, name: str) -> None:
     _model_args(sh)
     g = sh.add_mutually_exclusive_group()
     g.add_argument("--rank", type=str, default=None, help="configuration of this rank")
-    g.add_argument("--seed", type=int, default=None, help="a uniformly random configuration")
+    g.add_argument("--seed", type=seed, default=None, help="a uniformly random configuration")
     g.add_argument("--in", dest="infile", default=None, help="a starts file written by sample")
     sh.add_argument("--start", type=int, default=0, help="start_id in --in (default 0)")
     sh.add_argument("--disk", type=int, default=None,
                     help="mark excluded, L and R sites of this disk (default: the highest disk)")
     sh.add_argument("--out", default="lattice_config.png")
+    sh.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     sh.set_defaults(func=cmd_show)
 
     pl = sub.add_parser("plot", help="Omega_L(phi) and the total count against N (PNG)")
     _model_args(pl)
-    pl.add_argument("--n-max", type=int, default=None,
+    from rvlp_hpc.lattice.model import MAX_N
+    pl.add_argument("--n-max", type=integer(1, MAX_N, "the largest N counted exactly"), default=None,
                     help="largest N of the total-vs-N figure (default: --n)")
     pl.add_argument("--out-omega", default="lattice_omega.png")
     pl.add_argument("--out-totals", default="lattice_totals.png")
+    pl.add_argument("--force", action="store_true", help="overwrite existing PNG files")
     pl.set_defaults(func=cmd_plot)
 
 
@@ -98,13 +107,13 @@ def cmd_sample(args) -> int:
     from rvlp_hpc.lattice.counting import count
     from rvlp_hpc.lattice.sampling import sample_starts
     from rvlp_hpc.lattice.store import write_starts
-    import os
     model = _model(args)
-    if os.path.exists(args.out) and not args.force:
-        raise UserError(f"lattice: {args.out} exists; refusing to overwrite it (use --force)")
+    check_output(args.out, "--out", overwrite=args.force)
     t0 = time.perf_counter()
     _sampler, sites, ranks, design = sample_starts(model, args.count, args.seed, args.phi_min,
                                                    args.phi_max, engine=args.engine)
+    check_free_space(os.path.dirname(args.out) or ".", 64 * 1024 + len(sites) * (16 * model.n + 64),
+                     f"--out {args.out}")   # HDF5 may crash rather than raise on a full disk
     write_starts(args.out, model, sites, ranks, histogram=count(model, engine=args.engine),
                  design=design, overwrite=args.force)
     print(f"wrote {len(sites)} configurations (population {design['population'][0]}, "
@@ -117,8 +126,14 @@ def cmd_show(args) -> int:
     import numpy as np
     from rvlp_hpc.lattice.plots import show_configuration
     from rvlp_hpc.lattice.sampling import Sampler, uniform_int
+    check_output(args.out, "--out", overwrite=args.force, image=True)
     if args.infile:
         from rvlp_hpc.lattice.store import read_starts
+        check_input(args.infile, "--in")
+        given = [flag for k, flag in MODEL_FLAGS.items() if getattr(args, k) is not None]
+        if given:
+            raise UserError(f"lattice: {given[0]} cannot be combined with --in: the model is read from "
+                            f"{args.infile}")
         d = read_starts(args.infile)
         model = d["model"]
         if not 0 <= args.start < len(d["positions"]):
@@ -156,9 +171,10 @@ def cmd_plot(args) -> int:
     from rvlp_hpc.lattice.counting import count
     from rvlp_hpc.lattice.plots import plot_omega, plot_totals
     model = _model(args)
-    n_max = args.n if args.n_max is None else args.n_max
-    if n_max < 1:
-        raise UserError(f"lattice: --n-max must be positive, got {n_max}")
+    n_max = model.n if args.n_max is None else args.n_max
+    check_distinct({"--out-omega": args.out_omega, "--out-totals": args.out_totals})
+    check_output(args.out_omega, "--out-omega", overwrite=args.force, image=True)
+    check_output(args.out_totals, "--out-totals", overwrite=args.force, image=True)
     from rvlp_hpc.lattice.counting import totals_by_n
     hist = count(model, engine=args.engine)
     plot_omega(hist, args.out_omega)

@@ -22,6 +22,10 @@ from rvlp_hpc.storeformat import phi_of_height
 
 # Row occupations are bit masks of width·K bits, held in int64 by the compiled kernels.
 MAX_COLUMNS = 62
+# The exact count's memory grows ~N^3 (K = 5, width 4, measured: N = 60 0.55 GiB 3 s, N = 100
+# 2.1 GiB 11 s, N = 150 3.2 GiB 45 s, N = 200 out of memory after 80 s); the fast two-limb sampler
+# ends at N = 102. Larger N is refused before anything is computed.
+MAX_N = 100
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,9 @@ class LatticeModel:
                 raise UserError(f"lattice: {name} must be an integer, got {getattr(self, name)!r}")
         if self.n <= 0:
             raise UserError(f"lattice: n (number of disks) must be positive, got {self.n}")
+        if self.n > MAX_N:
+            raise UserError(f"lattice: n = {self.n:,} disks exceeds the supported maximum {MAX_N} "
+                            f"(the exact count needs ~2 GiB at N = {MAX_N}, growing as N^3)")
         if self.resolution < 2:
             raise UserError(f"lattice: resolution K must be >= 2, got {self.resolution}")
         try:

@@ -63,7 +63,7 @@ def test_relax_small_pack(tmp_path, capsys):
     (["--n", "500", "--width", "10", "--top-margin", "-1", "--out", "X"], "top_margin"),
     (["--n", "100", "--p-bridge", "2", "--out", "X"], "p_bridge"),
     (["--n", "100"], "--out is required"),
-    (["--relax", "MISSING.h5", "--mu", "2"], "no such pack file"),
+    (["--relax", "MISSING.h5", "--mu", "2"], "MISSING.h5 does not exist"),
     (["--relax", "NOTPACK", "--mu", "2"], "cannot read the pack file"),
     (["--relax", "NOTPACK", "--mu", "-1"], "--mu must be"),
     (["--relax", "NOTPACK"], "needs --mu"),

@@ -89,15 +89,16 @@ def test_show_and_plot_write_pngs(tmp_path, capsys):
     (["sample", "--n", "5", "--count", "10", "--phi-min", "0.9", "--out", "X"], "no stable"),
     (["sample", "--n", "2", "--count", "441", "--out", "X"], "exceeds"),
     (["sample", "--n", "2", "--count", "0", "--out", "X"], "--count"),
-    (["show", "--n", "3", "--rank", "1660", "--out", "X"], "outside"),
-    (["show", "--n", "3", "--rank", "abc", "--out", "X"], "integer"),
+    (["show", "--n", "3", "--rank", "1660", "--out", "P"], "outside"),
+    (["show", "--n", "3", "--rank", "abc", "--out", "P"], "integer"),
 ])
 def test_bad_input_is_one_line_exit_2(argv, word, tmp_path, capsys):
-    argv = [str(tmp_path / "o.h5") if a == "X" else a for a in argv]
+    argv = [str(tmp_path / "o.h5") if a == "X" else str(tmp_path / "o.png") if a == "P" else a
+            for a in argv]
     code, _, err = run(capsys, *argv)
     assert code == 2
     assert word in err and err.count("\n") == 1 and "Traceback" not in err
-    assert not os.path.exists(tmp_path / "o.h5")
+    assert not os.path.exists(tmp_path / "o.h5") and not os.path.exists(tmp_path / "o.png")
 
 
 def test_console_script_bad_flag_no_traceback():
