@@ -20,6 +20,7 @@ SUBSYSTEMS = {
     "run": ("rvlp_hpc.campaign.cli", "run or resume a campaign from a TOML job file"),
     "status": ("rvlp_hpc.campaign.cli", "show the progress of a campaign run directory"),
     "grow": ("rvlp_hpc.growth.cli", "grow very loose stable packs by bridge growth"),
+    "export": ("rvlp_hpc.export.cli", "export a configuration to extended XYZ (OVITO/ASE) or LAMMPS"),
 }
 
 

@@ -26,6 +26,30 @@ def available() -> bool:
     return True
 
 
+# Before the box exists (the export deck in rvlp_hpc/export/lammps.py shares these lines).
+HEADER_COMMANDS = ["units lj", "dimension 2", "atom_style sphere", "boundary p f p",
+                   "atom_modify map array sort 0 0", "comm_modify vel yes"]
+
+
+def model_commands(model: ContactModel, *, skin: float) -> list[str]:
+    """The contact model, floor, gravity and integrator of :mod:`rvlp_hpc.dem.kernels` as LAMMPS
+    commands, for a box whose atoms already exist (unit diameter and mass)."""
+    if model.law != "hooke":
+        raise ValueError("the LAMMPS peer is set up for the hooke law only")
+    kn, kt, gn, gt, mu = model.kn, model.kt, model.gamma_n, model.gamma_t, model.mu
+    return [
+        "set atom * diameter 1.0", "set atom * mass 1.0",
+        f"pair_style gran/hooke/history {kn!r} {kt!r} {gn!r} {gt!r} {mu!r} 1 limit_damping",
+        "pair_coeff * *",
+        f"neighbor {skin!r} bin", "neigh_modify delay 0 every 1 check yes",
+        "fix integ all nve/sphere disc", "fix twod all enforce2d",
+        "fix grav all gravity 1.0 vector 0 -1 0",
+        f"fix floor all wall/gran granular hooke {kn!r} {gn!r} tangential linear_history "
+        f"{kt!r} {(gt / gn if gn > 0 else 0.0)!r} {mu!r} damping mass_velocity limit_damping "
+        "yplane 0.0 NULL",
+    ]
+
+
 class LammpsScene:
     """N disks in a periodic-x box of ``width`` with a floor, in one LAMMPS instance."""
 
@@ -40,29 +64,12 @@ class LammpsScene:
         self.lmp = lmp = lammps.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
         top = float(pos[:, 1].max() + 50.0) if height is None else float(height)
         width = float(width)
-        kn, kt, gn, gt, mu = model.kn, model.kt, model.gamma_n, model.gamma_t, model.mu
-        if model.law != "hooke":
-            raise ValueError("the LAMMPS peer is set up for the hooke law only")
-        cmds = [
-            "units lj", "dimension 2", "atom_style sphere", "boundary p f p",
-            "atom_modify map array sort 0 0", "comm_modify vel yes",
+        cmds = HEADER_COMMANDS + [
             f"region box block 0 {width!r} 0 {top!r} -0.5 0.5", "create_box 1 box",
         ]
         for x, y in pos:
             cmds.append(f"create_atoms 1 single {float(x % width)!r} {float(y)!r} 0.0")
-        cmds += [
-            "set atom * diameter 1.0", "set atom * mass 1.0",
-            f"pair_style gran/hooke/history {kn!r} {kt!r} {gn!r} {gt!r} {mu!r} 1 limit_damping",
-            "pair_coeff * *",
-            f"neighbor {skin!r} bin", "neigh_modify delay 0 every 1 check yes",
-            "fix integ all nve/sphere disc", "fix twod all enforce2d",
-            "fix grav all gravity 1.0 vector 0 -1 0",
-            f"fix floor all wall/gran granular hooke {kn!r} {gn!r} tangential linear_history "
-            f"{kt!r} {(gt / gn if gn > 0 else 0.0)!r} {mu!r} damping mass_velocity limit_damping "
-            "yplane 0.0 NULL",
-            f"timestep {dt!r}",
-            "thermo 0",
-        ]
+        cmds += model_commands(model, skin=skin) + [f"timestep {dt!r}", "thermo 0"]
         for c in cmds:
             lmp.command(c)
         if velocities is not None or omegas is not None:

@@ -134,3 +134,24 @@ def write_relaxed(path, result, *, overwrite: bool = False) -> str:
                        scene=result.scene, message=result.message,
                        bridges_intact=result.bridges_intact)
     return f"/relaxed/{name}"
+
+
+def read_relaxed(path, mu: float) -> dict:
+    """The relaxation /relaxed/mu_<mu> of a pack file as arrays (positions, angles, contacts_*)
+    plus its attributes and 'group'.  UserError if it is missing or truncated."""
+    h5py = _h5py()
+    name = relaxed_group_name(mu)
+    try:
+        with h5py.File(path, "r") as f:
+            if "relaxed" not in f or name not in f["relaxed"]:
+                have = sorted(f["relaxed"].keys()) if "relaxed" in f else []
+                raise UserError(f"{path} has no /relaxed/{name} (it has: {', '.join(have) or 'none'}; "
+                                f"run `rvlp grow --relax {path} --mu {float(mu):g}`)")
+            g = f["relaxed"][name]
+            out = {k: np.asarray(g[k][...]) for k in ("positions", "angles", "contacts_i", "contacts_j",
+                                                      "contacts_fn", "contacts_ft")}
+            out.update({k: (v.item() if hasattr(v, "item") else v) for k, v in g.attrs.items()})
+    except (OSError, KeyError) as exc:
+        raise UserError(f"{path}: cannot read /relaxed/{name} ({exc.__class__.__name__}: {exc})") from None
+    out["group"] = f"/relaxed/{name}"
+    return out

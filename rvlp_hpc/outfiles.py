@@ -1,0 +1,38 @@
+"""Output files of the CLIs: refuse before any work what would fail or overwrite, write atomically."""
+from __future__ import annotations
+
+import os
+
+from rvlp_hpc.errors import UserError
+
+
+def check_new_output(path, overwrite: bool, flag: str = "--force") -> None:
+    """UserError if ``path`` exists (unless ``overwrite``) or its directory is not writable."""
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise UserError(f"{path} is a directory, not an output file")
+    if os.path.exists(path) and not overwrite:
+        raise UserError(f"{path} exists; refusing to overwrite it (pass {flag})")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise UserError(f"cannot write {path}: directory {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UserError(f"cannot write {path}: directory {folder} is not writable")
+
+
+def write_texts(files: dict, overwrite: bool, flag: str = "--force") -> None:
+    """Write {path: text}; every path is checked before the first is written, each goes to a
+    temporary file first and is renamed, so nothing existing is lost if a write fails."""
+    for path in files:
+        check_new_output(path, overwrite, flag)
+    for path, text in files.items():
+        tmp = f"{path}.tmp-{os.getpid()}"
+        try:
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(text)
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise UserError(f"cannot write {path}: {exc.strerror or exc}") from None
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
