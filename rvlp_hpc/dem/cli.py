@@ -49,6 +49,19 @@ def register(subparsers, name: str) -> None:
     w.add_argument("--row", type=int, default=0, help="which result row of the file")
     w.add_argument("--out", default=None, help="PNG path (default FILE-ROW.png)")
     w.set_defaults(func=cmd_show)
+    v = sub.add_parser("movie", help="GIF/MP4 of one sedimentation: speed colours, force network at rest")
+    v.add_argument("--in", dest="inp", required=True, help="HDF5 file with /starts/positions [S, N, 2]")
+    v.add_argument("--index", type=int, default=0, help="which start (default 0)")
+    v.add_argument("--mu", type=float, default=0.5)
+    v.add_argument("--out", required=True, help="movie.gif, or movie.mp4 when ffmpeg is installed")
+    v.add_argument("--frames", type=int, default=100, help="frame budget, the hold included (default 100)")
+    v.add_argument("--hold", type=int, default=20, help="frames of the state at rest with its force network")
+    v.add_argument("--fps", type=float, default=15.0)
+    v.add_argument("--dpi", type=int, default=72)
+    v.add_argument("--dt", type=float, default=1e-4)
+    v.add_argument("--max-steps", type=int, default=2_000_000)
+    v.add_argument("--overwrite", "--force", dest="overwrite", action="store_true")
+    v.set_defaults(func=cmd_movie)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -93,4 +106,25 @@ def cmd_show(args) -> int:
     out = args.out or f"{os.path.splitext(args.file)[0]}-{args.row}.png"
     show_minimum(data, args.row, out)
     print(f"wrote {out}")
+    return 0
+
+
+def cmd_movie(args) -> int:
+    from rvlp_hpc.dem.io import read_starts
+    from rvlp_hpc.dem.model import ContactModel, SettleParams
+    from rvlp_hpc.dem.movie import MovieParams, make_movie, writer_for
+    from rvlp_hpc.errors import UserError
+    from rvlp_hpc.outfiles import check_new_output
+
+    movie = MovieParams(frames=args.frames, hold=args.hold, fps=args.fps, dpi=args.dpi)
+    model, params = ContactModel(mu=args.mu), SettleParams(dt=args.dt, max_steps=args.max_steps)
+    writer_for(args.out)
+    check_new_output(args.out, args.overwrite, "--overwrite")
+    starts, file_width, ids = read_starts(args.inp)
+    if not 0 <= args.index < starts.shape[0]:
+        raise UserError(f"--index {args.index} out of range: the file has {starts.shape[0]} starts (0..{starts.shape[0] - 1})")
+    info = make_movie(starts[args.index], model, args.out, width=file_width or 4.0, params=params, movie=movie,
+                      label=f"start {int(ids[args.index])}")
+    print(f"wrote {args.out}: {info['frames']} frames, {info['bytes'] / 1e6:.2f} MB, {info['status']} after "
+          f"{info['sim_time']:.1f} tau, phi_f = {info['phi']:.4f} ({info['wall_time']:.1f} s)")
     return 0

@@ -4,21 +4,26 @@ from __future__ import annotations
 import numpy as np
 
 
-def draw_state(ax, positions, contacts, width, *, start=None, title="", max_lw=6.0, show_floor=True):
+def draw_state(ax, positions, contacts, width, *, start=None, title="", max_lw=6.0, show_floor=True,
+               facecolors=None):
+    """``facecolors``: one colour per disk (default: all light blue)."""
     from matplotlib.collections import LineCollection, PatchCollection
     from matplotlib.patches import Circle
 
-    def disks(pos, **kw):
-        patches = []
-        for x, y in pos:
+    def disks(pos, colors=None, **kw):
+        patches, fc = [], []
+        for k, (x, y) in enumerate(pos):
             for shift in (-width, 0.0, width):        # periodic images that cut into the box
                 if -0.5 < x + shift < width + 0.5:
                     patches.append(Circle((x + shift, y), 0.5))
+                    fc.append(None if colors is None else colors[k])
+        if colors is not None:
+            kw["facecolor"] = fc
         ax.add_collection(PatchCollection(patches, **kw))
 
     if start is not None:
         disks(start, facecolor="none", edgecolor="0.6", linestyle="--", linewidth=0.7)
-    disks(positions, facecolor=(0.81, 0.88, 0.95, 0.55), edgecolor="#1f4e79", linewidth=0.8)
+    disks(positions, colors=facecolors, facecolor=(0.81, 0.88, 0.95, 0.55), edgecolor="#1f4e79", linewidth=0.8)
     if contacts is not None and len(contacts):
         segs, lws, colors = [], [], []
         fmax = max(float(np.max(contacts.fn)), 1e-12)
