@@ -59,13 +59,26 @@ def _models(args):
         (fit.model if fit is not None else None)
 
 
+def _check_output_dir(path):
+    """Refuse, before the analysis runs, an output directory that cannot be created or written."""
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise AnalysisError(f"cannot write the analysis: {path} exists and is not a directory")
+    parent = path if os.path.isdir(path) else os.path.dirname(os.path.abspath(path))
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise AnalysisError(f"cannot write the analysis: {parent} is not writable")
+
+
 def cmd_report(args):
     from .report import run_report
+    if os.path.isdir(args.run_dir):
+        _check_output_dir(os.path.join(args.run_dir, "analysis"))
     s = run_report(args.run_dir, bin_width=args.bin_width, n_boot=args.bootstrap, seed=args.seed,
                    mus=args.mu, force=args.force)
     out = os.path.join(args.run_dir, "analysis")
     if args.json:
-        print(json.dumps({k: v for k, v in s.items() if k != "omega"}, indent=1))
+        # exactly the summary.json just written, for pipelines (`... --json | jq .phi_peak`)
+        with open(os.path.join(out, "summary.json")) as fh:
+            sys.stdout.write(fh.read() + "\n")
     else:
         for m, p, ci, nd in zip(s["mu"], s["phi_peak"], s["phi_peak_ci"], s["n_distinct"]):
             ps = "no estimate" if p is None else f"phi_rlp (max of S) = {p:.4f}" + (
@@ -151,7 +164,7 @@ def build_parser():
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--mu", type=float, action="append", help="analyse only this mu (repeatable)")
     r.add_argument("--force", action="store_true", help="overwrite an analysis of another campaign")
-    r.add_argument("--json", action="store_true", help="print summary.json (without tables)")
+    r.add_argument("--json", action="store_true", help="print summary.json to stdout (instead of the table)")
     r.set_defaults(func=cmd_report)
 
     for name, func, helptext in (("tapping", cmd_tapping, "tap sequence and steady state (Eq. 2)"),

@@ -221,10 +221,21 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
         summary["phi_rvlp_error"] = fnum(fits[m].errors["phi_rvlp"])
         summary["phi_rvlp_from_mu"] = m
     with open(os.path.join(out, "summary.json"), "w") as fh:
-        json.dump(summary, fh, indent=1)
+        json.dump(_finite_or_null(summary), fh, indent=1, allow_nan=False)   # strict JSON for pipelines
     with open(os.path.join(out, "report.md"), "w") as fh:
         fh.write(_report_md(store, estimates, fits, summary, robust, loose))
     return summary
+
+
+def _finite_or_null(obj):
+    """The summary with every NaN/inf (a missing estimate) as null: strict JSON."""
+    if isinstance(obj, dict):
+        return {k: _finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_null(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def _ci(ci, nd=3):
