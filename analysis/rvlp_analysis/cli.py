@@ -17,7 +17,7 @@ import warnings
 import numpy as np
 
 from . import __version__
-from .errors import AnalysisError, AnalysisWarning
+from .errors import AnalysisError, AnalysisNote, AnalysisWarning
 
 
 class _Parser(argparse.ArgumentParser):
@@ -80,8 +80,10 @@ def cmd_report(args):
         with open(os.path.join(out, "summary.json")) as fh:
             sys.stdout.write(fh.read() + "\n")
     else:
-        for m, p, ci, nd in zip(s["mu"], s["phi_peak"], s["phi_peak_ci"], s["n_distinct"]):
-            ps = "no estimate" if p is None else f"phi_rlp (max of S) = {p:.4f}" + (
+        from .entropy import ESTIMATORS
+        for m, p, ci, nd, est in zip(s["mu"], s["phi_peak"], s["phi_peak_ci"], s["n_distinct"], s["estimator"]):
+            what = "phi_rlp (max of S)" if est in (None, "occupancy") else f"peak of the {ESTIMATORS[est]} estimate"
+            ps = "no estimate" if p is None else f"{what} = {p:.4f}" + (
                 "" if ci is None or None in ci else f" [{ci[0]:.4f}, {ci[1]:.4f}]")
             print(f"mu = {m:g}: {nd} distinct states, {ps}")
         print(f"wrote {out}/report.md, summary.json and {len(s['figures'])} figures")
@@ -197,7 +199,8 @@ def build_parser():
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"rvlp-analyze: warning: {message}", file=sys.stderr)
+    kind = "note" if issubclass(category, AnalysisNote) else "warning"
+    print(f"rvlp-analyze: {kind}: {message}", file=sys.stderr)
 
 
 def main(argv=None):

@@ -11,3 +11,7 @@ class AnalysisError(Exception):
 
 class AnalysisWarning(UserWarning):
     """Something the user should know but that does not stop the analysis (e.g. a partial campaign)."""
+
+
+class AnalysisNote(AnalysisWarning):
+    """A limitation of the input that is expected, not a fault (a demo-size campaign); printed as a note."""

@@ -11,7 +11,7 @@ import numpy as np
 from . import entropy as ent
 from . import figures
 from . import tapping as tap
-from .errors import AnalysisError, AnalysisWarning
+from .errors import AnalysisError, AnalysisNote, AnalysisWarning
 from .omega import default_edges, estimate_omega, lattice_density
 from .store import open_store
 
@@ -89,7 +89,7 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
     for m in chosen:
         if m not in store.results:
             raise AnalysisError(f"store has no results for mu = {m:g}")
-    estimates, fits = [], {}
+    estimates, fits, fallbacks = [], {}, []
     for m in chosen:
         r = store.results[m]
         if r.n_rows == 0:
@@ -105,13 +105,14 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
             if fits[m].message:
                 msg = f"mu = {m:g}: {fits[m].message}"
                 notes.append(msg)
-                warnings.warn(msg, AnalysisWarning, stacklevel=2)
+                fallbacks.append(msg)
         except AnalysisError as exc:
             msg = f"mu = {m:g}: {exc}"
             notes.append(msg)
             warnings.warn(msg, AnalysisWarning, stacklevel=2)
     if not estimates:
         raise AnalysisError("no mu has stored runs: nothing to analyse")
+    _warn_fallbacks(fallbacks, fits, estimates, notes)
     os.makedirs(out, exist_ok=True)
 
     # ---- figures
@@ -225,6 +226,24 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
     with open(os.path.join(out, "report.md"), "w") as fh:
         fh.write(_report_md(store, estimates, fits, summary, robust, loose))
     return summary
+
+
+def _warn_fallbacks(fallbacks, fits, estimates, notes):
+    """The fits that fell back from the default estimate: one line, not one per mu, when the
+    campaign is simply too small for it (the demo); the per-mu details stay in report.md."""
+    small = bool(fallbacks) and len(fallbacks) == len(fits) and all("needs at least" in m for m in fallbacks)
+    if not small:
+        for msg in fallbacks:
+            warnings.warn(msg, AnalysisWarning, stacklevel=3)
+        return
+    runs = sorted(e.n_settled for e in estimates)
+    sizes = f"{runs[0]}" if runs[0] == runs[-1] else f"{runs[0]}-{runs[-1]}"
+    line = (f"a campaign this small ({sizes} settled runs per mu) shows the exact Omega_L, the "
+            f"phi_f distributions and lower bounds on Omega_mu, not where S peaks: too few phi bins hold two runs "
+            f"of one state for the default estimate (~10^4 runs per mu do, jobs/paper.toml), so the lower bound "
+            f"max(Eq. (1), Hill-2) was fitted; per-mu details in report.md")
+    notes.append(line)
+    warnings.warn(line, AnalysisNote, stacklevel=3)
 
 
 def _finite_or_null(obj):

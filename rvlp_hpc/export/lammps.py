@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 from rvlp_hpc.dem.lammps_peer import HEADER_COMMANDS, model_commands
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.export.sources import Configuration
@@ -105,3 +107,35 @@ def deck_text(config: Configuration, data_file: str) -> str:
 def lammps_texts(config: Configuration, path: str) -> dict:
     """{path: the data file, deck_path(path): the input deck}."""
     return {path: data_text(config), deck_path(path): deck_text(config, path)}
+
+
+def read_dump(path, n: int) -> np.ndarray:
+    """(frames, n, 5): x (unwrapped), y, vx, vy, omega_z of every frame of the deck's dump
+    (``dump custom id xu y vx vy omegaz``, sorted by id)."""
+    lines = open(path).read().splitlines()
+    frames, k = [], 0
+    while k < len(lines):
+        if lines[k] != "ITEM: TIMESTEP" or int(lines[k + 3]) != n:
+            raise UserError(f"{path}: not a dump of {n} atoms written by the exported deck (line {k + 1})")
+        rows = np.array([[float(v) for v in line.split()] for line in lines[k + 9:k + 9 + n]])
+        frames.append(rows[:, 1:])
+        k += 9 + n
+    return np.array(frames)
+
+
+def run_deck(deck, **variables) -> dict:
+    """Run an exported deck through the ``lammps`` module (in the current directory); ``variables``
+    override its index variables.  Returns the final steps, phi and ke_max (largest kinetic
+    energy of a disk, mgD)."""
+    import mpi4py.MPI  # noqa: F401  (must precede lammps)
+    import lammps
+    args = ["-log", "none", "-screen", "none", "-nocite"]
+    for k, v in variables.items():
+        args += ["-var", k, str(v)]
+    lmp = lammps.lammps(cmdargs=args)
+    try:
+        lmp.file(str(deck))
+        return {"steps": int(lmp.get_thermo("step")), "phi": float(lmp.extract_variable("phi")),
+                "ke_max": float(lmp.get_thermo("c_ke_max"))}
+    finally:
+        lmp.close()

@@ -76,3 +76,19 @@ def test_report_refuses_an_unwritable_analysis_directory(tmp_path):
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "is not a directory" in r.stderr and "Traceback" not in r.stderr
     assert (tmp_path / "analysis").read_text() == "not a directory"
+
+
+def test_a_demo_size_campaign_gets_one_note_instead_of_a_warning_per_mu(tmp_path):
+    """Too few runs for a coincidence in 6 bins at any mu (the demo): one `note` line saying what
+    such a campaign can show, no per-mu warnings on the terminal; report.md keeps the details."""
+    synthetic.synthetic_campaign(str(tmp_path / "store.h5"), mus=(0.2, 1.0), seed=8,
+                                 counts_by_s={s: 30 for s in range(260, 341, 4)},
+                                 strata=[(260, 300), (304, 340)], n_per_stratum=[12, 12])
+    r = subprocess.run([sys.executable, "-m", "rvlp_analysis.cli", "report", str(tmp_path), "--bootstrap", "5"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rvlp-analyze: note: a campaign this small (24 settled runs"), lines
+    assert "peak of the max(Eq. (1), Hill-2 bound) estimate" in r.stdout
+    md = (tmp_path / "analysis" / "report.md").read_text()
+    assert md.count("fitted the max(Eq. (1), Hill-2 bound) estimate (occupancy:") == 2

@@ -12,6 +12,7 @@ from rvlp_hpc.export.sources import geometric_contacts
 from rvlp_hpc.growth.store import read_pack
 
 ase_io = pytest.importorskip("ase.io")
+pytestmark = pytest.mark.filterwarnings("ignore:MPI was initialized in ase.parallel:FutureWarning")
 
 # (CLI selection, how to get the expected positions from the source files)
 CASES = {
@@ -22,7 +23,7 @@ CASES = {
     "minimum.h5 start": (lambda s: [str(s["minimum"]), "--row", "1", "--start"],
                          lambda s: read_minima(str(s["minimum"]))["start_positions"][1]),
     "store minimum": (lambda s: [str(s["store"].parent), "--start-id", "1", "--mu", "1"],
-                      lambda s: read_minima(str(s["minimum"]))["positions"][0]),
+                      lambda s: read_minima(str(s["minimum"]))["positions"][1]),
     "store start": (lambda s: [str(s["store"]), "--start-id", "2", "--start"],
                     lambda s: read_starts(str(s["starts"]))[0][2]),
     "grown pack": (lambda s: [str(s["pack"])], lambda s: read_pack(str(s["pack"]))[0].positions),
@@ -88,9 +89,9 @@ def test_bad_inputs_are_refused_with_one_line_and_nothing_overwritten(sources, t
     out = tmp_path / "x.xyz"
     s, m, st = str(sources["starts"]), str(sources["minimum"]), str(sources["store"])
     _fails(["export", m, "--row", "5", "--out", str(out)], capsys, "--row 5 out of range")
-    _fails(["export", s, "--index", "3", "--out", str(out)], capsys, "--index 3 out of range")
-    _fails(["export", st, "--start-id", "9", "--mu", "1", "--out", str(out)], capsys, "no start with start_id 9")
-    _fails(["export", st, "--start-id", "0", "--mu", "1", "--out", str(out)], capsys, "has no result at mu = 1")
+    _fails(["export", s, "--index", "20", "--out", str(out)], capsys, "--index 20 out of range")
+    _fails(["export", st, "--start-id", "29", "--mu", "1", "--out", str(out)], capsys, "no start with start_id 29")
+    _fails(["export", st, "--start-id", "5", "--mu", "1", "--out", str(out)], capsys, "has no result at mu = 1")
     _fails(["export", st, "--start-id", "1", "--mu", "0.3", "--out", str(out)], capsys, "no group /results/mu_0.3")
     _fails(["export", str(sources["pack"]), "--mu", "2", "--out", str(out)], capsys, "no /relaxed/mu_2.0")
     _fails(["export", s, "--row", "0", "--out", str(out)], capsys, "--row does not apply to a starts file")
