@@ -20,6 +20,7 @@ import numpy as np
 from rvlp_hpc.dem.model import MOMENT_OF_INERTIA, ContactModel, SettleParams
 from rvlp_hpc.dem.sediment import settle, trajectory
 from rvlp_hpc.errors import UserError
+from rvlp_hpc.outfiles import replaced_atomically
 
 MAX_RECORD_BYTES = 400e6     # the fine trajectory record the frames are picked from
 
@@ -134,10 +135,9 @@ def make_movie(start, model: ContactModel, out: str, *, width: float = 4.0,
         corner.set_text(text)
 
     label = f"{label + ': ' if label else ''}N = {res.positions.shape[0]}, μ = {model.mu:g}"
-    tmp = f"{os.path.splitext(out)[0]}.tmp-{os.getpid()}{os.path.splitext(out)[1]}"
     writer = writer_cls(fps=movie.fps)
     try:
-        with writer.saving(fig, tmp, movie.dpi):
+        with replaced_atomically(out) as tmp, writer.saving(fig, tmp, movie.dpi):
             for s, st, e in zip(steps, states, ke):
                 frame(st[:, :2], st[:, 2:4], None, f"t = {s * params.dt:5.2f} τ   E_kin = {e:.1e} mgD",
                       label + ", colour: speed")
@@ -149,13 +149,8 @@ def make_movie(start, model: ContactModel, out: str, *, width: float = 4.0,
                       f"t = {res.sim_time:5.2f} τ   E_kin = {final_ke:.1e} mgD\n{res.status}, φ = {res.phi:.4f}",
                       label + f", at rest: force network\n(line width ∝ F_n, max {fmax:.1f} mg)")
                 writer.grab_frame()
-        os.replace(tmp, out)
-    except OSError as exc:
-        raise UserError(f"cannot write {out}: {exc.strerror or exc}") from None
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return {"status": res.status, "phi": res.phi, "steps": res.steps, "sim_time": res.sim_time,
             "frames": int(steps.size + movie.hold), "bytes": os.path.getsize(out), "wall_time": time.perf_counter() - t0,
             "sim_wall_time": t_sim, "result": res, "frame_steps": steps, "frame_states": states}

@@ -10,6 +10,7 @@ from rvlp_hpc import __version__
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.lattice.counting import Histogram
 from rvlp_hpc.lattice.model import LatticeModel
+from rvlp_hpc.outfiles import replaced_atomically
 
 UNITS = "length D (disk diameter), mass m (disk mass), g = 1, time tau = sqrt(D/g), force mg"
 STR = None  # set lazily: h5py string dtype
@@ -95,24 +96,16 @@ def write_starts(path, model: LatticeModel, sites_list, ranks, *,
         histogram = count(model)
     if histogram.model != model:
         raise ValueError("histogram of a different model")
-    tmp = f"{path}.tmp-{os.getpid()}"
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = "rvlp-starts"
-            f.attrs["format_version"] = 1
-            f.attrs["units"] = UNITS
-            f.attrs["software_version"] = __version__
-            f.attrs["git_revision"] = _git_revision()
-            write_lattice_group(f, histogram)
-            if design is not None:
-                write_design_group(f, **design)
-            write_starts_group(f, model, sites_list, ranks, strata)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise UserError(f"lattice: cannot write {path}: {exc.strerror or exc}") from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with replaced_atomically(path, "lattice: ") as tmp, h5py.File(tmp, "w") as f:
+        f.attrs["format"] = "rvlp-starts"
+        f.attrs["format_version"] = 1
+        f.attrs["units"] = UNITS
+        f.attrs["software_version"] = __version__
+        f.attrs["git_revision"] = _git_revision()
+        write_lattice_group(f, histogram)
+        if design is not None:
+            write_design_group(f, **design)
+        write_starts_group(f, model, sites_list, ranks, strata)
 
 
 def read_starts(path) -> dict:

@@ -49,7 +49,7 @@ def test_extxyz_read_back_by_ase_is_exact(case, sources, tmp_path, capsys):
     assert atoms.info["n_contacts"] == c.shape[0]
     i, j = c[:, 0].astype(int), c[:, 1].astype(int)
     assert np.array_equal(z, np.bincount(i, minlength=len(atoms)) + np.bincount(j[j >= 0], minlength=len(atoms)))
-    if "start" in case and case != "store start":
+    if "start" in case:
         assert np.all(atoms.arrays["velo"] == 0.0)                 # a start is at rest
 
 
