@@ -16,7 +16,7 @@ from rvlp_hpc.errors import UserError
 # (module, help) for each subsystem; imported lazily so that `rvlp lattice` does not pay for the DEM.
 SUBSYSTEMS = {
     "lattice": ("rvlp_hpc.lattice.cli", "exact lattice model: count, sample, show, plot"),
-    "dem": ("rvlp_hpc.dem.cli", "DEM sedimentation: settle, show"),
+    "dem": ("rvlp_hpc.dem.cli", "DEM sedimentation: settle, show, movie"),
     "run": ("rvlp_hpc.campaign.cli", "run or resume a campaign from a TOML job file"),
     "status": ("rvlp_hpc.campaign.cli", "show the progress of a campaign run directory"),
     "grow": ("rvlp_hpc.growth.cli", "grow very loose stable packs by bridge growth"),

@@ -1,4 +1,4 @@
-"""`rvlp dem settle` and `rvlp dem show`."""
+"""`rvlp dem settle`, `rvlp dem show` and `rvlp dem movie`."""
 from __future__ import annotations
 
 import argparse
@@ -27,7 +27,7 @@ def _indices(text: str, count: int) -> list[int]:
 
 
 def register(subparsers, name: str) -> None:
-    p = subparsers.add_parser(name, help="DEM sedimentation: settle, show")
+    p = subparsers.add_parser(name, help="DEM sedimentation: settle, show, movie")
     sub = p.add_subparsers(dest="dem_command", metavar="COMMAND", parser_class=type(p))
     s = sub.add_parser("settle", help="sediment lattice starts from a starts file into minimum.h5")
     s.add_argument("--in", dest="inp", required=True, help="HDF5 file with /starts/positions [S, N, 2]")

@@ -77,6 +77,8 @@ def kinetic_energy(rec: np.ndarray) -> np.ndarray:
 def sedimentation_frames(start, model: ContactModel, *, width: float, params: SettleParams, n_frames: int):
     """(settle result, steps [F], states [F, n, 6]) of F <= n_frames frames from start to rest."""
     res = settle(start, model, width=width, params=params)
+    if res.status == "unstable":
+        raise UserError(f"the sedimentation is unstable ({res.message}): no movie of it")
     steps = frame_steps(res.steps, n_frames)
     n = res.positions.shape[0]
     # record at the finest frame spacing (the first), pick the frames from it

@@ -57,7 +57,8 @@ def test_movie_cli_writes_a_gif_within_the_frame_budget(starts_file, tmp_path, c
     before = out.read_bytes()
     argv = ["dem", "movie", "--in", str(starts_file), "--out", str(out), "--frames", "8", "--hold", "2", "--dpi", "30"]
     for extra, needle in [([], "refusing to overwrite"), (["--frames", "2", "--overwrite"], "frames must be"),
-                          (["--hold", "7", "--overwrite"], "hold must be"), (["--index", "1", "--overwrite"], "--index 1 out of range")]:
+                          (["--hold", "7", "--overwrite"], "hold must be"), (["--index", "1", "--overwrite"], "--index 1 out of range"),
+                          (["--dt", "0.01", "--overwrite"], "unstable")]:
         assert main(argv + extra) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
