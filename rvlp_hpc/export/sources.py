@@ -43,6 +43,16 @@ class Configuration:
         return phi_of(self.positions, self.width)
 
 
+def contact_normals(positions, width: float, i, j) -> np.ndarray:
+    """(c, 2) unit normals from j to i (minimum image in x); (0, 1) for the floor (j = -1)."""
+    pos = np.asarray(positions, float)
+    i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+    d = pos[i] - pos[np.maximum(j, 0)]
+    d[:, 0] -= width * np.round(d[:, 0] / width)
+    d[j < 0] = (0.0, 1.0)
+    return d / np.hypot(d[:, 0], d[:, 1])[:, None]
+
+
 def geometric_contacts(positions, width: float, tol: float) -> Contacts:
     """Pairs closer than D + tol (minimum image in x) and disks within 1/2 D + tol of the floor,
     with unknown forces (NaN): the network of a source that stores no contacts."""
@@ -52,16 +62,12 @@ def geometric_contacts(positions, width: float, tol: float) -> Contacts:
     pi, pj = K.build_list(x, y, float(width), float(tol), pos.shape[0] > 64)
     dx = x[pi] - x[pj]
     dx -= width * np.round(dx / width)
-    dy = y[pi] - y[pj]
-    r = np.hypot(dx, dy)
-    keep = r < 1.0 + tol
+    keep = np.hypot(dx, y[pi] - y[pj]) < 1.0 + tol
     floor = np.flatnonzero(y < 0.5 + tol)
     i = np.concatenate([pi[keep], floor]).astype(np.int64)
     j = np.concatenate([pj[keep], np.full(floor.size, -1)]).astype(np.int64)
-    normal = np.concatenate([np.column_stack([dx[keep], dy[keep]]) / r[keep, None],
-                             np.tile([0.0, 1.0], (floor.size, 1))]).reshape(-1, 2)
     nan = np.full(i.size, np.nan)
-    return Contacts(i, j, nan, nan.copy(), normal)
+    return Contacts(i, j, nan, nan.copy(), contact_normals(pos, width, i, j))
 
 
 def contact_network(config: Configuration) -> tuple[Contacts, str]:
@@ -262,9 +268,10 @@ def _from_pack(path, mu) -> Configuration:
                              source=f"{path} /grown", model=ContactModel(mu=0.5, gamma_t=DEFAULT_GAMMA_T),
                              params=SettleParams(), contact_tol=1e-6)
     rel = read_relaxed(path, mu)
+    pos = _wrap(rel["positions"], width)
     contacts = Contacts(rel["contacts_i"], rel["contacts_j"], rel["contacts_fn"], rel["contacts_ft"],
-                        np.full((rel["contacts_i"].size, 2), np.nan))
-    return Configuration(positions=_wrap(rel["positions"], width), width=width, kind="relaxed pack",
+                        contact_normals(pos, width, rel["contacts_i"], rel["contacts_j"]))
+    return Configuration(positions=pos, width=width, kind="relaxed pack",
                          source=f"{path} {rel['group']} (status {rel['status']})",
                          model=ContactModel(mu=float(mu), gamma_t=DEFAULT_GAMMA_T), params=SettleParams(),
                          angles=rel["angles"], contacts=contacts)

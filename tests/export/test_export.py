@@ -77,6 +77,8 @@ def test_geometric_contacts_of_a_minimum_are_its_dem_contacts(sources):
     dem = cfg.contacts
     key = lambda c: sorted(zip(c.i.tolist(), c.j.tolist()))
     assert key(geo) == key(dem) and len(dem) > 20
+    og, od = np.lexsort((geo.j, geo.i)), np.lexsort((dem.j, dem.i))
+    assert np.max(np.abs(geo.normal[og] - dem.normal[od])) < 1e-12      # and the DEM's normals
 
 
 def _fails(argv, capsys, needle):
