@@ -1,4 +1,4 @@
-"""`rvlp dem settle`, `rvlp dem show` and `rvlp dem movie`."""
+"""`rvlp dem settle` and `rvlp dem show`."""
 from __future__ import annotations
 
 import argparse
@@ -27,7 +27,7 @@ def _indices(text: str, count: int) -> list[int]:
 
 
 def register(subparsers, name: str) -> None:
-    p = subparsers.add_parser(name, help="DEM sedimentation: settle, show, movie")
+    p = subparsers.add_parser(name, help="DEM sedimentation: settle, show")
     sub = p.add_subparsers(dest="dem_command", metavar="COMMAND", parser_class=type(p))
     s = sub.add_parser("settle", help="sediment lattice starts from a starts file into minimum.h5")
     s.add_argument("--in", dest="inp", required=True, help="HDF5 file with /starts/positions [S, N, 2]")
@@ -110,6 +110,7 @@ def cmd_show(args) -> int:
 
 
 def cmd_movie(args) -> int:
+    """`rvlp dem movie` (rvlp_hpc/dem/movie.py)."""
     from rvlp_hpc.dem.io import read_starts
     from rvlp_hpc.dem.model import ContactModel, SettleParams
     from rvlp_hpc.dem.movie import MovieParams, make_movie, writer_for
