@@ -240,8 +240,9 @@ def _warn_fallbacks(fallbacks, fits, estimates, notes):
     sizes = f"{runs[0]}" if runs[0] == runs[-1] else f"{runs[0]}-{runs[-1]}"
     line = (f"a campaign this small ({sizes} settled runs per mu) shows the exact Omega_L, the "
             f"phi_f distributions and lower bounds on Omega_mu, not where S peaks: too few phi bins hold two runs "
-            f"of one state for the default estimate (~10^4 runs per mu do, jobs/paper.toml), so the lower bound "
-            f"max(Eq. (1), Hill-2) was fitted; per-mu details in report.md")
+            f"of one state for the default estimate (~10^4 runs per mu do, jobs/paper.toml), so the "
+            f"{' / '.join(sorted({ent.ESTIMATORS[f.estimator] for f in fits.values()}))} estimate was fitted; "
+            f"per-mu details in report.md")
     notes.append(line)
     warnings.warn(line, AnalysisNote, stacklevel=3)
 
