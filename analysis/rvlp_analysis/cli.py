@@ -18,7 +18,7 @@ import warnings
 import numpy as np
 
 from . import __version__
-from .errors import AnalysisError, AnalysisWarning
+from .errors import AnalysisError, AnalysisNote, AnalysisWarning
 
 
 # Sizes refused up front (docs/analysis.md, "Limits"), each with the reason its message gives:
@@ -98,16 +98,31 @@ def _models(args):
         (fit.model if fit is not None else None)
 
 
+def _check_output_dir(path):
+    """Refuse, before the analysis runs, an output directory that cannot be created or written."""
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise AnalysisError(f"cannot write the analysis: {path} exists and is not a directory")
+    parent = path if os.path.isdir(path) else os.path.dirname(os.path.abspath(path))
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise AnalysisError(f"cannot write the analysis: {parent} is not writable")
+
+
 def cmd_report(args):
     from .report import run_report
+    if os.path.isdir(args.run_dir):
+        _check_output_dir(os.path.join(args.run_dir, "analysis"))
     s = run_report(args.run_dir, bin_width=args.bin_width, n_boot=args.bootstrap, seed=args.seed,
                    mus=args.mu, force=args.force)
     out = os.path.join(args.run_dir, "analysis")
     if args.json:
-        print(json.dumps({k: v for k, v in s.items() if k != "omega"}, indent=1))
+        # exactly the summary.json just written, for pipelines (`... --json | jq .phi_peak`)
+        with open(os.path.join(out, "summary.json")) as fh:
+            sys.stdout.write(fh.read() + "\n")
     else:
-        for m, p, ci, nd in zip(s["mu"], s["phi_peak"], s["phi_peak_ci"], s["n_distinct"]):
-            ps = "no estimate" if p is None else f"phi_rlp (max of S) = {p:.4f}" + (
+        from .entropy import ESTIMATORS
+        for m, p, ci, nd, est in zip(s["mu"], s["phi_peak"], s["phi_peak_ci"], s["n_distinct"], s["estimator"]):
+            what = "phi_rlp (max of S)" if est in (None, "occupancy") else f"peak of the {ESTIMATORS[est]} estimate"
+            ps = "no estimate" if p is None else f"{what} = {p:.4f}" + (
                 "" if ci is None or None in ci else f" [{ci[0]:.4f}, {ci[1]:.4f}]")
             print(f"mu = {m:g}: {nd} distinct states, {ps}")
         print(f"wrote {out}/report.md, summary.json and {len(s['figures'])} figures")
@@ -190,7 +205,7 @@ def build_parser():
     r.add_argument("--seed", type=_seed, default=0)
     r.add_argument("--mu", type=_mu, action="append", help="analyse only this mu (repeatable)")
     r.add_argument("--force", action="store_true", help="overwrite an analysis of another campaign")
-    r.add_argument("--json", action="store_true", help="print summary.json (without tables)")
+    r.add_argument("--json", action="store_true", help="print summary.json to stdout (instead of the table)")
     r.set_defaults(func=cmd_report)
 
     for name, func, helptext in (("tapping", cmd_tapping, "tap sequence and steady state (Eq. 2)"),
@@ -224,7 +239,8 @@ def build_parser():
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"rvlp-analyze: warning: {message}", file=sys.stderr)
+    kind = "note" if issubclass(category, AnalysisNote) else "warning"
+    print(f"rvlp-analyze: {kind}: {message}", file=sys.stderr)
 
 
 def main(argv=None):

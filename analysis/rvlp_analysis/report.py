@@ -12,7 +12,7 @@ import numpy as np
 from . import entropy as ent
 from . import figures
 from . import tapping as tap
-from .errors import AnalysisError, AnalysisWarning
+from .errors import AnalysisError, AnalysisNote, AnalysisWarning
 from .omega import default_edges, estimate_omega, lattice_density
 from .reportlock import ReportLock
 from .store import open_store
@@ -121,7 +121,7 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force):
     for m in chosen:
         if m not in store.results:
             raise AnalysisError(f"store has no results for mu = {m:g}")
-    estimates, fits = [], {}
+    estimates, fits, fallbacks = [], {}, []
     for m in chosen:
         r = store.results[m]
         if r.n_rows == 0:
@@ -137,13 +137,14 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force):
             if fits[m].message:
                 msg = f"mu = {m:g}: {fits[m].message}"
                 notes.append(msg)
-                warnings.warn(msg, AnalysisWarning, stacklevel=2)
+                fallbacks.append(msg)
         except AnalysisError as exc:
             msg = f"mu = {m:g}: {exc}"
             notes.append(msg)
             warnings.warn(msg, AnalysisWarning, stacklevel=2)
     if not estimates:
         raise AnalysisError("no mu has stored runs: nothing to analyse")
+    _warn_fallbacks(fallbacks, fits, estimates, notes)
     os.makedirs(out, exist_ok=True)
 
     # ---- figures
@@ -256,10 +257,40 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force):
         summary["phi_rvlp_error"] = fnum(fits[m].errors["phi_rvlp"])
         summary["phi_rvlp_from_mu"] = m
     with open(os.path.join(out, "summary.json"), "w") as fh:
-        json.dump(summary, fh, indent=1)
+        json.dump(_finite_or_null(summary), fh, indent=1, allow_nan=False)   # strict JSON for pipelines
     with open(os.path.join(out, "report.md"), "w") as fh:
         fh.write(_report_md(store, estimates, fits, summary, robust, loose))
     return summary
+
+
+def _warn_fallbacks(fallbacks, fits, estimates, notes):
+    """The fits that fell back from the default estimate: one line, not one per mu, when the
+    campaign is simply too small for it (the demo); the per-mu details stay in report.md."""
+    small = bool(fallbacks) and len(fallbacks) == len(fits) and all("needs at least" in m for m in fallbacks)
+    if not small:
+        for msg in fallbacks:
+            warnings.warn(msg, AnalysisWarning, stacklevel=3)
+        return
+    runs = sorted(e.n_settled for e in estimates)
+    sizes = f"{runs[0]}" if runs[0] == runs[-1] else f"{runs[0]}-{runs[-1]}"
+    line = (f"a campaign this small ({sizes} settled runs per mu) shows the exact Omega_L, the "
+            f"phi_f distributions and lower bounds on Omega_mu, not where S peaks: too few phi bins hold two runs "
+            f"of one state for the default estimate (~10^4 runs per mu do, jobs/paper.toml), so the "
+            f"{' / '.join(sorted({ent.ESTIMATORS[f.estimator] for f in fits.values()}))} estimate was fitted; "
+            f"per-mu details in report.md")
+    notes.append(line)
+    warnings.warn(line, AnalysisNote, stacklevel=3)
+
+
+def _finite_or_null(obj):
+    """The summary with every NaN/inf (a missing estimate) as null: strict JSON."""
+    if isinstance(obj, dict):
+        return {k: _finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_null(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def _ci(ci, nd=3):

@@ -8,6 +8,7 @@ from rvlp_hpc import storeformat as fmt
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.lattice.counting import Histogram
 from rvlp_hpc.lattice.model import LatticeModel
+from rvlp_hpc.outfiles import replaced_atomically
 
 
 def write_starts(path, model: LatticeModel, sites_list, ranks, *,
@@ -28,20 +29,12 @@ def write_starts(path, model: LatticeModel, sites_list, ranks, *,
         histogram = count(model)
     if histogram.model != model:
         raise ValueError("histogram of a different model")
-    tmp = f"{path}.tmp-{os.getpid()}"
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs.update(fmt.root_attrs(fmt.STARTS))
-            fmt.write_lattice_group(f, model, histogram.height_sum, histogram.count)
-            if design is not None:
-                fmt.write_design_group(f, **design)
-            fmt.write_starts_group(f, model, sites_list, ranks, strata)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise UserError(f"lattice: cannot write {path}: {exc.strerror or exc}") from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with replaced_atomically(path, "lattice: ") as tmp, h5py.File(tmp, "w") as f:
+        f.attrs.update(fmt.root_attrs(fmt.STARTS))
+        fmt.write_lattice_group(f, model, histogram.height_sum, histogram.count)
+        if design is not None:
+            fmt.write_design_group(f, **design)
+        fmt.write_starts_group(f, model, sites_list, ranks, strata)
 
 
 def read_starts(path) -> dict:
