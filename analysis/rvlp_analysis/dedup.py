@@ -22,67 +22,11 @@ Two definitions of *distinct states* (both defined by the edge set {(i, j): A_i 
   campaign: the triangular crystal (phi = 0.8797) is one component of 47 of the 75 minima at
   mu = 0.05, in which only 37 % of the pairs are directly within tolerance.
 
-`deduplicate` finds both WITHOUT the complete edge set (default; on a real campaign store the
-crystal alone gives ~3e7 edges): labels identical to `_greedy` / `_components` of
-`brute_force(...).edges`. `deduplicate(..., edges=True)` keeps the complete edge search.
-
-Edge-free greedy (`_leader`, exact)
------------------------------------
-Minima in blocks of doubling size (64, 128, 256, ...; no cap, so the k-d trees over the
-representatives are rebuilt O(log n) times per level). A block's members are matched against the
-representatives found so far, then the filters 4-6 below (irregular ones against all): a matched
-member takes the LOWEST-INDEX representative it is ~ to. The unmatched members are clustered
-among themselves by the same procedure (recursively; at most 64: all pairs), and their
-representatives appended. Exact, since every earlier representative has a lower index than any
-in-block one. Candidates (`_Search.pairs`): per x-anchor group (step 2 below; ~3x less work, as a
-query costs about in proportion to the tree size), a k-d tree over ALL N sorted heights and a
-k-nearest query bounded by delta, complete when it finds fewer than k = 16; members with k
-neighbours (the crystal's translates share their heights) are asked again with 8k, then by a
-range query. Measured (profile, 10^5 synthetic minima): the old range query on 6 heights
-returned ~25 false candidates per member and cost ~50 us; the k-d rebuilds were only ~0.2 s.
-
-Edge-free single linkage (`_single_fast`, exact)
------------------------------------------------
-Every greedy cluster is connected (members ~ their rep); two reps are never ~, so an edge joining
-clusters C1, C2 (reps r1, r2) has a non-rep end. Union-find over clusters of: (1) edges with an
-irregular end (exact test against every minimum); (2) non-rep ~ rep edges (`_Search.pairs`, radius
-delta); (3a) non-rep ~ non-rep, both clusters <= 32 members: the same among their non-reps;
-(3b) otherwise (the crystal's clusters of thousands, whose internal pairs are the O(cluster^2)):
-H(a, r2) < 2 delta and H(b, r1) < 2 delta (triangle inequality); two k-d queries (radius 2 delta)
-and the exact H < 2 delta give these member sets for every cluster pair with a big cluster at
-once; a pair with both non-empty and not yet joined is searched (filters, exact test) closest
-members first, in chunks, stopping at the first edge.
-
-Complete edge search (edges=True, exact)
-----------------------------------------
-1. Invariant. For a configuration whose disks are pairwise >= 2*delta apart ("regular"; every DEM
-   minimum is, as disks overlap by ~1e-5 D), A ~ B implies a bijection b = f(a) with |a - f(a)| <
-   delta (two disks of A cannot share a partner). Then the sorted heights sort(y_A), sort(y_B)
-   differ by < delta in every component (the N-dimensional signature).
-2. x-anchor groups (spatial hashing of the disks): the highest disk of A (height s_top(A)) has its
-   partner in B among the disks of B within 2 delta of s_top(B), at periodic |dx| < delta; with two
-   x grids of cell >= 2 delta shifted by half a cell, the two share a cell of at least one grid. Each
-   configuration joins the groups (grid, cell) of its top-window disks (~1.3 entries, 2 grids), so
-   every pair A ~ B shares a group (`_anchor_groups`; `x_anchors=2` adds the second-highest disk).
-   This separates x-translates, which the sorted heights cannot, and cuts the kd-tree pairs ~3x.
-3. Candidate pairs inside each group: a k-d tree (scipy cKDTree, Chebyshev metric) on `hash_dims`
-   components of the signature returns every pair within delta there (a superset).
-   (Periodic-x invariants such as sorted distances to a point were tried and rejected: order
-   statistics of x are too concentrated to discriminate at delta = D/5.)
-4. Filter: all N signature components must differ by < delta (vectorised, progressive); pairs
-   found in several groups are merged (np.unique).
-5. Cell bitsets (`CellBitsets`, x-aware, valid for any input): occupied cells (size >= delta, x
-   periodic) of A must lie in the 3x3-dilated occupied cells of B and vice versa; a handful of
-   uint64 word operations per pair before the expensive test.
-6. Exact test of the survivors: vectorised N x N periodic disk matching.
-7. Irregular configurations (two disks < 2*delta apart: not a physical minimum, but legal input)
-   are compared with every other configuration by the bitset and exact tests, so the result stays
-   exact (also in both edge-free searches).
-8. Connected components / leader clustering of the verified edges (scipy.sparse.csgraph).
-
-Steps 1, 2 and 4-7 are shared by the edge-free searches (`_Search.pairs`, `_Search.verify`).
-Measured on the paper campaign store (20,000 minima per mu): 0.6-1.9 s CPU greedy, 1.7-5.5 s
-single linkage per mu (docs/benchmarks.md).
+`deduplicate` finds both without the complete edge set (on a real campaign store the crystal
+alone gives ~3e7 edges), with labels identical to the complete edge search (`edges=True`). The
+algorithms (edge-free greedy `_leader`, edge-free single linkage `_single_fast`, the complete
+search: sorted-height signatures, x-anchor groups, cell bitsets, exact matching), why each is
+exact, and their measured costs are in docs/analysis.md, "Deduplication".
 """
 from __future__ import annotations
 
