@@ -109,6 +109,8 @@ for flag, values in MODEL_FLAGS.items():
 
 SAMPLE_BASE = ["lattice", "sample", "--n", "6", "--count", "5", "--out", "new.h5"]
 flag_cases("lattice-sample", "rvlp", SAMPLE_BASE, "--count", ["0", "-1", "1000000000", "abc"])
+case("lattice-sample--count-above-the-limit", "rvlp", ["lattice", "sample", "--n", "20", "--count", "2000000", "--out", "new.h5"],
+     ["--count"])   # below the 944,783,200 configurations of N = 20, above the memory limit
 flag_cases("lattice-sample", "rvlp", SAMPLE_BASE, "--seed", SEED)
 for flag, values in (("--phi-min", ["2", "nan", "inf", "abc"]), ("--phi-max", ["-1", "0", "nan", "-inf", "abc"])):
     for v in values:   # an empty window is named by its bounds: "no stable configuration has phi in [2.0, None]"
@@ -250,8 +252,8 @@ JOB_BAD = {
     "lattice.width": [1, 0, 100, "x"],
     "lattice.floor_rows": [0, -1, "x"],
     "design.seed": [-1, 2**64 + 1, 1.5, "x", True],            # issue: design.seed = 2**64 + 1
-    "design.strata": [0, -1, 1.5, "x", 1000000000],
-    "design.starts_per_stratum": [0, -1, 1000000000, "x"],    # issue: starts_per_stratum = 10^9
+    "design.strata": [0, -1, 1.5, "x"],
+    "design.starts_per_stratum": [0, -1, "x"],
     "dem.mu": [[], [-1.0], [NAN], [INF], "x", 0.2, [0.2, 0.2], ["x"]],
     "dem.kn": [0, -1, NAN, INF, "x", 1e30],
     "dem.kt_over_kn": [-1, NAN, "x"],
@@ -278,8 +280,14 @@ job("table-not-a-table", "run = 1\n" + job_text()[job_text().index("[lattice]"):
 job("invalid-toml", job_text(raw_extra="this is = = not toml\n"), ["TOML"])
 job("empty-file", "", ["run.directory"])
 job("width-times-k", job_text({"lattice": {"width": 13, "resolution": 5}}), ["width", "resolution", "columns"])
-job("starts-product", job_text({"design": {"strata": 100_000, "starts_per_stratum": 1000}}),
-    ["design.strata", "starts_per_stratum"])
+N20 = {"n": 20, "resolution": 5, "width": 4}    # 944,783,200 configurations: more starts than allowed
+for design in ({"starts_per_stratum": 1_000_000_000}, {"strata": 1_000_000_000},   # issue: 10^9 starts
+               {"strata": 2000, "starts_per_stratum": 1000}):
+    job("design." + ",".join(f"{k}={v}" for k, v in design.items()) + "-N=20",
+        job_text({"design": design, "lattice": N20}), ["design.strata", "starts_per_stratum"])
+case("run-census-of-N=6-is-not-too-many-starts", "rvlp", ["run", "jobs/census.toml"], ["afile"],
+     files=[("jobs/census.toml", job_text({"design": {"starts_per_stratum": 1_000_000_000},
+                                           "run": {"directory": "afile"}}))])   # refused for its directory only
 case("run-job-missing", "rvlp", ["run", "jobs/missing.toml"], ["missing.toml"])
 case("run-job-directory", "rvlp", ["run", "adir"], ["adir"])
 case("run-job-random-bytes", "rvlp", ["run", "random.h5"], ["random.h5"])

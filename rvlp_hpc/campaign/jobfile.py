@@ -26,12 +26,12 @@ from pathlib import Path
 from rvlp_hpc.campaign.runlock import LOCK_NAME
 from rvlp_hpc.cliargs import MAX_SEED, check_free_space, unwritable_reason
 from rvlp_hpc.errors import UserError
+from rvlp_hpc.lattice.sampling import MAX_STARTS
 
 BACKENDS = ("auto", "shards", "mpio")
-# Limits refused up front (docs/campaign.md, "Limits"): deeper prefixes multiply the stage-1 units
-# without making the count faster; more starts than this do not fit rank 0's memory.
+# Limit refused up front (docs/campaign.md, "Limits"): deeper prefixes multiply the stage-1 units
+# without making the count faster. (The number of starts is bounded by lattice.sampling.MAX_STARTS.)
 MAX_PREFIX_DEPTH = 8
-MAX_STARTS = 10_000_000
 # Keys that may change between sessions of one campaign without changing its results.
 OPERATIONAL_KEYS = ("run.checkpoint_interval", "run.progress_interval", "run.batch_size", "run.backend")
 # (run.backend may be restated, e.g. "auto" -> "shards", but the stored backend must be kept.)
@@ -131,10 +131,6 @@ class DesignConfig:
         _want_int("design.seed", self.seed, minimum=0, maximum=MAX_SEED, why="stored as a 64-bit integer")
         _want_int("design.strata", self.strata, minimum=1)
         _want_int("design.starts_per_stratum", self.starts_per_stratum, minimum=1)
-        if self.strata * self.starts_per_stratum > MAX_STARTS:
-            raise UserError(f"design.strata x design.starts_per_stratum = {self.strata * self.starts_per_stratum:,} "
-                            f"starts exceeds the maximum {MAX_STARTS:,} (rank 0 holds every start, "
-                            f"N x 16 B of positions each; the paper's campaign has 2*10^4)")
 
 
 @dataclass(frozen=True)
@@ -149,6 +145,7 @@ class Job:
     mus: tuple[float, ...]
     text: str = field(repr=False, default="")
     source: str = ""
+    max_starts: int = 0      # bound on the number of starts (strata x starts_per_stratum, capped by Omega_L)
 
     @property
     def run_dir(self) -> Path:
@@ -243,7 +240,23 @@ def parse_job(text: str, source: str = "<job>") -> Job:
                              {k: v for k, v in dem_d.items() if k in [f.name for f in fields(SettleParams)]})
     check_time_step(contact, settle, "dem.dt")
     return Job(run=run, lattice=lattice, design=design, contact=contact, settle=settle,
-               mus=mus, text=text, source=source)
+               mus=mus, text=text, source=source, max_starts=_max_starts(design, lattice))
+
+
+def _max_starts(design: DesignConfig, lattice) -> int:
+    """Refuse more starts than MAX_STARTS, up front. Strata are capped by their populations, so a
+    census (starts_per_stratum far above every population) is bounded by the exact total Omega_L,
+    counted only then (instant for the small N a census is made for)."""
+    starts = design.strata * design.starts_per_stratum
+    if starts > MAX_STARTS:
+        from rvlp_hpc.lattice.counting import count
+        total = count(lattice).total
+        if total > MAX_STARTS:
+            raise UserError(f"design.strata x design.starts_per_stratum = {starts:,} starts (of {total:,} "
+                            f"lattice configurations) exceeds the maximum {MAX_STARTS:,} (10^6 starts take "
+                            f"~2 GB at N = 20; the paper's campaign has 2*10^4)")
+        starts = total
+    return starts
 
 
 def load_job(path) -> Job:
@@ -308,7 +321,7 @@ def check_run_directory(job: Job) -> str:
 def disk_estimate(job: Job) -> int:
     """Bytes the finished run directory needs, generously: a fixed 2 MiB (checkpoints, HDF5
     metadata, the lattice histogram) plus twice every planned result row and start."""
-    n, starts = job.lattice.n, job.design.strata * job.design.starts_per_stratum
+    n, starts = job.lattice.n, job.max_starts or job.design.strata * job.design.starts_per_stratum
     row = 24 * n + 100          # positions (n, 2) and angles (n,) in float64, plus the scalars
     start = 16 * n + 100        # positions and the exact rank
     return 2 * 2**20 + 2 * starts * (len(job.mus) * row + start)

@@ -14,6 +14,10 @@ from rvlp_hpc.errors import UserError
 from rvlp_hpc.lattice.counting import _transfer
 from rvlp_hpc.lattice.model import LatticeModel, rotate, rows_to_sites, sites_to_rows
 
+# Starts held in memory at once (`lattice sample`, a campaign's design): measured at N = 20,
+# 10^6 starts take 180 s and 2.1 GB resident (and 360 MB on disk); more are refused up front.
+MAX_STARTS = 1_000_000
+
 
 class Sampler:
     """Exact ranking and unranking of the stable configurations of `model`."""
@@ -237,6 +241,9 @@ def sample_starts(model: LatticeModel, count: int, seed: int, phi_min=None, phi_
     to a φ window [phi_min, phi_max]. Returns (sampler, sites list, global ranks, design dict)."""
     if not isinstance(count, (int, np.integer)) or count <= 0:
         raise UserError(f"lattice: --count must be a positive integer, got {count!r}")
+    if count > MAX_STARTS:
+        raise UserError(f"lattice: --count {count:,} exceeds the maximum {MAX_STARTS:,} starts "
+                        f"(10^6 take ~3 min and 2 GB at N = 20)")
     sampler = Sampler(model, engine)
     hs = sorted(sampler._hist)
     lo = -np.inf if phi_min is None else float(phi_min)
