@@ -4,21 +4,14 @@ from __future__ import annotations
 import os
 from contextlib import contextmanager
 
+from rvlp_hpc.cliargs import check_output
 from rvlp_hpc.errors import UserError
 
 
 def check_new_output(path, overwrite: bool, flag: str = "--force") -> None:
-    """UserError if ``path`` exists (unless ``overwrite``) or its directory is not writable."""
-    path = os.fspath(path)
-    if os.path.isdir(path):
-        raise UserError(f"{path} is a directory, not an output file")
-    if os.path.exists(path) and not overwrite:
-        raise UserError(f"{path} exists; refusing to overwrite it (pass {flag})")
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise UserError(f"cannot write {path}: directory {folder} does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise UserError(f"cannot write {path}: directory {folder} is not writable")
+    """UserError if ``path`` could not be written as a new output (rvlp_hpc.cliargs.check_output:
+    a directory, an existing file unless ``overwrite``, a missing or unwritable directory, no space)."""
+    check_output(path, "--out", overwrite=overwrite, overwrite_flag=flag)
 
 
 @contextmanager

@@ -98,19 +98,8 @@ def _models(args):
         (fit.model if fit is not None else None)
 
 
-def _check_output_dir(path):
-    """Refuse, before the analysis runs, an output directory that cannot be created or written."""
-    if os.path.exists(path) and not os.path.isdir(path):
-        raise AnalysisError(f"cannot write the analysis: {path} exists and is not a directory")
-    parent = path if os.path.isdir(path) else os.path.dirname(os.path.abspath(path))
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise AnalysisError(f"cannot write the analysis: {parent} is not writable")
-
-
 def cmd_report(args):
     from .report import run_report
-    if os.path.isdir(args.run_dir):
-        _check_output_dir(os.path.join(args.run_dir, "analysis"))
     s = run_report(args.run_dir, bin_width=args.bin_width, n_boot=args.bootstrap, seed=args.seed,
                    mus=args.mu, force=args.force)
     out = os.path.join(args.run_dir, "analysis")

@@ -18,6 +18,8 @@ import os
 import signal
 import traceback
 
+from rvlp_hpc.errors import UserError
+
 
 def _die_with_parent():
     try:
@@ -61,6 +63,8 @@ def _main(conn, job_text, job_source, parent_pid):
                 return
     except EOFError:
         return
+    except UserError as exc:           # e.g. disk full: one line, as on any rank
+        conn.send(("usererror", str(exc)))
     except BaseException:  # noqa: BLE001 - reported to rank 0, which aborts the job
         conn.send(("error", traceback.format_exc()))
 
@@ -83,6 +87,8 @@ class LocalWorker:
             raise RuntimeError("rank 0's local worker process died") from None
         if msg[0] == "error":
             raise RuntimeError("rank 0's local worker failed:\n" + msg[1])
+        if msg[0] == "usererror":
+            raise UserError(msg[1])
         return msg
 
     def begin(self, stage, args=()):

@@ -52,6 +52,9 @@ def copy_static(static_path: Path, f):
                 src.copy(src[name], f, name=name)
 
 
+SPACE_MARGIN = 256 << 10      # bytes kept free for HDF5 metadata and the published store.h5
+
+
 def check_shard_owner(path: Path, campaign_id: str, run_dir: Path):
     """A shard of another campaign is refused (not recomputed over: it is somebody's data)."""
     try:
@@ -212,6 +215,7 @@ class ShardsBackend(StoreBackend):
 
     def write_rows(self, mu, rows: list[dict]):
         """Append the rows of one work unit and commit them together."""
+        self._check_space(len(rows))
         g = self.groups[float(mu)]
         r, k = int(g.attrs["rows"]), len(rows)
         for fname, dtype, shape in self.fields:
@@ -223,6 +227,18 @@ class ShardsBackend(StoreBackend):
         g.attrs["rows"] = r + k         # ... before the commit mark
         self.file.flush()
         return (self.shard_path(self.rank).name, float(mu), r + k)
+
+    def _check_space(self, n_rows: int):
+        """HDF5 may crash, not raise, when the disk fills inside a write: refuse the write before,
+        while every committed row is safe, with room for the rows, their chunks and metadata."""
+        row_bytes = sum(np.dtype(dt).itemsize * int(np.prod(shape)) for _, dt, shape in self.fields)
+        need = SPACE_MARGIN + 4 * self.CHUNK_ROWS * row_bytes * max(1, n_rows)
+        st = os.statvfs(self.shard_path(self.rank).parent)
+        free = st.f_bavail * st.f_frsize
+        if free < need:
+            raise UserError(f"disk full: {self.shard_path(self.rank).parent} has {free >> 10} KiB free, a work "
+                            f"unit needs about {need >> 10} KiB; every committed row is safe: free space "
+                            "and run rvlp run again to resume")
 
     def close(self):
         if getattr(self, "file", None) is not None:

@@ -26,6 +26,7 @@ from rvlp_hpc import storeformat as fmt
 from rvlp_hpc.dem.model import MOMENT_OF_INERTIA, ContactModel, SettleParams
 from rvlp_hpc.dem.sediment import STATUS_NAMES, Contacts, SettleResult
 from rvlp_hpc.errors import UserError
+from rvlp_hpc.outfiles import replaced_atomically
 
 FORMAT = fmt.MINIMUM
 SCALARS = ("phi", "steps", "sim_time", "wall_time", "mu_min", "coordination", "max_force_residual",
@@ -85,8 +86,7 @@ def write_minima(path: str, results: list[SettleResult], start_ids, starts, mode
     if os.path.exists(path) and not overwrite:
         raise UserError(f"{path} exists; refusing to overwrite it (pass --overwrite)")
     n = results[0].positions.shape[0]
-    tmp = path + ".tmp"
-    with h5py.File(tmp, "w") as f:
+    with replaced_atomically(path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs.update(fmt.root_attrs(FORMAT, width=width, n=n, moment_of_inertia=MOMENT_OF_INERTIA,
                                       source=source))
         f.attrs.update(model.as_attrs())
@@ -108,7 +108,6 @@ def write_minima(path: str, results: list[SettleResult], start_ids, starts, mode
         f["contact_fn"] = cat("fn")
         f["contact_ft"] = cat("ft")
         f["contact_normal"] = np.concatenate([r.contacts.normal.reshape(-1, 2) for r in results])
-    os.replace(tmp, path)
 
 
 def read_minima(path: str) -> dict:

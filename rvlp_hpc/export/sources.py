@@ -190,7 +190,7 @@ def _from_starts(path, index, mu) -> Configuration:
 
 def _from_store(path, start_id, mu, start) -> Configuration:
     import h5py
-    from rvlp_hpc.campaign.store import mu_group
+    from rvlp_hpc.storeformat import mu_group
     if start_id is None:
         raise UserError("a campaign store needs --start-id (and --mu for a minimum, or --start for the start)")
     if mu is None and not start:

@@ -16,6 +16,7 @@ import numpy as np
 
 from rvlp_hpc import storeformat as fmt
 from rvlp_hpc.errors import UserError
+from rvlp_hpc.outfiles import replaced_atomically
 from rvlp_hpc.growth.pack import Pack
 from rvlp_hpc.growth.params import GrowthParams
 
@@ -32,8 +33,7 @@ def write_pack(path, pack: Pack, band_lo: float, band_hi: float, phi_band: float
     h5py = _h5py()
     if os.path.exists(path) and not overwrite:
         raise UserError(f"{path} exists; refusing to overwrite it (pass --force to replace it)")
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with h5py.File(tmp, "w") as f:
+    with replaced_atomically(path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs.update(fmt.root_attrs(FORMAT))
         for k, v in pack.params.as_attrs().items():
             f.attrs[f"param_{k}"] = v
@@ -52,7 +52,6 @@ def write_pack(path, pack: Pack, band_lo: float, band_hi: float, phi_band: float
                        bridge_fraction=pack.bridge_fraction, wall_time=pack.wall_time)
         for k, v in pack.stats.items():
             g.attrs[f"stat_{k}"] = v
-    os.replace(tmp, path)
 
 
 def read_pack(path):

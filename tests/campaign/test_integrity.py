@@ -365,3 +365,28 @@ def test_reader_refuses_rows_of_other_starts(tmp_path, reference):
         ds = dst["results/mu_1.0/phi_lattice"]
         ds[0] = ds[0] + 1e-3
     assert "was not sedimented from that start" in _open(tmp)
+
+
+# -- a disk that fills during the run -------------------------------------------------------------
+def test_a_shard_write_on_a_full_disk_is_refused_and_the_committed_rows_survive(tmp_path, monkeypatch):
+    """HDF5 may crash instead of raising when the disk fills inside a write: the shard writer
+    checks the free space first and refuses in one line, the committed rows intact."""
+    from rvlp_hpc import storeformat as fmt
+    from rvlp_hpc.campaign import store as store_mod
+    from rvlp_hpc.campaign.store import ShardsBackend
+    n = 6
+    backend = ShardsBackend(tmp_path, None, n, "cid", rank=0)
+    backend.open([1.0])
+    row = {name: (np.zeros(shape, dtype) if shape else dtype(0)) for name, dtype, shape in fmt.result_fields(n)}
+    backend.write_rows(1.0, [dict(row, start_id=0)])
+    real = os.statvfs(tmp_path)
+
+    class Full:
+        f_bavail, f_frsize = 10, real.f_frsize
+    monkeypatch.setattr(store_mod.os, "statvfs", lambda p: Full)
+    with pytest.raises(UserError, match="disk full: .* every committed row is safe"):
+        backend.write_rows(1.0, [dict(row, start_id=1)])
+    backend.close()
+    with h5py.File(tmp_path / "shards" / "rank-0000.h5", "r") as f:
+        g = f["results/mu_1.0"]
+        assert int(g.attrs["rows"]) == 1 and list(g["start_id"][:1]) == [0]
