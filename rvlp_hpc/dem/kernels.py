@@ -1,8 +1,13 @@
 """Numba kernels of the DEM: contact sub-models, neighbour lists, and the whole time loop.
 
 Everything per step runs inside :func:`run` (one ``@njit`` call per sedimentation, no Python per
-step).  The physics lives in two small kernels, :func:`pair_contact` (disk-disk) and
-:func:`floor_contact` (disk-floor); the scenes differ only in how the candidate pair list is built:
+step).  The contact law is written once, as small inlined sub-models in the style of LAMMPS'
+``gran_sub_mod_*`` (:func:`normal_force`, :func:`tangential_force`, :func:`spring_energy`),
+composed by :func:`contact_force` for a contact with unit normal n; a disk pair and the floor are
+the same contact with different normals and effective masses (:func:`pair_term`,
+:func:`floor_term`), and the forces, the energy and the contact list all use them.  The scenes
+differ only in how the candidate pair list is built (the choice is made once, by
+``sediment.choose_scene``):
 
 * ``brute``  -- all pairs i < j within 1 + skin (O(N^2) build), for small N (the 20-disk campaign);
 * ``cells``  -- a cell list of side >= 1 + skin, periodic in x, for large N / wide boxes.
@@ -10,6 +15,9 @@ step).  The physics lives in two small kernels, :func:`pair_contact` (disk-disk)
 Either list is a Verlet list: it is rebuilt when some disk has moved more than skin/2 since the
 last build, so every pair that can touch is in it.  The tangential history lives with the list
 entries and is carried over (merge of the old and new lists, both sorted by i*N + j) on rebuild.
+
+Parameters travel as two records: :class:`Coefficients` (the contact law) and :class:`Control`
+(time step, rest criterion, bounds, scene); the state as :class:`Disks` and :class:`PairList`.
 
 Conventions (identical to LAMMPS ``pair gran/hooke/history`` + ``fix nve/sphere``):
 * all disks have D = 1 (radius 1/2), m = 1, I = 1/8; gravity -y with g = 1;
@@ -23,106 +31,130 @@ Conventions (identical to LAMMPS ``pair gran/hooke/history`` + ``fix nve/sphere`
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
-INV_I = 8.0          # 1 / (m D^2 / 8)
+from rvlp_hpc.dem.model import MASS, MOMENT_OF_INERTIA
+
+INV_I = 1.0 / MOMENT_OF_INERTIA
+HALF_I = 0.5 * MOMENT_OF_INERTIA
+PAIR_MEFF = 0.5 * MASS        # two equal disks
+FLOOR_MEFF = MASS             # a disk against the wall of infinite mass
 STATUS_SETTLED, STATUS_STEP_LIMIT, STATUS_UNSTABLE = 0, 1, 2
 REASON_NONE, REASON_NAN, REASON_OVERLAP, REASON_ENERGY = 0, 1, 2, 3
+
+# The contact law's coefficients (ContactModel.coefficients() builds it).
+Coefficients = namedtuple("Coefficients", "kn kt gn gt mu hertz frictional")
+# The run's numerical control (SettleParams + scene, see sediment._control); rest_ke < 0: no rest test.
+Control = namedtuple("Control", "dt max_steps check_interval rest_ke rest_force rest_disp window_checks "
+                                "max_overlap energy_tol skin use_cells rec_every")
+# Per-disk state, updated in place: positions, angle, velocities, spin, floor history.
+Disks = namedtuple("Disks", "x y th vx vy om fh")
+# The Verlet list and the tangential history of its entries.
+PairList = namedtuple("PairList", "pi pj hx hy")
+# What run() returns: the final list, the last forces, and the window-mean residuals (NaN unless settled).
+RunOutcome = namedtuple("RunOutcome", "status reason steps pairs fx fy tq rebuilds mfx mfy mtq")
 
 
 # ------------------------------------------------------------------------------------ sub-models
 @njit(cache=True, inline="always", error_model="numpy")
-def pair_contact(dx, dy, r2, dvx, dvy, wsum, hx, hy, kn, kt, gn, gt, mu, hertz, frictional, dt, update):
-    """Force on disk i from a touching disk j (r2 < 1), m_eff = 1/2.
-
-    dx, dy: r_i - r_j (minimum image); dvx, dvy: v_i - v_j; wsum = omega_i + omega_j.
-    Returns (fx, fy, tor, hx, hy, fn, ft, delta): force on i (on j: minus it), torque on i and on j
-    are both ``-tor/2``, the updated history, the normal force (>= 0), the signed tangential force
-    along t = (-ny, nx), and the overlap.
-    """
-    meff = 0.5
-    r = math.sqrt(r2)
-    rinv = 1.0 / r
-    nx = dx * rinv
-    ny = dy * rinv
-    delta = 1.0 - r
-    vn = dvx * nx + dvy * ny
-    s = math.sqrt(delta) if hertz else 1.0
-    fn = s * (kn * delta - meff * gn * vn)
+def normal_force(delta, vn, meff, c):
+    """Elastic (Hooke k_n delta, or Hertz k_n delta sqrt(delta)) minus damping m_eff gamma_n v_n
+    (times sqrt(delta) for Hertz), clipped at zero.  Returns (fn, s), s the Hertz factor."""
+    s = math.sqrt(delta) if c.hertz else 1.0
+    fn = s * (c.kn * delta - meff * c.gn * vn)
     if fn < 0.0:
         fn = 0.0
+    return fn, s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def tangential_force(vtx, vty, nx, ny, hx, hy, fn, s, meff, c, dt, update):
+    """History spring -k_t xi - m_eff gamma_t v_t (times s) with the Coulomb cap mu fn.
+
+    ``update``: xi += v_t dt, projected onto the tangent plane (else xi is only read).  Under the
+    cap xi is reset to the elastic part of the capped force.  Returns (fsx, fsy, hx, hy)."""
+    if update:
+        hx += vtx * dt
+        hy += vty * dt
+        rsht = hx * nx + hy * ny
+        hx -= rsht * nx
+        hy -= rsht * ny
+    ks = c.kt * s
+    gs = meff * c.gt * s
+    fsx = -(ks * hx + gs * vtx)
+    fsy = -(ks * hy + gs * vty)
+    fs2 = fsx * fsx + fsy * fsy
+    fcap = c.mu * fn
+    if fs2 > fcap * fcap:          # (compare squares: the sqrt only when capped)
+        if hx != 0.0 or hy != 0.0:
+            ratio = fcap / math.sqrt(fs2)
+            hx = ratio * (hx + gs * vtx / ks) - gs * vtx / ks
+            hy = ratio * (hy + gs * vty / ks) - gs * vty / ks
+            fsx *= ratio
+            fsy *= ratio
+        else:
+            fsx = 0.0
+            fsy = 0.0
+    return fsx, fsy, hx, hy
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def spring_energy(delta, h2, c):
+    """Energy in a contact's normal spring (overlap delta) and tangential spring (|xi|^2 = h2)."""
+    if c.hertz:
+        return 0.4 * c.kn * delta * delta * math.sqrt(delta) + 0.5 * c.kt * math.sqrt(delta) * h2
+    return 0.5 * c.kn * delta * delta + 0.5 * c.kt * h2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def contact_force(nx, ny, delta, dvx, dvy, w, hx, hy, meff, c, dt, update):
+    """Force on disk i of a contact with unit normal n (from the partner to i), overlap delta,
+    relative velocity dv and rotational contact-point velocity w = (omega_i + omega_partner)/2.
+
+    Returns (fx, fy, tor, hx, hy, fn, ft): the force on i, tor = n x F_t (torque on i and on a
+    partner disk is -tor/2), the updated history, the normal force (>= 0) and the signed
+    tangential force along t = (-ny, nx)."""
+    vn = dvx * nx + dvy * ny
+    fn, s = normal_force(delta, vn, meff, c)
     fx = fn * nx
     fy = fn * ny
     tor = 0.0
     ft = 0.0
-    if frictional:
+    if c.frictional:
         # relative tangential velocity at the contact point, rotation included
-        w = 0.5 * wsum
         vtx = dvx - vn * nx + w * ny
         vty = dvy - vn * ny - w * nx
-        if update:
-            hx += vtx * dt
-            hy += vty * dt
-            rsht = hx * nx + hy * ny
-            hx -= rsht * nx
-            hy -= rsht * ny
-        ks = kt * s
-        gs = meff * gt * s
-        fsx = -(ks * hx + gs * vtx)
-        fsy = -(ks * hy + gs * vty)
-        fs2 = fsx * fsx + fsy * fsy
-        fcap = mu * fn
-        if fs2 > fcap * fcap:          # (compare squares: the sqrt only when capped)
-            if hx != 0.0 or hy != 0.0:
-                ratio = fcap / math.sqrt(fs2)
-                hx = ratio * (hx + gs * vtx / ks) - gs * vtx / ks
-                hy = ratio * (hy + gs * vty / ks) - gs * vty / ks
-                fsx *= ratio
-                fsy *= ratio
-            else:
-                fsx = 0.0
-                fsy = 0.0
+        fsx, fsy, hx, hy = tangential_force(vtx, vty, nx, ny, hx, hy, fn, s, meff, c, dt, update)
         fx += fsx
         fy += fsy
         tor = nx * fsy - ny * fsx
         ft = fsy * nx - fsx * ny
+    return fx, fy, tor, hx, hy, fn, ft
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def pair_term(dx, dy, r2, dvx, dvy, wsum, hx, hy, c, dt, update):
+    """Disk-disk contact (r2 < 1): dx, dy = r_i - r_j (minimum image), dv = v_i - v_j,
+    wsum = omega_i + omega_j.  Returns contact_force's tuple and the overlap."""
+    r = math.sqrt(r2)
+    rinv = 1.0 / r
+    delta = 1.0 - r
+    fx, fy, tor, hx, hy, fn, ft = contact_force(dx * rinv, dy * rinv, delta, dvx, dvy, 0.5 * wsum,
+                                                hx, hy, PAIR_MEFF, c, dt, update)
     return fx, fy, tor, hx, hy, fn, ft, delta
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def floor_contact(y, vx, vy, om, h, kn, kt, gn, gt, mu, hertz, frictional, dt, update):
-    """Force on a disk touching the floor (y < 1/2), wall of infinite mass (m_eff = m = 1).
-
-    Returns (fx, fy, torque, h, fn, ft, delta); ft is the signed tangential force along
-    t = z x n = (-1, 0), as for pairs.
-    """
+def floor_term(y, vx, vy, om, h, c, dt, update):
+    """Disk-floor contact (y < 1/2): n = (0, 1), m_eff = m, the history along x.  Returns
+    (fx, fy, torque on the disk, h, fn, ft, delta); ft is signed along t = z x n = (-1, 0)."""
     delta = 0.5 - y
-    s = math.sqrt(delta) if hertz else 1.0
-    fn = s * (kn * delta - gn * vy)
-    if fn < 0.0:
-        fn = 0.0
-    fx = 0.0
-    tq = 0.0
-    if frictional:
-        vt = vx + 0.5 * om
-        if update:
-            h += vt * dt
-        ks = kt * s
-        gs = gt * s
-        fx = -(ks * h + gs * vt)
-        fcap = mu * fn
-        if abs(fx) > fcap:
-            if h != 0.0:
-                ratio = fcap / abs(fx)
-                h = ratio * (h + gs * vt / ks) - gs * vt / ks
-                fx *= ratio
-            else:
-                fx = 0.0
-        tq = 0.5 * fx
-    return fx, fn, tq, h, fn, -fx, delta
-
+    fx, fy, tor, h, hy, fn, ft = contact_force(0.0, 1.0, delta, vx, vy, 0.5 * om, h, 0.0,
+                                               FLOOR_MEFF, c, dt, update)
+    return fx, fy, -0.5 * tor, h, fn, ft, delta
 
 # ------------------------------------------------------------------------------ neighbour lists
 @njit(cache=True, inline="always")
@@ -261,17 +293,19 @@ def carry_history(n, pi_old, pj_old, hx_old, hy_old, pi, pj):
 
 @njit(cache=True, error_model="numpy")
 def build_list(x, y, width, skin, use_cells):
+    """The Verlet list of cutoff 1 + skin; ``use_cells`` comes from ``sediment.choose_scene``."""
     rc = 1.0 + skin
-    if use_cells and width >= 3.0 * rc:
+    if use_cells:
         return build_cells(x, y, width, rc)
     return build_brute(x, y, width, rc * rc)
 
 
 # ---------------------------------------------------------------------------------------- forces
 @njit(cache=True, error_model="numpy")
-def compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
-                   kn, kt, gn, gt, mu, hertz, frictional, dt, update):
+def compute_forces(d, pl, fx, fy, tq, width, c, dt, update):
     """Net forces (gravity included) and torques; updates the histories. Returns the max overlap."""
+    x, y, vx, vy, om, fh = d.x, d.y, d.vx, d.vy, d.om, d.fh
+    pi, pj, hx, hy = pl.pi, pl.pj, pl.hx, pl.hy
     n = x.shape[0]
     hw = 0.5 * width
     maxdel = 0.0
@@ -289,14 +323,13 @@ def compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
             hx[p] = 0.0
             hy[p] = 0.0
             continue
-        cfx, cfy, tor, hx[p], hy[p], fn, ft, delta = pair_contact(
-            dx, dy, r2, vx[i] - vx[j], vy[i] - vy[j], om[i] + om[j], hx[p], hy[p],
-            kn, kt, gn, gt, mu, hertz, frictional, dt, update)
+        cfx, cfy, tor, hx[p], hy[p], fn, ft, delta = pair_term(
+            dx, dy, r2, vx[i] - vx[j], vy[i] - vy[j], om[i] + om[j], hx[p], hy[p], c, dt, update)
         fx[i] += cfx
         fy[i] += cfy
         fx[j] -= cfx
         fy[j] -= cfy
-        if frictional:
+        if c.frictional:
             tq[i] -= 0.5 * tor
             tq[j] -= 0.5 * tor
         if delta > maxdel:
@@ -305,8 +338,7 @@ def compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
         if y[i] >= 0.5:
             fh[i] = 0.0
             continue
-        cfx, cfy, ctq, fh[i], fn, ft, delta = floor_contact(
-            y[i], vx[i], vy[i], om[i], fh[i], kn, kt, gn, gt, mu, hertz, frictional, dt, update)
+        cfx, cfy, ctq, fh[i], fn, ft, delta = floor_term(y[i], vx[i], vy[i], om[i], fh[i], c, dt, update)
         fx[i] += cfx
         fy[i] += cfy
         tq[i] += ctq
@@ -316,46 +348,41 @@ def compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
 
 
 @njit(cache=True, error_model="numpy")
-def elastic_energy(x, y, pi, pj, hx, hy, fh, width, kn, kt, hertz):
+def elastic_energy(d, pl, width, c):
     """Energy stored in the normal and tangential springs (mgD)."""
+    x, y = d.x, d.y
     hw = 0.5 * width
     e = 0.0
-    for p in range(pi.shape[0]):
-        i = pi[p]
-        j = pj[p]
+    for p in range(pl.pi.shape[0]):
+        i = pl.pi[p]
+        j = pl.pj[p]
         dx = min_image(x[i] - x[j], width, hw)
         dy = y[i] - y[j]
         r2 = dx * dx + dy * dy
         if r2 < 1.0:
-            d = 1.0 - math.sqrt(r2)
-            if hertz:
-                e += 0.4 * kn * d * d * math.sqrt(d) + 0.5 * kt * math.sqrt(d) * (hx[p] ** 2 + hy[p] ** 2)
-            else:
-                e += 0.5 * kn * d * d + 0.5 * kt * (hx[p] ** 2 + hy[p] ** 2)
+            e += spring_energy(1.0 - math.sqrt(r2), pl.hx[p] ** 2 + pl.hy[p] ** 2, c)
     for i in range(x.shape[0]):
         if y[i] < 0.5:
-            d = 0.5 - y[i]
-            if hertz:
-                e += 0.4 * kn * d * d * math.sqrt(d) + 0.5 * kt * math.sqrt(d) * fh[i] ** 2
-            else:
-                e += 0.5 * kn * d * d + 0.5 * kt * fh[i] ** 2
+            e += spring_energy(0.5 - y[i], d.fh[i] ** 2, c)
     return e
 
 
 @njit(cache=True, error_model="numpy")
-def total_energy(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, hertz):
-    e = elastic_energy(x, y, pi, pj, hx, hy, fh, width, kn, kt, hertz)
-    for i in range(x.shape[0]):
-        e += 0.5 * (vx[i] * vx[i] + vy[i] * vy[i]) + 0.0625 * om[i] * om[i] + y[i]
+def total_energy(d, pl, width, c):
+    e = elastic_energy(d, pl, width, c)
+    for i in range(d.x.shape[0]):
+        e += 0.5 * (d.vx[i] * d.vx[i] + d.vy[i] * d.vy[i]) + HALF_I * d.om[i] * d.om[i] + d.y[i]
     return e
 
 
 @njit(cache=True, error_model="numpy")
-def contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, hertz, frictional):
+def contact_list(d, pl, width, c):
     """Contacts of the current state: (i, j, fn, ft, nx, ny), j = -1 for the floor (n = (0, 1)).
 
     Uses the stored histories without updating them (a pure evaluation of the forces).
     """
+    x, y, vx, vy, om = d.x, d.y, d.vx, d.vy, d.om
+    pi, pj = pl.pi, pl.pj
     n = x.shape[0]
     hw = 0.5 * width
     m = 0
@@ -381,8 +408,8 @@ def contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu
         dy = y[i] - y[j]
         r2 = dx * dx + dy * dy
         if r2 < 1.0:
-            res = pair_contact(dx, dy, r2, vx[i] - vx[j], vy[i] - vy[j], om[i] + om[j], hx[p], hy[p],
-                               kn, kt, gn, gt, mu, hertz, frictional, 0.0, False)
+            res = pair_term(dx, dy, r2, vx[i] - vx[j], vy[i] - vy[j], om[i] + om[j], pl.hx[p], pl.hy[p],
+                            c, 0.0, False)
             r = math.sqrt(r2)
             ci[k] = i
             cj[k] = j
@@ -393,8 +420,7 @@ def contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu
             k += 1
     for i in range(n):
         if y[i] < 0.5:
-            res = floor_contact(y[i], vx[i], vy[i], om[i], fh[i], kn, kt, gn, gt, mu, hertz, frictional,
-                                0.0, False)
+            res = floor_term(y[i], vx[i], vy[i], om[i], d.fh[i], c, 0.0, False)
             ci[k] = i
             cj[k] = -1
             cfn[k] = res[4]
@@ -407,31 +433,31 @@ def contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu
 
 # ------------------------------------------------------------------------------------ time loop
 @njit(cache=True, error_model="numpy")
-def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, hertz, frictional,
-        dt, max_steps, check_interval, rest_ke, rest_force, rest_disp, window_checks, max_overlap,
-        energy_tol, skin, use_cells, rec, rec_every):
-    """Integrate until at rest, unstable, or ``max_steps``; state arrays are updated in place.
+def run(d, pl, width, c, ctl, rec):
+    """Integrate until at rest, unstable, or ``ctl.max_steps``; the arrays of ``d`` are updated in place.
 
-    ``rec`` (R, n, 6) receives (x, y, vx, vy, omega, theta) after every ``rec_every`` steps, until
-    full (pass shape (0, n, 6) for none; x is not wrapped in the record).
-    Returns (status, reason, steps, pi, pj, hx, hy, fx, fy, tq, n_rebuilds, mfx, mfy, mtq), the
-    last three the net forces and torques averaged over the final quiet window (when settled;
-    rattlers' horizontal force and torque excluded).
+    ``rec`` (R, n, 6) receives (x, y, vx, vy, omega, theta) after every ``ctl.rec_every`` steps,
+    until full (pass shape (0, n, 6) for none; x is not wrapped in the record).
+    Returns a RunOutcome; its mfx, mfy, mtq are the net forces and torques averaged over the final
+    quiet window (when settled; rattlers' horizontal force and torque excluded).
     """
+    x, y, th, vx, vy, om = d.x, d.y, d.th, d.vx, d.vy, d.om
+    pi, pj, hx, hy = pl.pi, pl.pj, pl.hx, pl.hy
+    dt = ctl.dt
+    frictional = c.frictional
     n = x.shape[0]
     fx = np.zeros(n)
     fy = np.zeros(n)
     tq = np.zeros(n)
     x0 = x.copy()
     y0 = y.copy()
-    lim2 = (0.5 * skin) ** 2
+    lim2 = (0.5 * ctl.skin) ** 2
     hw = 0.5 * width
     hdt = 0.5 * dt
     hdti = 0.5 * dt * INV_I
-    e0 = total_energy(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, hertz)
-    emax = e0 + energy_tol * n
-    maxdel = compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
-                            kn, kt, gn, gt, mu, hertz, frictional, dt, False)
+    e0 = total_energy(d, pl, width, c)
+    emax = e0 + ctl.energy_tol * n
+    maxdel = compute_forces(d, pl, fx, fy, tq, width, c, dt, False)
     quiet = 0
     rebuilds = 0
     free = np.ones(n, np.bool_)
@@ -440,11 +466,11 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
     sfx = np.zeros(n)
     sfy = np.zeros(n)
     stq = np.zeros(n)
-    rest_disp2 = rest_disp * rest_disp
+    rest_disp2 = ctl.rest_disp * ctl.rest_disp
     step = 0
     status = STATUS_STEP_LIMIT
     reason = REASON_NONE
-    while step < max_steps:
+    while step < ctl.max_steps:
         step += 1
         need = False
         for i in range(n):
@@ -466,25 +492,25 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                 reason = REASON_NAN
                 break
             wrap_x(x, width)   # wrapped by whole widths: the minimum image keeps xw, x0 valid
-            npi, npj = build_list(x, y, width, skin, use_cells)
+            npi, npj = build_list(x, y, width, ctl.skin, ctl.use_cells)
             hx, hy = carry_history(n, pi, pj, hx, hy, npi, npj)
             pi = npi
             pj = npj
+            pl = PairList(pi, pj, hx, hy)
             x0[:] = x
             y0[:] = y
             rebuilds += 1
-        d = compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, width,
-                           kn, kt, gn, gt, mu, hertz, frictional, dt, True)
-        if d > maxdel:
-            maxdel = d
+        dmax = compute_forces(d, pl, fx, fy, tq, width, c, dt, True)
+        if dmax > maxdel:
+            maxdel = dmax
         for i in range(n):
             vx[i] += hdt * fx[i]
             vy[i] += hdt * fy[i]
         if frictional:
             for i in range(n):
                 om[i] += hdti * tq[i]
-        if rec.shape[0] > 0 and step % rec_every == 0:
-            r = step // rec_every - 1
+        if rec.shape[0] > 0 and step % ctl.rec_every == 0:
+            r = step // ctl.rec_every - 1
             if r < rec.shape[0]:
                 for i in range(n):
                     rec[r, i, 0] = x[i]
@@ -493,8 +519,8 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                     rec[r, i, 3] = vy[i]
                     rec[r, i, 4] = om[i]
                     rec[r, i, 5] = th[i]
-        if step % check_interval == 0:
-            if maxdel > max_overlap:
+        if step % ctl.check_interval == 0:
+            if maxdel > ctl.max_overlap:
                 status = STATUS_UNSTABLE
                 reason = REASON_OVERLAP
                 break
@@ -547,13 +573,13 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                 status = STATUS_UNSTABLE
                 reason = REASON_NAN
                 break
-            if total_energy(x, y, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, hertz) > emax:
+            if total_energy(d, pl, width, c) > emax:
                 status = STATUS_UNSTABLE
                 reason = REASON_ENERGY
                 break
             # forces are judged by their mean over the quiet window: with gamma_t = 0 the tangential
             # springs ring (undamped, ~0.015 tau period) long after the positions are at rest
-            if ke < rest_ke and quiet > 0 and moved < rest_disp2:
+            if ke < ctl.rest_ke and quiet > 0 and moved < rest_disp2:
                 quiet += 1
                 for i in range(n):
                     if free[i] and y[i] < 0.5:
@@ -562,13 +588,13 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                         sfx[i] += fx[i]
                         sfy[i] += fy[i]
                         stq[i] += tq[i]
-                if quiet > window_checks:
+                if quiet > ctl.window_checks:
                     fmax = 0.0
                     for i in range(n):
                         f = max(math.sqrt(sfx[i] * sfx[i] + sfy[i] * sfy[i]), abs(stq[i])) / quiet
                         if f > fmax:
                             fmax = f
-                    if fmax < rest_force:
+                    if fmax < ctl.rest_force:
                         status = STATUS_SETTLED
                         for i in range(n):
                             sfx[i] /= quiet
@@ -576,7 +602,7 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
                             stq[i] /= quiet
                         break
                     quiet = 0      # balanced on average it is not: start a new window
-            elif ke < rest_ke:
+            elif ke < ctl.rest_ke:
                 quiet = 1          # start of a quiet window: displacements are measured from here
                 xw[:] = x
                 yw[:] = y
@@ -591,4 +617,4 @@ def run(x, y, th, vx, vy, om, pi, pj, hx, hy, fh, width, kn, kt, gn, gt, mu, her
         sfx[:] = np.nan
         sfy[:] = np.nan
         stq[:] = np.nan
-    return status, reason, step, pi, pj, hx, hy, fx, fy, tq, rebuilds, sfx, sfy, stq
+    return RunOutcome(status, reason, step, pl, fx, fy, tq, rebuilds, sfx, sfy, stq)

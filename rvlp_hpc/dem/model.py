@@ -81,6 +81,12 @@ class ContactModel:
         """Whether the scene needs the tangential spring and rotation (mu > 0)."""
         return self.mu > 0.0
 
+    def coefficients(self):
+        """The kernels' record of this law (rvlp_hpc.dem.kernels.Coefficients)."""
+        from rvlp_hpc.dem.kernels import Coefficients
+        return Coefficients(self.kn, self.kt, self.gamma_n, self.gamma_t, self.mu, self.law == "hertz",
+                            self.frictional)
+
     def stability_limit(self, overlap: float = 0.0) -> float:
         """Largest stable dt (tau) of the integrator for one damped contact of the lightest pair.
 

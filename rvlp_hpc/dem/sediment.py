@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -99,9 +100,7 @@ def _check_positions(positions, width, params):
         i = int(np.argmax(low))
         raise UserError(f"disk {i} overlaps the floor by {low[i]:.3g} D (y = {pos[i, 1]:.6g}); "
                         f"max_initial_overlap is {params.max_initial_overlap} D")
-    pi, pj = K.build_brute(pos[:, 0], pos[:, 1], width, 1.0) if pos.shape[0] <= 2000 else \
-        K.build_cells(pos[:, 0], pos[:, 1], width, 1.0) if width >= 3.0 else \
-        K.build_brute(pos[:, 0], pos[:, 1], width, 1.0)
+    pi, pj = K.build_list(pos[:, 0], pos[:, 1], width, 0.0, choose_scene(pos.shape[0], width, 0.0))
     if pi.size:
         dx = pos[pi, 0] - pos[pj, 0]
         dx -= width * np.round(dx / width)
@@ -129,37 +128,68 @@ def _initial_state(positions, width, params, angles, velocities, omegas):
             np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]), np.ascontiguousarray(w), width)
 
 
-def _scene(n, width, model, params):
-    use_cells = n > BRUTE_MAX_N
-    name = ("cells" if use_cells and width >= 3 * (1 + params.skin) else "brute") + \
-        ("+rotation" if model.frictional else "")
-    return use_cells, name
+def choose_scene(n: int, width: float, skin: float) -> bool:
+    """The one rule for the pair-list builder: a cell list (True) for more than BRUTE_MAX_N disks in
+    a box at least 3 cells of side 1 + skin wide, else all pairs (N = 20 has no use for cells)."""
+    return n > BRUTE_MAX_N and width >= 3.0 * (1.0 + skin)
 
 
-def _integrate(state, model, params, *, rest, max_steps, rec, rec_every):
+def scene_name(use_cells: bool, frictional: bool) -> str:
+    return ("cells" if use_cells else "brute") + ("+rotation" if frictional else "")
+
+
+def control(params: SettleParams, *, use_cells: bool, rest: bool = True, max_steps=None,
+            rec_every: int = 1) -> K.Control:
+    """The kernel's run control from the validated parameters (``rest`` False: no rest test)."""
+    return K.Control(float(params.dt), int(params.max_steps if max_steps is None else max_steps),
+                     int(params.check_interval), float(params.rest_ke) if rest else -1.0,
+                     float(params.rest_force), float(params.rest_disp), int(params.window_checks),
+                     float(params.max_overlap), float(params.energy_tol), float(params.skin),
+                     bool(use_cells), int(rec_every))
+
+
+class Integration(NamedTuple):
+    """What ``_integrate`` hands to ``settle`` / ``trajectory``."""
+
+    status: int
+    message: str
+    steps: int
+    disks: K.Disks
+    pairs: K.PairList
+    fx: np.ndarray
+    fy: np.ndarray
+    tq: np.ndarray
+    rebuilds: int
+    scene: str
+    coefficients: K.Coefficients
+    mean_fx: np.ndarray        # window means (NaN unless settled)
+    mean_fy: np.ndarray
+    mean_tq: np.ndarray
+
+
+def _integrate(state, model, params, *, rest, max_steps, rec, rec_every) -> Integration:
     x, y, th, vx, vy, om, width = state
     n = x.shape[0]
-    use_cells, scene = _scene(n, width, model, params)
-    args = (width, model.kn, model.kt, model.gamma_n, model.gamma_t, model.mu,
-            model.law == "hertz", model.frictional)
+    use_cells = choose_scene(n, width, params.skin)
+    scene = scene_name(use_cells, model.frictional)
+    coeffs = model.coefficients()
+    disks = K.Disks(x, y, th, vx, vy, om, np.zeros(n))
     pi, pj = K.build_list(x, y, width, params.skin, use_cells)
-    hx = np.zeros(pi.shape[0])
-    hy = np.zeros(pi.shape[0])
-    fh = np.zeros(n)
+    pairs = K.PairList(pi, pj, np.zeros(pi.shape[0]), np.zeros(pi.shape[0]))
     limit = model.stability_limit(params.max_overlap)
     if params.dt >= limit:
         fx, fy, tq = np.zeros(n), np.zeros(n), np.zeros(n)
-        K.compute_forces(x, y, vx, vy, om, pi, pj, hx, hy, fh, fx, fy, tq, *args, params.dt, False)
+        K.compute_forces(disks, pairs, fx, fy, tq, width, coeffs, params.dt, False)
         message = (f"dt = {params.dt:g} tau is above the stability limit {limit:.3g} tau of a "
                    f"contact with kn = {model.kn:g} mg/D, gamma_n = {model.gamma_n:g}")
         nan = np.full(n, np.nan)
-        return K.STATUS_UNSTABLE, message, 0, pi, pj, hx, hy, fh, fx, fy, tq, 0, scene, args, (nan, nan, nan)
-    status, reason, steps, pi, pj, hx, hy, fx, fy, tq, rebuilds, mfx, mfy, mtq = K.run(
-        x, y, th, vx, vy, om, pi, pj, hx, hy, fh, *args,
-        params.dt, max_steps, params.check_interval, params.rest_ke if rest else -1.0, params.rest_force,
-        params.rest_disp, params.window_checks, params.max_overlap, params.energy_tol, params.skin, use_cells, rec, rec_every)
-    message = REASONS[reason] if status == K.STATUS_UNSTABLE else ""
-    return status, message, steps, pi, pj, hx, hy, fh, fx, fy, tq, rebuilds, scene, args, (mfx, mfy, mtq)
+        return Integration(K.STATUS_UNSTABLE, message, 0, disks, pairs, fx, fy, tq, 0, scene, coeffs,
+                           nan, nan, nan)
+    out = K.run(disks, pairs, width, coeffs,
+                control(params, use_cells=use_cells, rest=rest, max_steps=max_steps, rec_every=rec_every), rec)
+    message = REASONS[out.reason] if out.status == K.STATUS_UNSTABLE else ""
+    return Integration(out.status, message, out.steps, disks, out.pairs, out.fx, out.fy, out.tq, out.rebuilds,
+                       scene, coeffs, out.mfx, out.mfy, out.mtq)
 
 
 def settle(positions, model: ContactModel, *, width: float = 4.0, params: SettleParams = SettleParams(),
@@ -179,13 +209,14 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
     x, y, th, vx, vy, om, width = state
     n = x.shape[0]
     t0 = time.perf_counter()
-    status, message, steps, pi, pj, hx, hy, fh, fx, fy, tq, rebuilds, scene, args, means = _integrate(
-        state, model, params, rest=True, max_steps=params.max_steps, rec=np.zeros((0, n, 6)), rec_every=1)
+    run = _integrate(state, model, params, rest=True, max_steps=params.max_steps, rec=np.zeros((0, n, 6)),
+                     rec_every=1)
     wall = time.perf_counter() - t0
+    status, steps, fx, fy, tq = run.status, run.steps, run.fx, run.fy, run.tq
 
     positions_out = np.column_stack([x, y])
     if np.all(np.isfinite(positions_out)):
-        ci, cj, cfn, cft, cnx, cny = K.contact_list(x, y, vx, vy, om, pi, pj, hx, hy, fh, *args)
+        ci, cj, cfn, cft, cnx, cny = K.contact_list(run.disks, run.pairs, width, run.coefficients)
         contacts = Contacts(ci, cj, cfn, cft, np.column_stack([cnx, cny]))
         numbers = np.bincount(ci, minlength=n) + np.bincount(cj[cj >= 0], minlength=n)
         phi = phi_of(positions_out, width)
@@ -203,7 +234,7 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
     tres = np.where(rattler, 0.0, np.abs(tq))
     # the residual of the state: net forces averaged over the final quiet window (the undamped
     # tangential springs, gamma_t = 0, ring at ~0.05 mg around it); instantaneous values are kept too
-    mfx, mfy, mtq = means
+    mfx, mfy, mtq = run.mean_fx, run.mean_fy, run.mean_tq
     if status == K.STATUS_SETTLED:
         mres = float(np.max(np.where(rattler, np.abs(mfy), np.hypot(mfx, mfy))))
         mtres = float(np.max(np.where(rattler, 0.0, np.abs(mtq))))
@@ -220,8 +251,8 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
         sliding_fraction=sliding, max_torque_residual=mtres, rattlers=int(rattler.sum()),
         instant_force_residual=float(np.max(fres)), instant_torque_residual=float(np.max(tres)),
         forces=np.column_stack([fx, fy]), torques=tq.copy(),
-        contact_numbers=numbers, velocities=np.column_stack([vx, vy]), omegas=om, message=message,
-        width=width, scene=scene, rebuilds=int(rebuilds))
+        contact_numbers=numbers, velocities=np.column_stack([vx, vy]), omegas=om, message=run.message,
+        width=width, scene=run.scene, rebuilds=int(run.rebuilds))
 
 
 def trajectory(positions, model: ContactModel, steps: int, *, every: int = 1, width: float = 4.0,
@@ -232,8 +263,8 @@ def trajectory(positions, model: ContactModel, steps: int, *, every: int = 1, wi
     state = _initial_state(positions, width, params, angles, velocities, omegas)
     n = state[0].shape[0]
     rec = np.full((steps // every, n, 6), np.nan)
-    status, message, done, *_ = _integrate(state, model, params, rest=False, max_steps=int(steps),
-                                           rec=rec, rec_every=int(every))
+    status = _integrate(state, model, params, rest=False, max_steps=int(steps), rec=rec,
+                        rec_every=int(every)).status
     w = state[6]
     if rec.shape[0] > 1:   # undo the wrapping done at list rebuilds
         jumps = np.round(np.diff(rec[:, :, 0], axis=0) / w)

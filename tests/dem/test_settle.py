@@ -142,11 +142,12 @@ def test_time_step_above_stability_limit_is_unstable_never_a_minimum():
     x, y = STARTS[0][:, 0].copy(), STARTS[0][:, 1].copy()
     n = 20
     pi, pj = K.build_list(x, y, 4.0, 0.15, False)
-    out = K.run(x, y, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), pi, pj, np.zeros(len(pi)),
-                np.zeros(len(pi)), np.zeros(n), 4.0, model.kn, model.kt, 50.0, 0.0, 0.5, False, True,
-                1.2 * limit, 100000, 25, 1e-6, 1e-2, 1e-3, 10, 0.05, 0.05, 0.15, False, np.zeros((0, n, 6)), 1)
-    assert out[0] == K.STATUS_UNSTABLE
-    assert out[2] < 100000
+    disks = K.Disks(x, y, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
+    pairs = K.PairList(pi, pj, np.zeros(len(pi)), np.zeros(len(pi)))
+    ctl = K.Control(1.2 * limit, 100000, 25, 1e-6, 1e-2, 1e-3, 10, 0.05, 0.05, 0.15, False, 1)
+    out = K.run(disks, pairs, 4.0, model.coefficients(), ctl, np.zeros((0, n, 6)))
+    assert out.status == K.STATUS_UNSTABLE
+    assert out.steps < 100000
 
 
 def test_unstable_run_from_bad_physics_detected_with_stable_dt():
