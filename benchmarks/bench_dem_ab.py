@@ -3,13 +3,14 @@ and the working tree) measured in one run, interleaved A B A B ... so that both 
 
     git archive c7772f0 rvlp_hpc | tar -x -C benchmarks/out/old_c7772f0
     NUMBA_NUM_THREADS=1 nice -n 5 .venv/bin/python benchmarks/bench_dem_ab.py \\
-        --tree old=benchmarks/out/old_c7772f0 --tree new=. [--repeats 5] [--starts-file F --count 20]
+        --tree old=benchmarks/out/old_c7772f0 --tree new=. [--tree lammps=lammps] [--repeats 5] [--starts-file F --count 20]
 
 Each measurement is a fresh subprocess with PYTHONPATH set to the tree (Numba caches warmed by one
 untimed run first); times are CPU seconds of that process (time.process_time). Two workloads:
 * `trajectory`: particle-steps per CPU-second of one 20-disk pile, 10^5 steps (the throughput table);
 * `settle`: sedimentations per CPU-second of `--count` lattice starts at each mu, every code tree at
   its own defaults (`--params` overrides SettleParams fields for every tree).
+`--tree lammps=lammps` adds LAMMPS (PyPI lammps[mpi]) on the trajectory workload, same pile and dt.
 Prints a markdown table: median over the repeats, and the ratio to the first tree.
 """
 from __future__ import annotations
@@ -33,6 +34,16 @@ def worker(spec):
     from rvlp_hpc.dem.starts import deposition_starts
     params = SettleParams(**spec.get("params", {}))
     model = ContactModel(mu=spec["mu"])
+    if spec.get("lammps"):
+        from rvlp_hpc.dem import lammps_peer
+        start = deposition_starts(1, 20, seed=3)[0]
+        scene = lammps_peer.LammpsScene(start, model, dt=params.dt)
+        scene.run(0)
+        t = time.process_time()
+        scene.lmp.command(f"run {spec['steps']} pre no post no")
+        cpu = time.process_time() - t
+        scene.close()
+        return dict(cpu=cpu, particle_steps=20 * spec["steps"])
     if spec["kind"] == "trajectory":
         start = deposition_starts(1, 20, seed=3)[0]
         trajectory(start, model, 10, every=10, params=params)       # compile / load the cache
@@ -51,6 +62,10 @@ def worker(spec):
 
 
 def measure(tree, spec):
+    if tree == "lammps":           # LAMMPS (PyPI lammps[mpi]) on the same pile, trajectories only
+        if spec["kind"] != "trajectory":
+            return None
+        spec, tree = dict(spec, lammps=True), ROOT
     env = dict(os.environ, PYTHONPATH=os.path.abspath(tree), NUMBA_NUM_THREADS="1")
     out = subprocess.run([sys.executable, __file__, "--worker", json.dumps(spec)], env=env,
                          capture_output=True, text=True, check=True, cwd=ROOT)
@@ -82,7 +97,7 @@ def main(argv=None):
     print(f"load average at start: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}; "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}\n")
     for name, tree in trees:                 # warm every tree's Numba cache, untimed
-        for spec in specs:
+        for spec in specs if tree != "lammps" else []:
             measure(tree, dict(spec, count=1) if spec["kind"] == "settle" else dict(spec, steps=10))
     rates = {(name, k): [] for name, _ in trees for k in range(len(specs))}
     extra = {}
@@ -90,6 +105,9 @@ def main(argv=None):
         for k, spec in enumerate(specs):
             for name, tree in trees:
                 r = measure(tree, spec)
+                if r is None:
+                    rates[(name, k)].append(float("nan"))
+                    continue
                 work = r.get("particle_steps", r.get("sedimentations"))
                 rates[(name, k)].append(work / r["cpu"])
                 extra[(name, k)] = r
@@ -100,15 +118,17 @@ def main(argv=None):
         what = ("particle-steps / CPU-s, 20 disks, 1e5 steps" if spec["kind"] == "trajectory"
                 else f"sedimentations / CPU-s, {spec['count']} lattice starts")
         med = [float(np.median(rates[(n, k)])) for n, _ in trees]
-        spread = max(max(rates[(n, k)]) / min(rates[(n, k)]) - 1 for n, _ in trees)
+        spread = max(max(rates[(n, k)]) / min(rates[(n, k)]) - 1 for n, _ in trees
+                     if not np.isnan(rates[(n, k)][0]))
         print(f"| {what} | {spec['mu']} | " + " | ".join(f"{m:.4g}" for m in med) + " | " +
               " | ".join(f"{m / med[0]:.3f}" for m in med[1:]) + f" | {spread:.0%} |")
     for k, spec in enumerate(specs):
         if spec["kind"] == "settle":
-            phis = {n: np.array(extra[(n, k)]["phi"]) for n, _ in trees}
-            same = all(np.array_equal(phis[n], phis[trees[0][0]]) for n, _ in trees)
+            codes = [n for n, _ in trees if (n, k) in extra]
+            phis = {n: np.array(extra[(n, k)]["phi"]) for n in codes}
+            same = all(np.array_equal(phis[n], phis[codes[0]]) for n in codes)
             print(f"\nmu = {spec['mu']}: phi_f identical across trees: {same}; mean steps " +
-                  ", ".join(f"{n} {extra[(n, k)]['steps'] / extra[(n, k)]['sedimentations']:.3g}" for n, _ in trees))
+                  ", ".join(f"{n} {extra[(n, k)]['steps'] / extra[(n, k)]['sedimentations']:.3g}" for n in codes))
     load = os.getloadavg()
     print(f"\nload average at end: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
     return 0

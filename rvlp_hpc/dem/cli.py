@@ -40,7 +40,7 @@ def register(subparsers, name: str) -> None:
     s.add_argument("--gamma-n", type=float, default=50.0)
     s.add_argument("--gamma-t", type=float, default=0.0)
     s.add_argument("--law", default="hooke")
-    s.add_argument("--dt", type=float, default=1e-4)
+    s.add_argument("--dt", type=float, default=None, help="time step, tau (default: SettleParams().dt)")
     s.add_argument("--max-steps", type=int, default=2_000_000)
     s.add_argument("--width", type=float, default=None, help="box width in D (default: from the file, else 4)")
     s.set_defaults(func=cmd_settle)
@@ -60,7 +60,7 @@ def cmd_settle(args) -> int:
 
     model = ContactModel(mu=args.mu, kn=args.kn, kt_over_kn=args.kt_over_kn, gamma_n=args.gamma_n,
                          gamma_t=args.gamma_t, law=args.law)
-    params = SettleParams(dt=args.dt, max_steps=args.max_steps)
+    params = SettleParams(dt=SettleParams.dt if args.dt is None else args.dt, max_steps=args.max_steps)
     if os.path.exists(args.out) and not args.overwrite:
         raise UserError(f"{args.out} exists; refusing to overwrite it (pass --overwrite)")
     starts, file_width, ids = read_starts(args.inp)

@@ -443,7 +443,11 @@ def run(d, pl, width, c, ctl, rec):
     """
     x, y, th, vx, vy, om = d.x, d.y, d.th, d.vx, d.vy, d.om
     pi, pj, hx, hy = pl.pi, pl.pj, pl.hx, pl.hy
-    dt = ctl.dt
+    # the records' fields as locals, and the pair list as plain arrays in the loop (rebuilt as a
+    # PairList at each call): the loop then looks to the compiler as it did with loose arguments
+    dt, max_steps, check_interval, rest_ke = ctl.dt, ctl.max_steps, ctl.check_interval, ctl.rest_ke
+    rest_force, window_checks, max_overlap = ctl.rest_force, ctl.window_checks, ctl.max_overlap
+    skin, use_cells, rec_every = ctl.skin, ctl.use_cells, ctl.rec_every
     frictional = c.frictional
     n = x.shape[0]
     fx = np.zeros(n)
@@ -451,7 +455,7 @@ def run(d, pl, width, c, ctl, rec):
     tq = np.zeros(n)
     x0 = x.copy()
     y0 = y.copy()
-    lim2 = (0.5 * ctl.skin) ** 2
+    lim2 = (0.5 * skin) ** 2
     hw = 0.5 * width
     hdt = 0.5 * dt
     hdti = 0.5 * dt * INV_I
@@ -470,7 +474,7 @@ def run(d, pl, width, c, ctl, rec):
     step = 0
     status = STATUS_STEP_LIMIT
     reason = REASON_NONE
-    while step < ctl.max_steps:
+    while step < max_steps:
         step += 1
         need = False
         for i in range(n):
@@ -492,15 +496,14 @@ def run(d, pl, width, c, ctl, rec):
                 reason = REASON_NAN
                 break
             wrap_x(x, width)   # wrapped by whole widths: the minimum image keeps xw, x0 valid
-            npi, npj = build_list(x, y, width, ctl.skin, ctl.use_cells)
+            npi, npj = build_list(x, y, width, skin, use_cells)
             hx, hy = carry_history(n, pi, pj, hx, hy, npi, npj)
             pi = npi
             pj = npj
-            pl = PairList(pi, pj, hx, hy)
             x0[:] = x
             y0[:] = y
             rebuilds += 1
-        dmax = compute_forces(d, pl, fx, fy, tq, width, c, dt, True)
+        dmax = compute_forces(d, PairList(pi, pj, hx, hy), fx, fy, tq, width, c, dt, True)
         if dmax > maxdel:
             maxdel = dmax
         for i in range(n):
@@ -509,8 +512,8 @@ def run(d, pl, width, c, ctl, rec):
         if frictional:
             for i in range(n):
                 om[i] += hdti * tq[i]
-        if rec.shape[0] > 0 and step % ctl.rec_every == 0:
-            r = step // ctl.rec_every - 1
+        if rec.shape[0] > 0 and step % rec_every == 0:
+            r = step // rec_every - 1
             if r < rec.shape[0]:
                 for i in range(n):
                     rec[r, i, 0] = x[i]
@@ -519,8 +522,8 @@ def run(d, pl, width, c, ctl, rec):
                     rec[r, i, 3] = vy[i]
                     rec[r, i, 4] = om[i]
                     rec[r, i, 5] = th[i]
-        if step % ctl.check_interval == 0:
-            if maxdel > ctl.max_overlap:
+        if step % check_interval == 0:
+            if maxdel > max_overlap:
                 status = STATUS_UNSTABLE
                 reason = REASON_OVERLAP
                 break
@@ -573,13 +576,13 @@ def run(d, pl, width, c, ctl, rec):
                 status = STATUS_UNSTABLE
                 reason = REASON_NAN
                 break
-            if total_energy(d, pl, width, c) > emax:
+            if total_energy(d, PairList(pi, pj, hx, hy), width, c) > emax:
                 status = STATUS_UNSTABLE
                 reason = REASON_ENERGY
                 break
             # forces are judged by their mean over the quiet window: with gamma_t = 0 the tangential
             # springs ring (undamped, ~0.015 tau period) long after the positions are at rest
-            if ke < ctl.rest_ke and quiet > 0 and moved < rest_disp2:
+            if ke < rest_ke and quiet > 0 and moved < rest_disp2:
                 quiet += 1
                 for i in range(n):
                     if free[i] and y[i] < 0.5:
@@ -588,13 +591,13 @@ def run(d, pl, width, c, ctl, rec):
                         sfx[i] += fx[i]
                         sfy[i] += fy[i]
                         stq[i] += tq[i]
-                if quiet > ctl.window_checks:
+                if quiet > window_checks:
                     fmax = 0.0
                     for i in range(n):
                         f = max(math.sqrt(sfx[i] * sfx[i] + sfy[i] * sfy[i]), abs(stq[i])) / quiet
                         if f > fmax:
                             fmax = f
-                    if fmax < ctl.rest_force:
+                    if fmax < rest_force:
                         status = STATUS_SETTLED
                         for i in range(n):
                             sfx[i] /= quiet
@@ -602,7 +605,7 @@ def run(d, pl, width, c, ctl, rec):
                             stq[i] /= quiet
                         break
                     quiet = 0      # balanced on average it is not: start a new window
-            elif ke < ctl.rest_ke:
+            elif ke < rest_ke:
                 quiet = 1          # start of a quiet window: displacements are measured from here
                 xw[:] = x
                 yw[:] = y
@@ -617,4 +620,4 @@ def run(d, pl, width, c, ctl, rec):
         sfx[:] = np.nan
         sfy[:] = np.nan
         stq[:] = np.nan
-    return RunOutcome(status, reason, step, pl, fx, fy, tq, rebuilds, sfx, sfy, stq)
+    return RunOutcome(status, reason, step, PairList(pi, pj, hx, hy), fx, fy, tq, rebuilds, sfx, sfy, stq)

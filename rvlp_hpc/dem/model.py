@@ -120,11 +120,12 @@ class SettleParams:
     direction of the model) are exempt except for their vertical motion (see docs/dem.md).
     """
 
-    dt: float = 1e-4                # time step, tau
+    dt: float = 3e-4                # time step, tau (1e-4 until issue 12: the speed-against-error
+                                    # table of docs/benchmarks.md, 1000 starts per mu, is the evidence)
     rest_ke: float = 1e-5           # kinetic energy per disk (max over disks), mgD
     rest_force: float = 1e-2        # net force (mg) and torque (mgD) per disk, max over disks
     rest_disp: float = 2e-3         # D, max displacement of any disk during the quiet window
-    rest_window: float = 1.0        # tau the rest criterion must hold for
+    rest_window: float = 0.5        # tau the rest criterion must hold for (1.0 until issue 12)
     check_interval: int = 25        # steps between rest / stability checks
     max_steps: int = 2_000_000      # step limit -> status "step_limit"
     max_overlap: float = 0.05       # D; an overlap beyond this during the run -> "unstable"

@@ -144,7 +144,7 @@ def test_energy_conserved_without_damping_and_friction():
     Bound: |E(t) - E(0)| < 1e-3 mgD per disk = 3e-4 of E(0) (measured 6e-3 mgD in total)."""
     model = ContactModel(mu=0.0, gamma_n=0.0)
     start = deposition_starts(1, 20, seed=11)[0]
-    st, rec = trajectory(start, model, 100_000, every=50, params=SettleParams())
+    st, rec = trajectory(start, model, 100_000, every=50, params=SettleParams(dt=1e-4))
     assert st == "step_limit"
     e = energy(rec, model.kn, 4.0)
     e0 = energy(np.concatenate([start, np.zeros((20, 4))], axis=1)[None], model.kn, 4.0)[0]

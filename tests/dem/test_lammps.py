@@ -42,6 +42,6 @@ def test_floor_impact_slide_and_roll_agrees_with_lammps(mu):
 @pytest.mark.parametrize("mu", [0.0, 0.5])
 def test_twenty_disk_pile_short_trajectory_agrees_with_lammps(mu):
     start = deposition_starts(1, 20, seed=3)[0]
-    a, b = both(start, ContactModel(mu=mu), 5000, 250, 4.0, SettleParams())
+    a, b = both(start, ContactModel(mu=mu), 5000, 250, 4.0, SettleParams(dt=1e-4))
     assert np.max(np.abs(a[-1] - a[0])) > 0.01          # the pile moved
     assert np.max(np.abs(a - b)) < 1e-8

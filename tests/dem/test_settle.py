@@ -59,11 +59,12 @@ def test_perturbation_test_returns_to_the_same_state():
 def test_translation_invariance_short_trajectory_across_the_seam():
     model = ContactModel(mu=0.5)
     start = STARTS[2]
-    st, ref = trajectory(start, model, 4000, every=40)
+    short = SettleParams(dt=1e-4)          # 0.4 tau: before chaos amplifies the round-off of the shift
+    st, ref = trajectory(start, model, 4000, every=40, params=short)
     for shift in (0.37, 1.9, 3.99, -0.5):
         shifted = start.copy()
         shifted[:, 0] = (shifted[:, 0] + shift) % 4.0
-        st, rec = trajectory(shifted, model, 4000, every=40)
+        st, rec = trajectory(shifted, model, 4000, every=40, params=short)
         dx = rec[:, :, 0] - ref[:, :, 0] - shift
         dx -= 4.0 * np.round(dx / 4.0)
         assert np.max(np.abs(dx)) < 1e-9
