@@ -206,3 +206,17 @@ def test_paper_job_is_the_papers_campaign():
     assert (job.lattice.n, job.lattice.resolution, job.lattice.width, job.lattice.floor_rows) == (20, 5, 4, 2)
     assert job.design.strata * job.design.starts_per_stratum == 20000
     assert job.mus == (0.05, 0.2, 1.0, 2.0)
+
+
+def test_default_time_step_is_part_of_the_campaign_identity():
+    """A changed DEM default is a changed campaign: a run directory stored under the old default
+    time step (1e-4 tau before issue 12) refuses to resume with a job that leaves dem.dt to the default."""
+    from rvlp_hpc.dem import SettleParams
+    job = parse_job(GOOD)
+    assert job.settle.dt == SettleParams().dt == 3e-4
+    stored = dict(job.content(), **{"dem.dt": 1e-4})        # job.json written before the change
+    bad, extends = compare(stored, job.content())
+    assert bad == ["dem.dt"] and not extends
+    explicit = parse_job(GOOD + "dt = 1e-4\n")               # stating the old step resumes it
+    assert compare(stored, explicit.content()) == ([], False)
+    assert job.campaign_id() != explicit.campaign_id()
