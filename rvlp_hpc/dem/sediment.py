@@ -136,7 +136,7 @@ def _scene(n, width, model, params):
     return use_cells, name
 
 
-def _integrate(state, model, params, *, rest, max_steps, rec, rec_every):
+def _integrate(state, model, params, *, rest, max_steps, rec, rec_every, springs=None):
     x, y, th, vx, vy, om, width = state
     n = x.shape[0]
     use_cells, scene = _scene(n, width, model, params)
@@ -146,6 +146,11 @@ def _integrate(state, model, params, *, rest, max_steps, rec, rec_every):
     hx = np.zeros(pi.shape[0])
     hy = np.zeros(pi.shape[0])
     fh = np.zeros(n)
+    if springs is not None:   # preloaded tangential springs (pair_i < pair_j sorted, hx, hy, floor h)
+        si, sj, shx, shy, sfh = springs
+        hx, hy = K.carry_history(n, np.asarray(si, np.int64), np.asarray(sj, np.int64),
+                                 np.asarray(shx, float), np.asarray(shy, float), pi, pj)
+        fh = np.array(sfh, float)
     limit = model.stability_limit(params.max_overlap)
     if params.dt >= limit:
         fx, fy, tq = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -163,13 +168,16 @@ def _integrate(state, model, params, *, rest, max_steps, rec, rec_every):
 
 
 def settle(positions, model: ContactModel, *, width: float = 4.0, params: SettleParams = SettleParams(),
-           angles=None, velocities=None, omegas=None) -> SettleResult:
+           angles=None, velocities=None, omegas=None, springs=None) -> SettleResult:
     """Sediment ``positions`` (N, 2, in D) under gravity until at rest (see SettleParams).
 
     Starts from rest unless ``velocities`` (N, 2) / ``omegas`` (N,) are given (used by the
     perturbation test).  Initial overlaps up to ``params.max_initial_overlap`` are pushed out by the
     contact springs; larger ones are refused with a UserError.  A ``dt`` above the integrator's
     stability limit for ``model.kn`` returns status "unstable" without integrating.
+    ``springs`` = (pair_i, pair_j, hx, hy, floor_h) preloads the tangential springs (elongation
+    vectors of the disk pairs i < j, sorted by i*N + j, and of the floor contact of every disk);
+    the default is unloaded springs.
     """
     if not isinstance(model, ContactModel):
         raise UserError("model must be a ContactModel")
@@ -180,7 +188,8 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
     n = x.shape[0]
     t0 = time.perf_counter()
     status, message, steps, pi, pj, hx, hy, fh, fx, fy, tq, rebuilds, scene, args, means = _integrate(
-        state, model, params, rest=True, max_steps=params.max_steps, rec=np.zeros((0, n, 6)), rec_every=1)
+        state, model, params, rest=True, max_steps=params.max_steps, rec=np.zeros((0, n, 6)), rec_every=1,
+        springs=springs)
     wall = time.perf_counter() - t0
 
     positions_out = np.column_stack([x, y])
@@ -225,7 +234,8 @@ def settle(positions, model: ContactModel, *, width: float = 4.0, params: Settle
 
 
 def trajectory(positions, model: ContactModel, steps: int, *, every: int = 1, width: float = 4.0,
-               params: SettleParams = SettleParams(), angles=None, velocities=None, omegas=None):
+               params: SettleParams = SettleParams(), angles=None, velocities=None, omegas=None,
+               springs=None):
     """Integrate exactly ``steps`` steps (no rest criterion, instability still detected) and return
     (status, record) with record[k] = (x, y, vx, vy, omega, theta) of every disk after step
     (k+1)*every; x is unwrapped (continuous across the seam).  For validation and comparisons."""
@@ -233,7 +243,7 @@ def trajectory(positions, model: ContactModel, steps: int, *, every: int = 1, wi
     n = state[0].shape[0]
     rec = np.full((steps // every, n, 6), np.nan)
     status, message, done, *_ = _integrate(state, model, params, rest=False, max_steps=int(steps),
-                                           rec=rec, rec_every=int(every))
+                                           rec=rec, rec_every=int(every), springs=springs)
     w = state[6]
     if rec.shape[0] > 1:   # undo the wrapping done at list rebuilds
         jumps = np.round(np.diff(rec[:, :, 0], axis=0) / w)

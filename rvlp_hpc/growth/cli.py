@@ -2,6 +2,7 @@
 
     rvlp grow --n 5000 --width 50 --seed 1 --out pack.h5 [--plot pack.png]
     rvlp grow --relax pack.h5 --mu 2 [--plot relaxed.png]
+    rvlp grow --certify pack.h5 --mu 2 [--no-dem]
 """
 from __future__ import annotations
 
@@ -38,6 +39,10 @@ def register(subparsers, name):
     r.add_argument("--gamma-t", type=float, default=None,
                    help="DEM tangential damping for --relax (default 50 = gamma_n)")
     r.add_argument("--max-steps", type=int, default=None, help="DEM step limit for --relax")
+    c = p.add_argument_group("certificate")
+    c.add_argument("--certify", metavar="PACK", default=None,
+                   help="static admissibility (LP), margin and mu_min of this pack at --mu, and the DEM verdict")
+    c.add_argument("--no-dem", action="store_true", help="--certify: statics only, no DEM relaxation")
     p.add_argument("--plot", default=None, help="PNG to write (default: next to the pack file)")
     p.add_argument("--no-plot", action="store_true", help="write no PNG")
     p.add_argument("--force", action="store_true", help="overwrite an existing pack file / relaxed group")
@@ -51,6 +56,8 @@ def _png_path(args, default):
 
 
 def run(args) -> int:
+    if getattr(args, "certify", None) is not None:
+        return run_certify(args)
     if args.relax is not None:
         return run_relax(args)
     return run_grow(args)
@@ -141,3 +148,50 @@ def run_relax(args) -> int:
                           f"μ_min = {res.mu_min:.3f}", max_height=_view_height(pack))
         print(f"wrote {png}")
     return 0 if res.status == "settled" else 1
+
+
+def run_certify(args) -> int:
+    """Exit 0 if the pack is admissible at mu and stays put in the DEM, 1 if not, 2 on bad input."""
+    from rvlp_hpc.growth.certify import STAY_PUT_DISP, STAY_PUT_DPHI, certify_statics
+    from rvlp_hpc.growth.store import read_pack, read_relaxed_attrs, write_certificate
+
+    if args.n is not None or args.out is not None or args.relax is not None:
+        raise UserError("--certify PACK takes no --n/--out/--relax")
+    if args.mu is None or not (math.isfinite(args.mu) and args.mu > 0):
+        raise UserError(f"--certify needs --mu, a finite friction coefficient > 0 (got {args.mu!r})")
+    pack, attrs = read_pack(args.certify)
+    cert = certify_statics(pack.positions, pack.width, args.mu)
+    print(f"{cert.n} disks, {cert.contacts} contacts (gap <= 1e-6 D, floor included); LPs {cert.lp_time:.1f} s")
+    if cert.admissible:
+        print(f"statically admissible at mu = {args.mu:g}: yes; margin (max-min normal force) "
+              f"{cert.normal_margin:.4g} mg")
+    else:
+        print(f"statically admissible at mu = {args.mu:g}: NO; least unbalanced force {cert.residual:.3g} mg "
+              f"on {len(cert.unbalanced)} disks (heights "
+              f"{', '.join(f'{pack.positions[k, 1]:.1f}' for k in cert.unbalanced[:8])} D)")
+    print(f"mu_min (least friction for admissibility) = {cert.mu_min:.4g}")
+    dem = None if args.no_dem else read_relaxed_attrs(args.certify, args.mu)
+    if dem is None and not args.no_dem:
+        rc = run_relax(_relax_args(args))
+        if rc not in (0, 1):        # pragma: no cover - run_relax raises on bad input
+            return rc
+        dem = read_relaxed_attrs(args.certify, args.mu)
+    if dem is not None:
+        import dataclasses
+        cert = dataclasses.replace(cert, dem_status=str(dem["status"]), delta_phi=float(dem["delta_phi"]),
+                                   mean_displacement=float(dem["mean_displacement"]),
+                                   dem_mu_min=float(dem["mu_min"]))
+        print(f"DEM at mu = {args.mu:g}: {cert.dem_status}, delta phi {cert.delta_phi:+.4f}, mean displacement "
+              f"{cert.mean_displacement:.3g} D -> {'stays put' if cert.stays_put else 'does NOT stay put'} "
+              f"(|delta phi| <= {STAY_PUT_DPHI}, mean displacement <= {STAY_PUT_DISP} D, settled)")
+    group = write_certificate(args.certify, cert)
+    verdict = "CERTIFIED" if cert.certified else ("statics only" if dem is None and cert.admissible else "NOT certified")
+    print(f"verdict: {verdict}; wrote {args.certify}:{group}")
+    return 0 if cert.certified or (dem is None and cert.admissible) else 1
+
+
+def _relax_args(args):
+    import argparse
+    ns = argparse.Namespace(**vars(args))
+    ns.relax, ns.certify = args.certify, None
+    return ns

@@ -10,6 +10,7 @@ Readers check the format and refuse other or truncated files with a UserError.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -134,3 +135,30 @@ def write_relaxed(path, result, *, overwrite: bool = False) -> str:
                        scene=result.scene, message=result.message,
                        bridges_intact=result.bridges_intact)
     return f"/relaxed/{name}"
+
+
+def read_relaxed_attrs(path, mu: float):
+    """The attrs of /relaxed/mu_<mu>, or None if that relaxation is not stored."""
+    h5py = _h5py()
+    with h5py.File(path, "r") as f:
+        name = relaxed_group_name(mu)
+        if "relaxed" not in f or name not in f["relaxed"]:
+            return None
+        return {k: (v.item() if hasattr(v, "item") else v) for k, v in f["relaxed"][name].attrs.items()}
+
+
+def write_certificate(path, cert) -> str:
+    """/certificate/mu_<repr(mu)>: the certificate's fields as attrs (replaced if present: it is
+    recomputed from the stored pack, nothing measured is lost)."""
+    h5py = _h5py()
+    name = relaxed_group_name(cert.mu)
+    with h5py.File(path, "a") as f:
+        cg = f.require_group("certificate")
+        if name in cg:
+            del cg[name]
+        g = cg.create_group(name)
+        for k, v in dataclasses.asdict(cert).items():
+            g.attrs[k] = np.asarray(v, np.int64) if k == "unbalanced" else v
+        g.attrs["stays_put"] = cert.stays_put
+        g.attrs["certified"] = cert.certified
+    return f"/certificate/{name}"

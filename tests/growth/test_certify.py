@@ -1,0 +1,87 @@
+"""The admissibility LP (certify.py) against hand-solvable packs, and `rvlp grow --certify`.
+
+Groove: two disks on the floor at x = 5 -+ s (not touching each other for s > 1/2) and a third
+resting on both, its contacts at angle theta = asin(s) from the vertical.  Torque balance of a floor
+disk (floor contact and groove contact carry equal and opposite T) and its horizontal balance give
+T/N = s / (1 + cos theta) = tan(theta/2) at the groove contacts, N = 1/2 there and 3/2 at the
+floor: the forces are unique, and mu_min = tan(theta/2) (the floor contacts need a third of it).
+"""
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rvlp_hpc.growth.certify import (admissible, contact_network, equilibrium_matrix, least_friction,
+                                     normal_margin)
+
+
+def groove(s):
+    h = math.sqrt(1 - s * s)
+    return np.array([[5 - s, 0.5], [5 + s, 0.5], [5.0, 0.5 + h]])
+
+
+@pytest.mark.parametrize("s", [0.8, 0.6, 0.5])
+def test_groove_mu_min_and_forces(s):
+    net = contact_network(groove(s), 10.0)
+    theta = math.asin(s)
+    mu_exact = math.tan(theta / 2)
+    assert least_friction(net, rel_tol=1e-3) == pytest.approx(mu_exact, rel=2e-3)
+    assert admissible(net, mu_exact * 1.01).feasible
+    bad = admissible(net, mu_exact * 0.99)
+    assert not bad.feasible and bad.residual > 0
+    # the forces are unique: N = 1/2 in the groove, 3/2 on the floor; T/N = tan(theta/2)
+    sol = admissible(net, 1.0)
+    groove_c = (net.i == 2) & (net.j >= 0)
+    floor_c = net.j < 0
+    assert sol.fn[groove_c] == pytest.approx([0.5, 0.5], abs=1e-7)
+    assert sol.fn[floor_c] == pytest.approx([1.5, 1.5], abs=1e-7)
+    assert np.abs(sol.ft[groove_c]) == pytest.approx([0.5 * mu_exact] * 2, abs=1e-7)
+    margin, fn, ft = normal_margin(net, 1.0)
+    if s > 0.5:     # unique forces: the max-min normal force is the groove's 1/2
+        assert margin == pytest.approx(0.5, abs=1e-7)
+    else:           # the floor disks touch: squeezing them together takes some of the groove's load
+        assert 0 < margin < 0.5
+    a, b = equilibrium_matrix(net)
+    assert np.abs(a @ np.concatenate([fn, ft]) - b).max() < 1e-9
+    assert np.all(fn >= margin - 1e-9) and np.all(np.abs(ft) <= 1.0 * fn + 1e-9)
+
+
+def test_touching_groove_has_a_contact_between_the_floor_disks():
+    net = contact_network(groove(0.5), 10.0)
+    assert len(net) == 5                       # 2 floor + 2 groove + the floor disks touching
+
+
+def test_disk_on_one_offset_support_needs_tension():
+    p = np.array([[5.0, 0.5], [5.3, 0.5 + math.sqrt(1 - 0.09)]])
+    net = contact_network(p, 10.0)
+    assert least_friction(net) == math.inf
+    r = admissible(net, 10.0)
+    assert not r.feasible and list(r.unbalanced) == [1] and r.residual > 0.1
+
+
+def test_frictionless_stack_and_periodic_contacts():
+    # a disk straight on top of a floor disk needs no friction; a pair across the periodic seam touches
+    p = np.array([[0.2, 0.5], [0.2, 1.5], [9.2, 0.5]])
+    net = contact_network(p, 10.0)
+    assert sorted(zip(net.i.tolist(), net.j.tolist())) == [(0, -1), (1, 0), (2, -1), (2, 0)]
+    assert least_friction(net) == 0.0
+
+
+def test_cli_certify_statics_and_bad_input(tmp_path):
+    out = tmp_path / "p.h5"
+    from rvlp_hpc.cli import main
+    assert main(["grow", "--n", "80", "--width", "8", "--seed", "2", "--p-bridge", "0", "--floor-margin", "1",
+                 "--top-margin", "1", "--out", str(out), "--no-plot"]) == 0
+    r = subprocess.run([sys.executable, "-m", "rvlp_hpc.cli", "grow", "--certify", str(out), "--mu", "1",
+                        "--no-dem"], capture_output=True, text=True)
+    assert "mu_min" in r.stdout and "admissible at mu = 1" in r.stdout, r.stderr
+    import h5py
+    with h5py.File(out) as f:
+        g = f["certificate/mu_1.0"]
+        assert bool(g.attrs["admissible"]) == (r.returncode == 0)
+        assert g.attrs["dem_status"] == "not run"
+    r = subprocess.run([sys.executable, "-m", "rvlp_hpc.cli", "grow", "--certify", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "--certify needs --mu" in r.stderr and "Traceback" not in r.stderr
