@@ -1,13 +1,21 @@
-"""Validate the Omega_mu estimators on REAL sedimentation data with a known answer.
+"""Validate the Omega_mu estimators on REAL sedimentation data with a known answer, under the
+campaign's own sampling design.
 
-    .venv/bin/python benchmarks/census_validation.py RUN_DIR [--fractions 0.01 0.03 0.1] [--repeats 20]
+    .venv/bin/python benchmarks/census_validation.py RUN_DIR [--starts 1 2 5 10] [--repeats 50]
+        [--strata 40] [--subset FILE.npz] [--figure FILE.png]
 
 RUN_DIR is a census campaign (every lattice-stable configuration sedimented, e.g. N = 6:
 jobs/census_n6.toml): its deduplicated minima give the exact number of distinct states per phi bin
-and the exact basin size of every state. Stratified subsamples (fraction q of every stratum,
-without replacement) are then analysed as a campaign would be, and each estimator is compared with
-the census truth bin by bin, and in the phi of the maximum of S. Prints markdown tables.
-Uses only rvlp_analysis (no simulation imports)."""
+and the exact basin size of every state. Subsamples are drawn exactly as a campaign draws its
+starts: the strata are those `rvlp_hpc.campaign.campaign.make_strata` builds from the census's
+lattice histogram with `--strata` (the paper's campaign: 40), every stratum gets the same number
+of starts (`--starts`, capped at its population), drawn uniformly without replacement. Each
+subsample is analysed by `rvlp_analysis.omega.estimate_omega` (deduplication included) and every
+estimator is compared with the census truth: per-bin est/truth, the phi of the maximum of S
+(|error| <= 0.01 counted), and the coverage of its 95 % intervals. Prints markdown.
+The design is built with the campaign's make_strata (the only simulation import: the design must
+be exactly the campaign's); the estimators come from rvlp_analysis alone.
+"""
 from __future__ import annotations
 
 import argparse
@@ -20,22 +28,44 @@ import warnings
 import numpy as np
 
 from rvlp_analysis import entropy as ent
+from rvlp_analysis import heterogeneity as het
+from rvlp_analysis.dedup import deduplicate
 from rvlp_analysis.omega import estimate_omega
-from rvlp_analysis.store import open_store
+from rvlp_analysis.store import Design, open_store
 
 
-def subsample(store, mu, q, rng):
+def campaign_design(store, n_strata):
+    """(Design with the campaign's strata, stratum of every census start)."""
+    from rvlp_hpc.campaign.campaign import make_strata
+    lat = store.lattice
+    strata = make_strata(lat.height_sum, lat.count_exact, n_strata)
+    lo = np.array([a for a, _, _ in strata])
+    hi = np.array([b for _, b, _ in strata])
+    pop = np.array([float(p) for _, _, p in strata])
+    hs = store.starts.height_sum
+    k = np.searchsorted(hi, hs, side="left")
+    assert np.all((hs >= lo[k]) & (hs <= hi[k])), "a census start outside the campaign strata"
+    design = Design("stratified-height-sum", -1, np.arange(len(strata)), lo, hi,
+                    np.zeros(len(strata), np.int64), pop)
+    return design, k
+
+
+def subsample(store, mu, design, start_stratum, m, rng):
+    """The campaign's allocation: min(m, N_k) starts of every stratum, without replacement."""
     res = store.results[mu]
-    strat = store.starts.stratum[res.start_id]
+    strat = start_stratum[res.start_id]
     keep = np.zeros(res.n_rows, bool)
-    for k in np.unique(strat):
+    n_starts = np.zeros(len(design.population), np.int64)
+    for k in range(len(design.population)):
         rows = np.nonzero(strat == k)[0]
-        m = max(2, int(round(q * len(rows))))
-        keep[rng.choice(rows, size=min(m, len(rows)), replace=False)] = True
+        n_starts[k] = min(m, len(rows))
+        keep[rng.choice(rows, size=n_starts[k], replace=False)] = True
     sub = dataclasses.replace(res, start_id=res.start_id[keep], status=res.status[keep], phi=res.phi[keep],
                               phi_lattice=res.phi_lattice[keep], positions=res.positions[keep],
                               extra={k: v[keep] for k, v in res.extra.items()})
-    return dataclasses.replace(store, results={mu: sub})
+    starts = dataclasses.replace(store.starts, stratum=start_stratum)
+    return dataclasses.replace(store, results={mu: sub}, starts=starts,
+                               design=dataclasses.replace(design, n_starts=n_starts))
 
 
 def peak(phi, val):
@@ -44,78 +74,139 @@ def peak(phi, val):
     return ent.peak_location(phi, s, np.ones_like(s))
 
 
+def intervals(est, name, cv_band=None):
+    """(value, lo, hi) per bin of one estimator: 95 % intervals (one-sided [lo, inf) where the
+    estimator has no finite value but a lower limit)."""
+    z = 1.96
+    if name == "design":
+        return est.design, est.design_lo95, est.design_hi95
+    if name == "design_cv":
+        return het.corrected(est, cv_band)
+    if name == "occ":
+        v, e = est.occ, est.occ_err
+        lo = np.where(np.isfinite(v), np.maximum(v - z * e, est.n_obs), est.occ_lo95)
+        return v, lo, np.where(np.isfinite(v), v + z * e, np.inf)
+    if name == "omega":
+        return est.omega, np.maximum(est.omega - z * est.omega_err, 0), est.omega + z * est.omega_err
+    if name == "eq1":
+        return est.eq1, est.eq1 - z * est.eq1_err, est.eq1 + z * est.eq1_err
+    if name == "chao":
+        return est.chao, np.maximum(est.chao - z * est.chao_err, est.n_obs), est.chao + z * est.chao_err
+    if name == "first":
+        return est.first, est.first - z * est.first_err, est.first + z * est.first_err
+    raise KeyError(name)
+
+
+ESTIMATORS = ("design_cv", "design", "occ", "omega", "eq1", "chao", "first")
+
+
+def census_truth(store, mu, edges):
+    """Labels, basin sizes, per-bin truth D, Hill-2 number and CV of the basin sizes."""
+    res = store.results[mu]
+    ok = res.settled
+    lab = deduplicate(res.positions[ok], store.width, linkage="greedy").labels
+    size = np.bincount(lab)
+    sphi = np.bincount(lab, weights=res.phi[ok]) / size
+    nb = len(edges) - 1
+    sb = np.clip(np.searchsorted(edges, sphi, side="right") - 1, 0, nb - 1)
+    return lab, size, sphi, sb
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir")
-    ap.add_argument("--fractions", type=float, nargs="+", default=[0.01, 0.03, 0.1])
-    ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--starts", type=int, nargs="+", default=[2, 5, 10, 20],
+                    help="starts per stratum (the campaign's equal allocation)")
+    ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--strata", type=int, default=40, help="strata of S, as jobs/paper.toml (40)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--bin-width", type=float, default=0.01)
+    ap.add_argument("--n-boot", type=int, default=30, help="bootstrap replicates per subsample")
+    ap.add_argument("--subset", help="write the compact census subset (npz) for the CI test")
+    ap.add_argument("--cv-json", help="write the census CV(phi) table (json) here")
     a = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     store = open_store(a.run_dir)
+    design, start_stratum = campaign_design(store, a.strata)
     print(f"Machine: {platform.node()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; "
-          f"census {a.run_dir}: N = {store.lattice.n}, {store.lattice.total:,} lattice configurations")
+          f"census {a.run_dir}: N = {store.lattice.n}, {store.lattice.total:,} lattice configurations; "
+          f"campaign design: {len(design.population)} strata (make_strata with {a.strata}), "
+          f"populations {int(design.population.min())}–{int(design.population.max())}\n")
     for mu in store.mus:
         t0 = time.process_time()
         full = estimate_omega(store, mu, bin_width=a.bin_width, n_boot=2)
         if full.n_settled < 0.99 * store.lattice.total:
             print(f"mu = {mu:g}: not a census ({full.n_settled} settled of {store.lattice.total}), skipped")
             continue
-        truth = full.n_obs.astype(float)              # distinct states per bin (greedy, delta = D/5)
-        edges = full.edges
-        phi = full.centers
-        print(f"\n## mu = {mu:g}: {full.n_settled:,} settled runs, {full.n_distinct:,} distinct minima "
-              f"(single linkage {full.n_distinct_single:,}); census T / D = {full.first.sum() / truth.sum():.1f} "
-              f"configurations per minimum; truth: max of S at phi = {peak(phi, truth):.3f}\n")
-        # basin sizes per bin (the equal-basin assumption)
-        print("| phi bin | states | configurations | mean basin | CV of basin size | largest basin | states with basin 1 |")
-        print("|---|---|---|---|---|---|---|")
-        # reconstruct basins: runs per state in the census (every configuration is one run)
-        from rvlp_analysis.dedup import deduplicate
-        res = store.results[mu]
-        ok = res.settled
-        lab = deduplicate(res.positions[ok], store.width, linkage="greedy").labels
-        size = np.bincount(lab)
-        sphi = np.bincount(lab, weights=res.phi[ok]) / size
-        sb = np.clip(np.searchsorted(edges, sphi, side="right") - 1, 0, len(edges) - 2)
-        for j in range(len(phi)):
+        edges, phi = full.edges, full.centers
+        truth = full.n_obs.astype(float)
+        lab, size, sphi, sb = census_truth(store, mu, edges)
+        nb = len(phi)
+        cvb = het.basin_cv(size, sb, nb)
+        hill = het.hill2(size, sb, nb)
+        true_peak = peak(phi, truth)
+        print(f"## mu = {mu:g}: {full.n_settled:,} settled runs, {full.n_distinct:,} distinct minima; "
+              f"truth: max of S at phi = {true_peak:.3f} (Hill-2 number: {peak(phi, hill):.3f})\n")
+        print("| phi bin | states D | configurations | mean basin | CV of basin size | Hill-2 = D/(1+CV²) |")
+        print("|---|---|---|---|---|---|")
+        for j in range(nb):
             c = size[sb == j]
-            if len(c) == 0:
-                continue
-            print(f"| {phi[j]:.3f} | {len(c)} | {c.sum()} | {c.mean():.1f} | {c.std() / c.mean():.2f} | {c.max()} | "
-                  f"{np.mean(c == 1):.2f} |")
+            if len(c):
+                print(f"| {phi[j]:.3f} | {len(c)} | {c.sum()} | {c.mean():.1f} | {cvb[j]:.2f} | {hill[j]:.1f} |")
+        pooled = het.pooled_cv(size, sb, nb, truth)
+        print(f"\nCV pooled over bins with >= 10 states (states-weighted): {pooled:.2f}\n")
+        if a.cv_json:
+            het.write_cv_table(a.cv_json, store.lattice.n, mu, phi, truth, cvb)
+        if a.subset:
+            run_stratum = start_stratum[store.results[mu].start_id[store.results[mu].settled]]
+            np.savez_compressed(a.subset, stratum=run_stratum.astype(np.int16), label=lab.astype(np.int32),
+                                state_phi=sphi.astype(np.float32), population=design.population,
+                                n=store.lattice.n, mu=mu, edges=edges)
+            print(f"(wrote {a.subset}: {os.path.getsize(a.subset)} bytes)\n")
+        band = het.cv_band(a.cv_json) if a.cv_json else het.cv_band()
+        # coverage of the design: expected hits per minimum
+        res = store.results[mu]
+        okr = res.settled
+        rs = start_stratum[res.start_id[okr]]
+        print("| starts per stratum | runs | expected hits per minimum: median [10 %, 90 %] |")
+        print("|---|---|---|")
+        for m in a.starts:
+            f = np.minimum(m, design.population) / design.population
+            lam = np.bincount(lab, weights=f[rs])
+            print(f"| {m} | {int(np.minimum(m, design.population).sum())} | {np.median(lam):.2f} "
+                  f"[{np.percentile(lam, 10):.2f}, {np.percentile(lam, 90):.2f}] |")
         print()
-        print("| q | estimator | bins compared (of occupied) | median log10(est/truth) | 16–84 % range | "
-              "Σ est / Σ truth (same bins) | φ of max S: mean ± s.d. | bins negative |")
+        print("| starts/stratum | estimator | bins with a value (of occupied) | median est/truth | 16–84 % | "
+              "φ of max S: mean ± s.d. | \\|error\\| ≤ 0.01 | 95 % interval covers truth (bins) |")
         print("|---|---|---|---|---|---|---|---|")
         rng = np.random.default_rng(a.seed)
-        for q in a.fractions:
-            rows = {k: {"lr": [], "ratio": [], "peak": [], "neg": [], "n": []} for k in ("occ", "omega", "eq1", "chao", "first")}
+        for m in a.starts:
+            rows = {k: {"lr": [], "peak": [], "cov": [], "n": []} for k in ESTIMATORS}
             for _ in range(a.repeats):
-                sub = subsample(store, mu, q, rng)
-                est = estimate_omega(sub, mu, edges=edges, n_boot=2)
-                vals = {"occ": est.occ, "omega": est.omega, "eq1": est.eq1, "chao": est.chao, "first": est.first}
-                for k, v in vals.items():
-                    use = (truth > 0) & np.isfinite(v) & (v > 0) & (est.n_runs > 0)
+                sub = subsample(store, mu, design, start_stratum, m, rng)
+                est = estimate_omega(sub, mu, edges=edges, n_boot=a.n_boot)
+                for k in ESTIMATORS:
+                    v, lo, hi = intervals(est, k, band)
+                    occupied = (truth > 0) & (est.n_runs > 0)
+                    use = occupied & np.isfinite(v) & (v > 0)
                     rows[k]["lr"].extend(np.log10(v[use] / truth[use]))
-                    rows[k]["ratio"].append(v[use].sum() / truth[use].sum() if use.any() else np.nan)
                     rows[k]["peak"].append(peak(phi, np.where(use, v, np.nan)))
-                    rows[k]["neg"].append(int(((v < 0) & (est.n_runs > 0)).sum()))
-                    rows[k]["n"].append((int(use.sum()), int(((truth > 0) & (est.n_runs > 0)).sum())))
-            for k, r in rows.items():
+                    rows[k]["cov"].extend(((lo <= truth) & (truth <= hi))[occupied])
+                    rows[k]["n"].append((int(use.sum()), int(occupied.sum())))
+            for k in ESTIMATORS:
+                r = rows[k]
                 lr = np.asarray(r["lr"])
-                n_used = np.mean([u for u, _ in r["n"]])
-                n_occ = np.mean([o for _, o in r["n"]])
                 pk = np.asarray(r["peak"], float)
-                pk = pk[np.isfinite(pk)]
-                med = f"{np.median(lr):+.2f}" if len(lr) else "—"
-                rng_ = f"[{np.percentile(lr, 16):+.2f}, {np.percentile(lr, 84):+.2f}]" if len(lr) else "—"
-                ratio = np.nanmedian(r["ratio"]) if np.isfinite(r["ratio"]).any() else np.nan
-                pks = f"{pk.mean():.3f} ± {pk.std():.3f}" if len(pk) else "—"
-                print(f"| {q:g} | {k} | {n_used:.1f} of {n_occ:.1f} | {med} | {rng_} | {ratio:.2f} | {pks} | "
-                      f"{np.mean(r['neg']):.1f} |", flush=True)
-        print(f"\n(mu = {mu:g}: {time.process_time() - t0:.0f} CPU s)")
+                hit = np.mean(np.abs(pk - true_peak) <= 0.01 + 1e-9)     # nan peaks count as misses
+                pkf = pk[np.isfinite(pk)]
+                med = f"{10 ** np.median(lr):.2f}" if len(lr) else "—"
+                rr = f"[{10 ** np.percentile(lr, 16):.2f}, {10 ** np.percentile(lr, 84):.2f}]" if len(lr) else "—"
+                pks = f"{pkf.mean():.3f} ± {pkf.std():.3f}" if len(pkf) else "—"
+                nu = np.mean([u for u, _ in r["n"]])
+                no = np.mean([o for _, o in r["n"]])
+                print(f"| {m} | {k} | {nu:.1f} of {no:.1f} | {med} | {rr} | {pks} | {100 * hit:.0f} % | "
+                      f"{100 * np.mean(r['cov']):.0f} % |", flush=True)
+        print(f"\n(mu = {mu:g}: {time.process_time() - t0:.0f} CPU s)\n")
 
 
 if __name__ == "__main__":

@@ -62,12 +62,12 @@ def _models(args):
 def cmd_report(args):
     from .report import run_report
     s = run_report(args.run_dir, bin_width=args.bin_width, n_boot=args.bootstrap, seed=args.seed,
-                   mus=args.mu, force=args.force)
+                   mus=args.mu, force=args.force, phi_convention=args.phi_convention)
     out = os.path.join(args.run_dir, "analysis")
     if args.json:
         print(json.dumps({k: v for k, v in s.items() if k != "omega"}, indent=1))
     else:
-        for m, p, ci, nd in zip(s["mu"], s["phi_peak"], s["phi_peak_ci"], s["n_distinct"]):
+        for m, p, ci, nd in zip(s["mu"], s["phi_rlp"], s["phi_rlp_ci"], s["n_distinct"]):
             ps = "no estimate" if p is None else f"phi_rlp (max of S) = {p:.4f}" + (
                 "" if ci is None or None in ci else f" [{ci[0]:.4f}, {ci[1]:.4f}]")
             print(f"mu = {m:g}: {nd} distinct states, {ps}")
@@ -152,6 +152,9 @@ def build_parser():
     r.add_argument("--mu", type=float, action="append", help="analyse only this mu (repeatable)")
     r.add_argument("--force", action="store_true", help="overwrite an analysis of another campaign")
     r.add_argument("--json", action="store_true", help="print summary.json (without tables)")
+    r.add_argument("--phi-convention", choices=["h2y", "band", "surface"], default="h2y",
+                   help="volume fraction of a pack: h = 2<y> (default), a band from the floor to the "
+                        "surface's lowest point, or the mean free-surface height (docs/analysis.md)")
     r.set_defaults(func=cmd_report)
 
     for name, func, helptext in (("tapping", cmd_tapping, "tap sequence and steady state (Eq. 2)"),

@@ -206,7 +206,7 @@ class EntropyFit:
     phi_rlp_raw: float         # argmax of the measured S (parabola through the top bins)
     ok: bool = True
     message: str = ""
-    estimator: str = "occupancy"   # which Omega estimate was fitted (a key of ESTIMATORS)
+    estimator: str = "design"      # which Omega estimate was fitted (a key of ESTIMATORS)
     phi_peak: float = float("nan")          # max of the measured S: vertex of a local parabola
     phi_peak_ci: tuple = (float("nan"), float("nan"))   # 95 % bootstrap interval
 
@@ -272,7 +272,8 @@ def raw_argmax(phi, s):
 
 
 ESTIMATORS = {
-    "occupancy": "equal-basin likelihood",
+    "design": "design-aware equal-basin",
+    "occupancy": "equal-basin likelihood (pooled)",
     "omega": "max(Eq. (1), Hill-2 bound)",
     "eq1": "Eq. (1)",
     "first": "first term T (upper bound)",
@@ -281,10 +282,10 @@ ESTIMATORS = {
 
 
 def fit_entropy_auto(est, *, n=20, width=4.0) -> EntropyFit:
-    """Fit the default estimate (`occupancy`); if too few bins have a coincidence, fit `omega`
+    """Fit the default estimate (`design`); if too few bins have a repeated state, fit `omega`
     (Eq. (1) / Hill-2 bound), then Chao-Lin, and say so in `message`."""
     errors = []
-    for estimator in ("occupancy", "omega", "chao"):
+    for estimator in ("design", "omega", "chao"):
         try:
             fit = fit_entropy(est, n=n, width=width, estimator=estimator)
         except AnalysisError as exc:
@@ -322,7 +323,7 @@ def _log_positive(x):
         return np.where(x > 0, np.log(np.where(x > 0, x, 1.0)), np.nan)
 
 
-def estimate_series(est, estimator="occupancy"):
+def estimate_series(est, estimator="design"):
     """(S per bin, sigma_S per bin, bootstrap replicates of Omega or None, bins excluded) of one
     estimator of an omega.OmegaEstimate; S = log Omega (nan where Omega <= 0)."""
     phi = est.centers
@@ -338,6 +339,11 @@ def estimate_series(est, estimator="occupancy"):
         val, err, boot = est.first, est.first_err, None
     elif estimator == "chao":
         val, err, boot = est.chao, est.chao_err, None
+    elif estimator == "design":
+        # bins without a repeated state (D^ = inf: only bounded from below) are not fitted
+        val = np.where(np.isfinite(est.design), est.design, 0.0)
+        err = np.where(np.isfinite(est.design_err), est.design_err, np.nan)
+        boot = np.where(np.isfinite(est.boot_design), est.boot_design, 0.0)
     elif estimator == "occupancy":
         # per-bin maximum likelihood; bins without a coincidence (D^ = inf: only bounded from
         # below) are not fitted
@@ -352,7 +358,7 @@ def estimate_series(est, estimator="occupancy"):
     return s, e, boot, bad
 
 
-def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, estimator="occupancy") -> EntropyFit:
+def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, estimator="design") -> EntropyFit:
     """Fit S = log Omega of one estimator of `est` (omega.OmegaEstimate); phi_rlp CI from refits
     of its bootstrap replicates, or by the delta method where the estimator has none (first, chao:
     analytic per-bin errors)."""

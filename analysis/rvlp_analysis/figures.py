@@ -23,8 +23,8 @@ def _save(fig, path):
 
 
 def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
-    """Omega_L(phi') and Omega_mu(phi) for every mu (log scale): the equal-basin likelihood
-    estimate (dots, 1 sigma), its 95 % lower limits where no coincidence was seen (triangles),
+    """Omega_L(phi') and Omega_mu(phi) for every mu (log scale): the design-aware equal-basin
+    estimate (dots, 95 % interval), 95 % lower limits where no state was hit twice (triangles),
     the first term T (thin line, an upper bound), the fitted exp(S) (dashed)."""
     fig, ax = plt.subplots(figsize=(7.0, 5.0))
     good = lattice_counts > 0
@@ -35,17 +35,18 @@ def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
     xs = [lattice_centers[good]]
     for c, est in zip(colors, estimates):
         x = est.centers
-        fin = np.isfinite(est.occ) & (est.occ > 0)
-        y, e = est.occ[fin], np.where(np.isfinite(est.occ_err[fin]), est.occ_err[fin], 0.0)
-        ax.errorbar(x[fin], y, yerr=[np.minimum(e, 0.999 * y), e], fmt="o", ms=3.5, color=c, capsize=2,
-                    label=rf"$\Omega_\mu$, $\mu$ = {est.mu:g}")
-        inf = ~np.isfinite(est.occ) & (est.n_runs > 0)
+        fin = np.isfinite(est.design) & (est.design > 0)
+        y = est.design[fin]
+        lo, hi = est.design_lo95[fin], est.design_hi95[fin]
+        ax.errorbar(x[fin], y, yerr=[np.clip(y - lo, 0, 0.999 * y), np.clip(hi - y, 0, None)], fmt="o", ms=3.5,
+                    color=c, capsize=2, label=rf"$\Omega_\mu$, $\mu$ = {est.mu:g}")
+        inf = ~np.isfinite(est.design) & (est.n_runs > 0)
         if inf.any():
             ax.plot(x[inf], np.maximum(est.occ_lo95[inf], 1.0), "^", color=c, ms=6, mfc="none")
         t = est.first > 0
         ax.semilogy(x[t], est.first[t], "-", color=c, lw=0.7, alpha=0.6)
         f = fits.get(est.mu)
-        if f is not None and f.estimator == "occupancy":
+        if f is not None and f.estimator == "design":
             xx = np.linspace(f.model.phi_rvlp, f.model.phi_rcp, 400)[1:-1]
             ax.semilogy(xx, np.exp(f.model.S(xx)), "--", color=c, lw=1)
         ys.append(y)
@@ -56,8 +57,8 @@ def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
     ax.set_xlim(xs.min() - 0.02, xs.max() + 0.02)
     ax.set_xlabel(r"$\phi$ (lattice: $\phi'$)")
     ax.set_ylabel(r"states per bin of width 0.01")
-    ax.set_title("Fig. 1a: dots = distinct minima (equal-basin likelihood, 1σ); triangles = 95% lower\n"
-                 "limit where no coincidence was seen; thin lines = first term T (upper bound); dashed = fit",
+    ax.set_title("Fig. 1a: dots = distinct minima (design-aware equal-basin, 95%); triangles = 95% lower\n"
+                 "limit where no state was hit twice; thin lines = first term T (upper bound); dashed = fit",
                  fontsize=8)
     ax.legend(fontsize=8, loc="lower left")
     ax.grid(alpha=0.3, which="both")

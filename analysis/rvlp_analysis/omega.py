@@ -91,6 +91,12 @@ class OmegaEstimate:
     occ_err: np.ndarray = None      # its standard error (observed Fisher information); inf: no coincidence
     boot_occ: np.ndarray = None     # (B, bins) parametric bootstrap of occ (see occupancy_bootstrap)
     occ_lo95: np.ndarray = None     # one-sided 95 % lower limit of the number of states (all bins)
+    design: np.ndarray = None       # design-aware equal-basin estimate T^/c^ (the default; inf: no repeat)
+    design_err: np.ndarray = None
+    design_lo95: np.ndarray = None  # its 95 % interval (statistical only)
+    design_hi95: np.ndarray = None
+    design_basin: np.ndarray = None  # c^: configurations per state seen by a run
+    boot_design: np.ndarray = None  # (B, bins) log-normal parametric replicates (for phi_peak's CI)
     n_planned: int = 0
     n_rows: int = 0
     n_settled: int = 0
@@ -389,6 +395,11 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
     for j in range(nb):
         occ[j], occ_err[j] = occupancy_mle(n_runs[j], n_obs[j])
     boot_occ = occupancy_bootstrap(n_runs, occ, n_boot, rng)
+    des = design_estimate(cls, strat, pop, m, cbi, nb)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        sig_log = np.where(np.isfinite(des.est) & (des.est > 0), des.err / np.where(des.est > 0, des.est, 1.0), 0.0)
+        boot_design = des.est[None, :] * np.exp(sig_log[None, :] * rng.standard_normal((n_boot, nb))
+                                                - 0.5 * sig_log[None, :] ** 2)
     occ_lo95 = np.array([occupancy_lower(r, o) for r, o in zip(n_runs, n_obs)])
     return OmegaEstimate(
         mu=mu, edges=edges, first=first, pair=pair, omega=omega, omega_err=sd(boot),
@@ -396,7 +407,8 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         chao=chao, chao_err=chao_err, f1=f1, f2=f2, boot_omega=boot, eq1=first - pair,
         eq1_err=sd(boot_eq1), boot_eq1=boot_eq1, omega_lo95=omega_lo95,
         n_pairs=n_pairs.astype(np.int64), occ=occ, occ_err=occ_err, occ_lo95=occ_lo95,
-        boot_occ=boot_occ,
+        boot_occ=boot_occ, design=des.est, design_err=des.err, design_lo95=des.lo95,
+        design_hi95=des.hi95, design_basin=des.basin, boot_design=boot_design,
         n_planned=int(res.planned),
         n_rows=int(res.n_rows), n_settled=n_settled, n_unsettled=int(res.n_rows - n_settled),
         n_distinct=int(n_cls), n_distinct_single=int(single.n_states),
@@ -407,3 +419,91 @@ def lattice_density(store: Store, edges):
     """Omega_L per phi bin (exact counts of lattice configurations, binned in phi')."""
     lat = store.lattice
     return np.histogram(lat.phi, bins=edges, weights=lat.count)[0]
+
+
+
+# --------------------------------------------------------------------------------------------------
+# The design-aware equal-basin estimator (the default; docs/analysis.md, "Estimator 0")
+@dataclass
+class DesignEstimate:
+    """Per-bin output of `design_estimate`; inf where no state of the bin was hit twice (the
+    basin size is then not identified and D is only bounded from below)."""
+    est: np.ndarray        # D^ = T^ / c^ (Hill number of order 2 of the basin sizes; = D for equal basins)
+    err: np.ndarray        # linearisation standard error (observed states as units)
+    lo95: np.ndarray       # two-sided 95 % interval, log-normal in D^ - d (d = states seen)
+    hi95: np.ndarray
+    basin: np.ndarray      # c^ = 1 + sum_i x_i / n: mean basin size seen by a run (also without a repeat)
+    first: np.ndarray      # T^ (Horvitz-Thompson number of configurations in the bin)
+
+
+def run_other_weights(strat, population, m):
+    """1/pi_(j|i): the weight with which a sampled run j stands for configurations of its stratum
+    l, given that a run i of stratum k was sampled: N_l/m_l for l != k, (N_k-1)/(m_k-1) for l = k."""
+    pop = np.asarray(population, float)
+    m = np.asarray(m, float)
+    other = np.where(m > 0, pop / np.where(m > 0, m, 1.0), 0.0)
+    same = np.where(m > 1, (pop - 1.0) / np.where(m > 1, m - 1.0, 1.0), 0.0)
+    return other, same
+
+
+def design_estimate(cls, strat, population, m, state_bin, nb):
+    """Design-aware equal-basin estimate of the number of states per bin.
+
+    cls: state of every settled run; strat: its stratum; population[k] = N_k, m[k] = settled runs
+    of stratum k; state_bin[s] in 0..nb-1 (nb = outside the bins).
+    For every sampled run i, x_i = sum over the other sampled runs j of its state of 1/pi_(j|i) is
+    an unbiased estimate of c_s(i) - 1, whatever the strata the basin lies in. Under equal basins
+    (c_s = c in the bin) c - 1 = E[x_i] for every run of every stratum, so
+      c^ = 1 + sum_i x_i / n,   D^ = T^ / c^,   T^ = sum_i N_k(i)/m_k(i).
+    With unequal basins D^ estimates the Hill number (sum c)^2 / sum c^2 = D / (1 + CV^2) of the
+    bin at every coverage (CV: coefficient of variation of the basin sizes over the bin's states)."""
+    strat = np.asarray(strat)
+    cls = np.asarray(cls)
+    n_cls = len(state_bin)
+    other, same = run_other_weights(strat, population, m)
+    k = len(other)
+    w = other[strat]                                         # N_k/m_k: HT weight of a run
+    key = cls * k + strat
+    hk = np.bincount(key, minlength=n_cls * k).reshape(n_cls, k).astype(float)
+    h = hk.sum(axis=1)
+    # per state: sum_i x_i = sum_l h_sl [(h_s - h_sl) N_l/m_l + (h_sl - 1)(N_l-1)/(m_l-1)]
+    x_state = (hk * ((h[:, None] - hk) * other[None, :] + np.clip(hk - 1.0, 0, None) * same[None, :])).sum(axis=1)
+    t_state = (hk * other[None, :]).sum(axis=1)              # HT configurations per state
+    sb = np.asarray(state_bin)
+    inside = sb < nb
+    nbins = lambda v: np.bincount(sb[inside], weights=v[inside], minlength=nb)[:nb]
+    n = nbins(h)
+    x = nbins(x_state)
+    t = nbins(t_state)
+    d = nbins(np.ones(n_cls))
+    repeat = nbins((h >= 2).astype(float)) > 0
+    out = DesignEstimate(*(np.zeros(nb) for _ in range(5)), first=t)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = 1.0 + x / np.where(n > 0, n, 1.0)
+        est = t / c
+    # linearisation over observed states: D = t / (1 + x/n), z_s = dD/dt t_s + dD/dx x_s + dD/dn h_s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dt_ = 1.0 / c
+        dx_ = -t / (c * c * np.where(n > 0, n, 1.0))
+        dn_ = t * x / (c * c * np.where(n > 0, n, 1.0) ** 2)
+    var = np.zeros(nb)
+    for j in np.nonzero(repeat)[0]:
+        sel = sb == j
+        z = dt_[j] * t_state[sel] + dx_[j] * x_state[sel] + dn_[j] * h[sel]
+        var[j] = float(np.sum((z - z.mean()) ** 2)) * sel.sum() / max(sel.sum() - 1, 1)
+    for j in range(nb):
+        if d[j] == 0:
+            continue
+        out.basin[j] = c[j]
+        if not repeat[j]:
+            out.est[j] = out.err[j] = out.hi95[j] = np.inf
+            out.lo95[j] = d[j]
+            continue
+        out.est[j], out.err[j] = est[j], np.sqrt(var[j])
+        extra = max(est[j] - d[j], 0.0)
+        if extra <= 1e-9 * max(est[j], 1.0) or var[j] <= 0:
+            out.lo95[j] = out.hi95[j] = est[j]
+        else:
+            C = np.exp(1.96 * np.sqrt(np.log1p(var[j] / extra ** 2)))
+            out.lo95[j], out.hi95[j] = d[j] + extra / C, d[j] + extra * C
+    return out

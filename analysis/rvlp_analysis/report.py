@@ -12,7 +12,9 @@ from . import entropy as ent
 from . import figures
 from . import tapping as tap
 from .errors import AnalysisError, AnalysisWarning
+from . import heterogeneity as het
 from .omega import default_edges, estimate_omega, lattice_density
+from .phi_convention import with_convention
 from .store import open_store
 
 PAPER_NUMBERS = {
@@ -65,7 +67,7 @@ def entropy_from_run(run_dir, mu=None, *, bin_width=0.01, n_boot=50, seed=0):
     return store, float(mu), est, fit
 
 
-def measured_entropy(est, n=20, width=4.0, estimator="occupancy"):
+def measured_entropy(est, n=20, width=4.0, estimator="design"):
     """The tabulated S(phi) = log Omega of one estimator (default: the one the fits use)."""
     s, _, _, _ = ent.estimate_series(est, estimator)
     return ent.TabulatedEntropy(est.centers, s, n=n, width=width)
@@ -75,11 +77,30 @@ def _f(x, nd=4):
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
 
 
-def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=False):
+# a fit whose chi^2 has a p-value below this does not describe the data: its numbers are null
+FIT_P_MIN = 0.01
+
+
+def fit_verdict(fit, name):
+    """None if the fitted parameter `name` is supported by the evidence, else the reason why not."""
+    from scipy.stats import chi2
+    if fit is None:
+        return "no fit"
+    dof = max(fit.n_bins - 5, 1)
+    p = float(chi2.sf(fit.chi2_red * dof, dof))
+    if p < FIT_P_MIN:
+        return f"power-law fit rejected: chi2/dof = {fit.chi2_red:.2f} on {dof} dof (p = {p:.2g} < {FIT_P_MIN})"
+    if name in fit.errors.get("at_bound", []):
+        return f"{name} of the power-law fit is at its bound"
+    return None
+
+
+def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=False, phi_convention="h2y"):
     run_dir = os.fspath(run_dir)
     if not os.path.isdir(run_dir):
         raise AnalysisError(f"{run_dir}: not a run directory")
-    store = open_store(run_dir)
+    raw = open_store(run_dir)
+    store = with_convention(raw, phi_convention)
     out = os.path.join(run_dir, "analysis")
     _check_run_dir(run_dir, store, out, force)
     notes = list(store.warnings)
@@ -129,7 +150,7 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
     eos_models = {"supplement fit": ent.PAPER}
     best = max(estimates, key=lambda e: e.mu)
     try:
-        used = fits[best.mu].estimator if best.mu in fits else "occupancy"
+        used = fits[best.mu].estimator if best.mu in fits else "design"
         models[f"measured S, mu = {best.mu:g}"] = measured_entropy(best, store.lattice.n, store.width, used)
     except AnalysisError as exc:
         notes.append(f"measured entropy unusable for tapping: {exc}")
@@ -159,40 +180,77 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
     for e in estimates:
         r = store.results[e.mu]
         phi = r.phi[r.settled]
+        # crystalline = h2y phi >= 0.87 (the triangular crystal), whatever convention is reported
+        crystal = raw.results[e.mu].phi[r.settled] >= 0.87
         loose[e.mu] = {"q001": float(np.quantile(phi, 0.001)), "q01": float(np.quantile(phi, 0.01)),
                        "q05": float(np.quantile(phi, 0.05)), "median": float(np.median(phi)),
-                       "min": float(phi.min()), "crystal_fraction": float(np.mean(phi >= 0.87)),
+                       "min": float(phi.min()), "crystal_fraction": float(np.mean(crystal)),
+                       "crystal_phi": float(np.median(phi[crystal])) if crystal.any() else None,
                        "unsettled_fraction": e.n_unsettled / max(e.n_rows, 1)}
+    try:
+        band = het.cv_band()
+    except (OSError, ValueError, KeyError) as exc:
+        band = None
+        notes.append(f"no basin-size calibration ({exc.__class__.__name__}): no heterogeneity correction")
 
     # ---- summary
     def fnum(x):
         return None if x is None or not math.isfinite(float(x)) else float(x)
 
     mus_done = [e.mu for e in estimates]
+
+    def peak_or_null(m):
+        f = fits.get(m)
+        if f is None or not math.isfinite(f.phi_peak):
+            return None, None, "no estimate with enough bins to locate a maximum"
+        return fnum(f.phi_peak), list(map(fnum, f.phi_peak_ci)), None
+
+    def fitted(m, name):
+        """(value, error, reason): null with the reason where the fit does not support it."""
+        f = fits.get(m)
+        why = fit_verdict(f, name)
+        if why is not None:
+            return None, None, why
+        if name == "phi_max":
+            return fnum(f.phi_rlp), list(map(fnum, f.phi_rlp_ci)), None
+        return fnum(f.model.params()[name]), fnum(f.errors[name]), None
+
+    def corrected_series(e):
+        if band is None:
+            return None
+        v, lo, hi = het.corrected(e, band)
+        return {"cv_band": list(band), "omega": [fnum(x) for x in v], "lo95": [fnum(x) for x in lo],
+                "hi95": [fnum(x) for x in hi]}
+
+    peaks = {m: peak_or_null(m) for m in mus_done}
     summary = {
         "campaign_id": store.campaign_id,
         "complete": store.complete,
         "store": os.path.abspath(store.path),
+        "phi_convention": phi_convention,
         "mu": mus_done,
-        "phi_rlp": [fnum(fits[m].phi_rlp) if m in fits else None for m in mus_done],
-        "phi_rlp_ci": [list(map(fnum, fits[m].phi_rlp_ci)) if m in fits else None for m in mus_done],
-        "phi_rlp_raw": [fnum(fits[m].phi_rlp_raw) if m in fits else None for m in mus_done],
-        "phi_peak": [fnum(fits[m].phi_peak) if m in fits else None for m in mus_done],
-        "phi_peak_ci": [list(map(fnum, fits[m].phi_peak_ci)) if m in fits else None for m in mus_done],
+        "phi_rlp": [peaks[m][0] for m in mus_done],
+        "phi_rlp_ci": [peaks[m][1] for m in mus_done],
+        "phi_rlp_reason": [peaks[m][2] for m in mus_done],
         "estimator": [fits[m].estimator if m in fits else None for m in mus_done],
-        "phi_peak_by_estimator": {repr(m): {k: (None if v is None else {"peak": fnum(v[0]), "ci": list(map(fnum, v[1])),
-                                                                        "power_law_argmax": fnum(v[2])})
+        "phi_peak_by_estimator": {repr(m): {k: (None if v is None else {"peak": fnum(v[0]), "ci": list(map(fnum, v[1]))})
                                             for k, v in robust[m].items()} for m in mus_done},
+        "power_law": {repr(m): (None if m not in fits else
+                                {"fit": fits[m].as_dict(),
+                                 "chi2_red": fnum(fits[m].chi2_red),
+                                 "phi_max": fitted(m, "phi_max")[0], "phi_max_ci": fitted(m, "phi_max")[1],
+                                 "reason": fit_verdict(fits[m], "phi_max")}) for m in mus_done},
         "loosest_packs": {repr(m): loose[m] for m in mus_done},
         "phi_rvlp": None,
         "phi_rvlp_error": None,
-        "fit": {repr(m): (fits[m].as_dict() if m in fits else None) for m in mus_done},
+        "phi_rvlp_reason": "no fit",
         "n_starts": [e.n_planned for e in estimates],
         "n_runs": [e.n_rows for e in estimates],
         "n_settled": [e.n_settled for e in estimates],
         "n_unsettled": [e.n_unsettled for e in estimates],
         "n_distinct": [e.n_distinct for e in estimates],
         "n_distinct_single_linkage": [e.n_distinct_single for e in estimates],
+        "design_total": [fnum(e.design[np.isfinite(e.design)].sum()) for e in estimates],
         "omega_total": [fnum(e.omega.sum()) for e in estimates],
         "occupancy_total": [fnum(e.occ[np.isfinite(e.occ)].sum()) for e in estimates],
         "first_total": [fnum(e.first.sum()) for e in estimates],
@@ -205,7 +263,13 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
         "beta_zero_paper": fnum(ent.beta_zero(ent.PAPER)),
         "figures": {k: os.path.basename(v) for k, v in figs.items()},
         "warnings": notes,
-        "omega": {repr(e.mu): {"phi": e.centers.tolist(), "omega": e.omega.tolist(),
+        "omega": {repr(e.mu): {"phi": e.centers.tolist(),
+                                "design": [fnum(v) for v in e.design], "design_err": [fnum(v) for v in e.design_err],
+                                "design_lo95": [fnum(v) for v in e.design_lo95],
+                                "design_hi95": [fnum(v) for v in e.design_hi95],
+                                "design_basin": [fnum(v) for v in e.design_basin],
+                                "heterogeneity_corrected": corrected_series(e),
+                                "omega": e.omega.tolist(),
                                 "omega_err": e.omega_err.tolist(), "first": e.first.tolist(),
                                 "pair": e.pair.tolist(), "chao": e.chao.tolist(),
                                 "eq1": e.eq1.tolist(), "omega_lo95": e.omega_lo95.tolist(),
@@ -217,8 +281,8 @@ def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=F
     }
     if fits:
         m = max(fits)
-        summary["phi_rvlp"] = fnum(fits[m].model.phi_rvlp)
-        summary["phi_rvlp_error"] = fnum(fits[m].errors["phi_rvlp"])
+        v, err, why = fitted(m, "phi_rvlp")
+        summary["phi_rvlp"], summary["phi_rvlp_error"], summary["phi_rvlp_reason"] = v, err, why
         summary["phi_rvlp_from_mu"] = m
     with open(os.path.join(out, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
@@ -238,7 +302,8 @@ def _report_md(store, estimates, fits, summary, robust, loose):
     L.append(f"# Analysis of campaign `{store.campaign_id}`\n")
     L.append(f"Store: `{store.path}` — {'complete' if store.complete else '**partial** (campaign not complete)'}; "
              f"lattice: N = {store.lattice.n}, K = {store.lattice.resolution}, width = {store.width:g} D, "
-             f"{store.lattice.total:,} lattice-stable configurations. φ bins of width {summary['bin_width']}, "
+             f"{store.lattice.total:,} lattice-stable configurations. φ convention `{summary['phi_convention']}` "
+             f"(docs/analysis.md), φ bins of width {summary['bin_width']}, "
              f"{summary['bootstrap']} bootstrap replicates.\n")
     if summary["warnings"]:
         L.append("## Warnings\n")
@@ -288,7 +353,8 @@ def _report_md(store, estimates, fits, summary, robust, loose):
         pinned = er.get("at_bound", [])
         cell = lambda k, nd=3: f"{p[k]:.{nd}f} ± {er[k]:.{nd}f}" + (" (at bound)" if k in pinned else "")
         L.append(f"| {e.mu:g} | {ent.ESTIMATORS[f.estimator]} | {cell('A', 2)} | {cell('phi_rvlp')} | {cell('phi_rcp')} | "
-                 f"{cell('alpha')} | {cell('beta')} | {f.chi2_red:.2f} | {f.phi_rlp:.4f} | {_ci(f.phi_rlp_ci, 4)} |")
+                 f"{cell('alpha')} | {cell('beta')} | {f.chi2_red:.2f} | {f.phi_rlp:.4f} | {_ci(f.phi_rlp_ci, 4)} |" + (
+                     "" if fit_verdict(f, "phi_max") is None else f" ({fit_verdict(f, 'phi_max')})"))
     L.append("")
     L.append("## Ours against the paper\n")
     hi = max(fits) if fits else None
@@ -297,8 +363,12 @@ def _report_md(store, estimates, fits, summary, robust, loose):
     if hi is not None:
         f = fits[hi]
         L.append(f"| φ_rlp(μ → large) | {P['phi_rlp_high_mu']} | {_f(f.phi_peak, 3)} {_ci(f.phi_peak_ci)} (μ = {hi:g}) | max of the measured S |")
-        L.append(f"| φ_rvlp | {P['phi_rvlp']} | fit: {_f(f.model.phi_rvlp, 3)}; loosest 0.1 % of packs: {loose[hi]['q001']:.3f} | lower zero of the fitted S; see the notes |")
-        L.append(f"| crystallisation | ≈ {P['phi_rcp_crystal']} | crystal (φ_f ≥ 0.87) in {100 * loose[hi]['crystal_fraction']:.0f} % of runs at μ = {hi:g} | |")
+        rv = summary["phi_rvlp"]
+        rvs = f"fit: {rv:.3f}" if rv is not None else f"not determined ({summary['phi_rvlp_reason']})"
+        L.append(f"| φ_rvlp | {P['phi_rvlp']} | {rvs}; loosest 0.1 % of packs: {loose[hi]['q001']:.3f} | lower zero of the fitted S; see the notes |")
+        cphi = loose[hi]["crystal_phi"]
+        L.append(f"| crystallisation | ≈ {P['phi_rcp_crystal']} | crystal (h2y φ_f ≥ 0.87) in {100 * loose[hi]['crystal_fraction']:.0f} % of runs at μ = {hi:g}"
+                 + (f", its φ = {cphi:.3f} ({summary['phi_convention']})" if cphi is not None else "") + " | |")
     L.append(f"| lattice states | slightly more than 10^9 | {store.lattice.total:.4g} | exact count in /lattice |")
     L.append(f"| runs per μ | 2·10^4 | {', '.join(str(e.n_rows) for e in estimates)} | |")
     L.append(f"| φ where β_conf = 0 (supplement fit) | {P['phi_rlp_high_mu']} (quoted φ_rlp) | {ent.beta_zero(ent.PAPER):.4f} | "
@@ -308,10 +378,12 @@ def _report_md(store, estimates, fits, summary, robust, loose):
     L.append("- Eq. (1) is second-order inclusion–exclusion; one sampled coincidence carries the pair weight "
              "1/π_ij ≈ (N_k/m_k)², so wherever two runs of a bin reached the same minimum Eq. (1) is negative "
              "(column *bins with Eq. (1) < 0*). The estimates used instead are defined in docs/analysis.md.")
-    L.append("- Ω̂ assumes that all minima of a bin have equally large basins of lattice configurations (the "
-             "paper's uniform-sampling ansatz); with unequal basins it estimates the effective number of "
-             "states (Hill number) and lies below the true count. Bins without any coincidence only bound "
-             "Ω from below (triangles in Fig. 1a).")
+    L.append("- Ω̂ (design-aware) assumes that all minima of a bin have equally large basins of lattice "
+             "configurations (the paper's uniform-sampling ansatz) and weights every run by the design "
+             "(strata of unequal sampling fractions); with unequal basins it estimates the Hill number "
+             "D/(1 + CV²), below the true count D. summary.json's `heterogeneity_corrected` multiplies by "
+             "(1 + CV²) with CV calibrated on exact censuses (band in `cv_band`). Bins where no state was "
+             "hit twice only bound Ω from below (triangles in Fig. 1a).")
     L.append("- The zeros φ_rvlp and φ_rcp of the fitted form are extrapolations where log Ω → 0 (one state "
              "per bin), sensitive to the bin width and to the few runs of the edge bins.")
     L.append("- Our DEM is a re-implementation (Silbert et al. 2001 contact model; parameters in /dem); "

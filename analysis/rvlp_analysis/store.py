@@ -50,6 +50,7 @@ class Starts:
     stratum: np.ndarray        # int64 [S]
     height_sum: np.ndarray     # int64 [S]
     phi_lattice: np.ndarray    # float64 [S]
+    positions: np.ndarray = None   # (S, N, 2) lattice centres, if stored and loaded
 
 
 @dataclass
@@ -235,7 +236,9 @@ def _read(f, path, load_positions) -> Store:
         start_id=_ds(g, "start_id", "/starts", dtype_kind="int", length=s),
         stratum=_ds(g, "stratum", "/starts", dtype_kind="int", length=s),
         height_sum=_ds(g, "height_sum", "/starts", dtype_kind="int", length=s),
-        phi_lattice=_ds(g, "phi_lattice", "/starts", dtype_kind="float", length=s))
+        phi_lattice=_ds(g, "phi_lattice", "/starts", dtype_kind="float", length=s),
+        positions=_ds(g, "positions", "/starts", ndim=3, dtype_kind="float", length=s)
+        if load_positions and "positions" in g else None)
     if not np.array_equal(starts.start_id, np.arange(s)):
         raise AnalysisError("store /starts/start_id is not 0..S-1 (duplicate or missing start ids)")
     if s and (starts.stratum.min() < 0 or starts.stratum.max() >= k):

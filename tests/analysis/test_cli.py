@@ -29,14 +29,20 @@ def test_report_writes_figures_summary_and_markdown(run_dir, capsys):
     assert cli.main(["report", str(run_dir), "--bootstrap", "25"]) == 0
     out = run_dir / "analysis"
     s = json.loads((out / "summary.json").read_text())
-    for key in ("mu", "phi_rlp", "phi_rlp_ci", "phi_rvlp", "fit", "n_starts", "n_settled", "n_distinct"):
+    for key in ("mu", "phi_rlp", "phi_rlp_ci", "phi_rlp_reason", "phi_rvlp", "phi_rvlp_reason", "power_law",
+                "phi_convention", "n_starts", "n_settled", "n_distinct"):
         assert key in s, key
-    assert s["mu"] == [0.05, 2.0]
-    for m, p, ci in zip(s["mu"], s["phi_rlp"], s["phi_rlp_ci"]):
-        assert ci[0] <= p <= ci[1]
-        f = s["fit"][repr(m)]
+    assert s["mu"] == [0.05, 2.0] and s["phi_convention"] == "h2y"
+    for m, p, ci, why in zip(s["mu"], s["phi_rlp"], s["phi_rlp_ci"], s["phi_rlp_reason"]):
+        assert ci[0] <= p <= ci[1] and why is None
+        # phi_rlp is the maximum of the measured S that the report quotes
+        assert p == pytest.approx(s["phi_peak_by_estimator"][repr(m)][s["estimator"][0]]["peak"])
+        pl = s["power_law"][repr(m)]
+        f = pl["fit"]
         assert set(f) >= {"A", "phi_rvlp", "phi_rcp", "alpha", "beta"}
         assert f["phi_rvlp"]["value"] < p < f["phi_rcp"]["value"]
+        assert (pl["phi_max"] is None) == (pl["reason"] is not None)     # null exactly with a reason
+    assert (s["phi_rvlp"] is None) == (s["phi_rvlp_reason"] is not None)
     assert all(n <= st for n, st in zip(s["n_settled"], s["n_starts"]))
     for name in s["figures"].values():
         assert (out / name).stat().st_size > 10_000

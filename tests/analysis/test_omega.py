@@ -172,7 +172,7 @@ def test_entropy_fit_falls_back_to_chao_lin_where_the_default_is_unusable(tmp_pa
     st, _ = _campaign(tmp_path, **_gaussian_design(0.3),
                       class_sizes=(2,), seed=8)
     est = omega.estimate_omega(st, 0.5, n_boot=20, seed=2)
-    assert ent.fit_entropy_auto(est).estimator == "occupancy"  # the default estimate works here
+    assert ent.fit_entropy_auto(est).estimator == "design"     # the default estimate works here
     assert ent.fit_entropy(est, estimator="eq1").n_bins >= 6
     direct = ent.fit_entropy(est, estimator="chao")
     good = est.chao > 1                                        # S = log(chao) > 0 is fitted
@@ -181,8 +181,8 @@ def test_entropy_fit_falls_back_to_chao_lin_where_the_default_is_unusable(tmp_pa
     est.eq1 = est.first - est.pair
     with pytest.raises(AnalysisError, match="at least 6 bins"):
         ent.fit_entropy(est, estimator="eq1")
-    est.occ = np.full_like(est.occ, np.inf)                    # no coincidence anywhere
-    est.boot_occ = np.full_like(est.boot_occ, np.inf)
+    est.design = np.full_like(est.design, np.inf)              # no repeated state anywhere
+    est.boot_design = np.full_like(est.boot_design, np.inf)
     with pytest.raises(AnalysisError, match="at least 6 bins"):
         ent.fit_entropy(est)
     assert ent.fit_entropy_auto(est).estimator == "omega"      # first fallback

@@ -1,0 +1,122 @@
+"""The design-aware equal-basin estimator (omega.design_estimate) and the expectation of Eq. (1),
+on small populations where every stratified sample can be enumerated."""
+import itertools
+
+import numpy as np
+
+from rvlp_analysis import omega
+
+
+def _population():
+    """12 configurations in 3 strata (N = 5, 4, 3) mapped onto 4 minima with basins of 3 spread
+    unevenly over the strata (one lies in a single stratum)."""
+    stratum = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2])
+    state = np.array([0, 0, 1, 2, 3, 0, 1, 1, 3, 2, 2, 3])
+    return stratum, state
+
+
+def _all_samples(stratum, m):
+    per = [np.nonzero(stratum == k)[0] for k in range(stratum.max() + 1)]
+    for combo in itertools.product(*(itertools.combinations(p, mk) for p, mk in zip(per, m))):
+        yield np.concatenate([np.asarray(c, int) for c in combo])
+
+
+def _ht_terms(sample, stratum, state, pop, m):
+    strat = stratum[sample]
+    u, cls = np.unique(state[sample], return_inverse=True)
+    inv_f = pop / m
+    inv_same = pop * (pop - 1) / (m * (m - 1))
+    t = float(np.sum(inv_f[strat]))
+    p = float(omega._pair_sums(cls, strat, np.ones(len(sample)), len(u), inv_same, inv_f).sum())
+    return t, p
+
+
+def test_expected_eq1_is_sum_c_3_minus_c_over_2():
+    """T^ and P^ are Horvitz-Thompson estimators, so E[Eq. (1)] = T - P = sum_s c_s (3 - c_s)/2
+    exactly (enumeration of all 4C2 * 3C2 * 3C2 = 54 samples; every stratum needs m_k >= 2 for
+    its within-stratum pairs to be samplable): negative once basins exceed 3."""
+    stratum = np.array([0, 0, 0, 0, 1, 1, 1, 2, 2, 2])
+    state = np.array([0, 0, 0, 0, 0, 1, 1, 2, 3, 3])     # basins c = 5, 2, 1, 2
+    pop = np.bincount(stratum).astype(float)
+    m = np.array([2, 2, 2])
+    vals = [_ht_terms(s, stratum, state, pop, m.astype(float)) for s in _all_samples(stratum, m)]
+    t_mean = np.mean([v[0] for v in vals])
+    p_mean = np.mean([v[1] for v in vals])
+    c = np.bincount(state)
+    assert np.isclose(t_mean, c.sum(), rtol=1e-12)
+    assert np.isclose(p_mean, np.sum(c * (c - 1) / 2), rtol=1e-12)
+    assert np.isclose(t_mean - p_mean, np.sum(c * (3 - c) / 2), rtol=1e-12)
+    assert np.sum(c * (3 - c) / 2) == 0.0 - 5 + 1 + 1 + 1   # = -2: Eq. (1) < 0 < D = 4 on average
+
+
+def test_per_run_basin_estimate_is_unbiased_under_any_allocation():
+    """E[c^] = c exactly for equal basins (c = 3) however the basins straddle strata sampled at
+    fractions 2/5, 1/2, 2/3 — the property the estimator rests on; occupancy's pooled count of
+    distinct states has no such guarantee."""
+    stratum, state = _population()
+    pop = np.bincount(stratum).astype(float)
+    m = np.array([2, 2, 2])
+    basins = []
+    for s in _all_samples(stratum, m):
+        u, cls = np.unique(state[s], return_inverse=True)
+        out = omega.design_estimate(cls, stratum[s], pop, m, np.zeros(len(u), int), 1)
+        basins.append(out.basin[0])
+        assert np.isclose(out.first[0], pop.sum())         # T^ = sum N_k/m_k * m_k
+    assert np.isclose(np.mean(basins), 3.0, rtol=1e-12)
+
+
+def test_census_returns_the_count():
+    stratum, state = _population()
+    pop = np.bincount(stratum).astype(float)
+    u, cls = np.unique(state, return_inverse=True)
+    out = omega.design_estimate(cls, stratum, pop, pop.astype(int), np.zeros(4, int), 1)
+    assert np.isclose(out.basin[0], 3.0) and np.isclose(out.est[0], 4.0)
+
+
+def _strata_world(rng, n_states=1500, c=12, k=10):
+    """Equal basins of c configurations, each spread over its home stratum and the neighbours;
+    home strata Gaussian, so equal allocation gives sampling fractions spanning ~30x."""
+    p = np.exp(-0.5 * ((np.arange(k) - 4.5) / 1.5) ** 2)
+    home = rng.choice(k, size=n_states, p=p / p.sum())
+    cfg_state = np.repeat(np.arange(n_states), c)
+    cfg_stratum = np.clip(np.repeat(home, c) + rng.integers(-1, 2, n_states * c), 0, k - 1)
+    return cfg_state, cfg_stratum
+
+
+def test_equal_allocation_monte_carlo_unbiased_and_covers():
+    rng = np.random.default_rng(3)
+    cfg_state, cfg_stratum = _strata_world(rng)
+    n_states = cfg_state.max() + 1
+    pop = np.bincount(cfg_stratum).astype(float)
+    m = np.minimum(60, pop).astype(int)
+    assert pop.max() / pop.min() > 20
+    ratio, covered, occ = [], [], []
+    for _ in range(60):
+        s = np.concatenate([rng.choice(np.nonzero(cfg_stratum == k)[0], m[k], replace=False)
+                            for k in range(len(pop))])
+        u, cls = np.unique(cfg_state[s], return_inverse=True)
+        out = omega.design_estimate(cls, cfg_stratum[s], pop, m, np.zeros(len(u), int), 1)
+        ratio.append(out.est[0] / n_states)
+        covered.append(out.lo95[0] <= n_states <= out.hi95[0])
+        occ.append(omega.occupancy_mle(len(s), len(u))[0] / n_states)
+    assert abs(np.mean(ratio) - 1) < 0.05                 # measured 1.02
+    assert np.std(ratio) < 0.15
+    assert 0.85 <= np.mean(covered) <= 1.0                # nominal 95 %
+    assert np.mean(occ) < 0.7                             # the pooled occupancy MLE is biased here
+
+
+def test_unequal_basins_give_the_hill_number():
+    """Basins 1, 4, 16 (x 100 states each) in one stratum sampled at 30 %: D^ -> (sum c)^2/sum c^2."""
+    rng = np.random.default_rng(4)
+    sizes = np.repeat([1, 4, 16], 100)
+    cfg_state = np.repeat(np.arange(len(sizes)), sizes)
+    pop = np.array([float(len(cfg_state))])
+    m = np.array([int(0.3 * pop[0])])
+    est = []
+    for _ in range(40):
+        s = rng.choice(len(cfg_state), m[0], replace=False)
+        u, cls = np.unique(cfg_state[s], return_inverse=True)
+        est.append(omega.design_estimate(cls, np.zeros(len(s), int), pop, m, np.zeros(len(u), int), 1).est[0])
+    hill = sizes.sum() ** 2 / np.sum(sizes ** 2.0)
+    assert abs(np.mean(est) / hill - 1) < 0.03
+    assert hill < 0.6 * len(sizes)                  # D = 300
