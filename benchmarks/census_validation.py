@@ -123,6 +123,7 @@ def main(argv=None):
     ap.add_argument("--bin-width", type=float, default=0.01)
     ap.add_argument("--n-boot", type=int, default=30, help="bootstrap replicates per subsample")
     ap.add_argument("--subset", help="write the compact census subset (npz) for the CI test")
+    ap.add_argument("--subset-mu", type=float, default=1.0, help="mu of the subset (default 1)")
     ap.add_argument("--cv-json", help="write the census CV(phi) table (json) here")
     a = ap.parse_args(argv)
     warnings.simplefilter("ignore")
@@ -157,7 +158,7 @@ def main(argv=None):
         print(f"\nCV pooled over bins with >= 10 states (states-weighted): {pooled:.2f}\n")
         if a.cv_json:
             het.write_cv_table(a.cv_json, store.lattice.n, mu, phi, truth, cvb)
-        if a.subset:
+        if a.subset and mu == a.subset_mu:
             run_stratum = start_stratum[store.results[mu].start_id[store.results[mu].settled]]
             np.savez_compressed(a.subset, stratum=run_stratum.astype(np.int16), label=lab.astype(np.int32),
                                 state_phi=sphi.astype(np.float32), population=design.population,
@@ -180,11 +181,14 @@ def main(argv=None):
               "φ of max S: mean ± s.d. | \\|error\\| ≤ 0.01 | 95 % interval covers truth (bins) |")
         print("|---|---|---|---|---|---|---|---|")
         rng = np.random.default_rng(a.seed)
+        pair_rows = []
         for m in a.starts:
             rows = {k: {"lr": [], "peak": [], "cov": [], "n": []} for k in ESTIMATORS}
+            pairs = []
             for _ in range(a.repeats):
                 sub = subsample(store, mu, design, start_stratum, m, rng)
                 est = estimate_omega(sub, mu, edges=edges, n_boot=a.n_boot)
+                pairs.extend(est.n_pairs[est.n_runs > 0])
                 for k in ESTIMATORS:
                     v, lo, hi = intervals(est, k, band)
                     occupied = (truth > 0) & (est.n_runs > 0)
@@ -193,6 +197,7 @@ def main(argv=None):
                     rows[k]["peak"].append(peak(phi, np.where(use, v, np.nan)))
                     rows[k]["cov"].extend(((lo <= truth) & (truth <= hi))[occupied])
                     rows[k]["n"].append((int(use.sum()), int(occupied.sum())))
+            pair_rows.append(f"| {m} | {np.median(pairs):.0f} | {np.percentile(pairs, 75):.0f} |")
             for k in ESTIMATORS:
                 r = rows[k]
                 lr = np.asarray(r["lr"])
@@ -206,6 +211,8 @@ def main(argv=None):
                 no = np.mean([o for _, o in r["n"]])
                 print(f"| {m} | {k} | {nu:.1f} of {no:.1f} | {med} | {rr} | {pks} | {100 * hit:.0f} % | "
                       f"{100 * np.mean(r['cov']):.0f} % |", flush=True)
+        print("\n| starts/stratum | coincident pairs per occupied bin: median | 75 % |\n|---|---|---|")
+        print("\n".join(pair_rows))
         print(f"\n(mu = {mu:g}: {time.process_time() - t0:.0f} CPU s)\n")
 
 

@@ -82,12 +82,14 @@ def cv_band(path=CALIBRATION, min_states=10, tail=0.05):
 
 def corrected(est, band):
     """(value, lo, hi) per bin of the heterogeneity-corrected design estimate: D^ (1 + CV^2) at the
-    central CV, the interval from the statistical 95 % interval at the low and the high CV of the
-    band. Bins without a repeat keep their lower limit (the equal-basin one, which unequal basins
-    only make more conservative) and no upper limit."""
-    lo_cv, mid_cv, hi_cv = band
+    central CV of the band; the interval runs from the statistical 95 % lower limit of the
+    UNcorrected estimate (Hill-2 <= D for any basins: CV = 0 is the one value no calibration is
+    needed for, and bins of single-configuration basins have it) to the statistical upper limit
+    at the high CV of the band. Bins without a repeat keep their lower limit (the equal-basin
+    one, which unequal basins only make more conservative) and no upper limit."""
+    _, mid_cv, hi_cv = band
     v = est.design * (1.0 + mid_cv ** 2)
     fin = np.isfinite(est.design)
-    lo = np.where(fin, est.design_lo95 * (1.0 + lo_cv ** 2), np.maximum(est.occ_lo95, est.n_obs))
+    lo = np.where(fin, est.design_lo95, np.maximum(est.occ_lo95, est.n_obs))
     hi = np.where(fin, est.design_hi95 * (1.0 + hi_cv ** 2), np.inf)
     return v, lo, hi
