@@ -13,10 +13,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
 import time
-import warnings
 
 import numpy as np
 
@@ -25,7 +23,7 @@ from census_validation import campaign_design, census_truth, peak, subsample  # 
 
 from rvlp_analysis import omega as om  # noqa: E402
 from rvlp_analysis.dedup import deduplicate  # noqa: E402
-from rvlp_analysis.store import open_store  # noqa: E402
+from runtools import machine_line, parse_and_open  # noqa: E402
 
 
 def _states(sub, mu, edges):
@@ -96,9 +94,7 @@ def main(argv=None):
     ap.add_argument("--n-boot", type=int, default=200)
     ap.add_argument("--mu", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=5)
-    a = ap.parse_args(argv)
-    warnings.simplefilter("ignore")
-    store = open_store(a.run_dir)
+    a, store = parse_and_open(ap, argv)
     design, start_stratum = campaign_design(store, 40)
     full = om.estimate_omega(store, a.mu, n_boot=2)
     edges, phi = full.edges, full.centers
@@ -121,7 +117,7 @@ def main(argv=None):
             hit.setdefault(name, []).append(abs(peak(phi, np.where(use, v, np.nan)) - true_peak) <= 0.01 + 1e-9)
             err.setdefault(name, []).extend(np.abs(np.log10(v[use] / truth[use])))
     runs = int(np.minimum(a.starts, design.population).sum())
-    print(f"Machine: {platform.node()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; {a.run_dir} "
+    print(f"{machine_line()}; {a.run_dir} "
           f"(N = {store.lattice.n}, μ = {a.mu:g}), {a.starts} starts per stratum ({runs} runs), "
           f"{a.repeats} replicates, {a.n_boot} bootstrap replicates; deduplication "
           f"{1e3 * np.mean(t_dedup):.0f} ms CPU per subsample (shared by all)\n")

@@ -21,9 +21,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import platform
 import time
-import warnings
 
 import numpy as np
 
@@ -31,7 +29,8 @@ from rvlp_analysis import entropy as ent
 from rvlp_analysis import heterogeneity as het
 from rvlp_analysis.dedup import deduplicate
 from rvlp_analysis.omega import estimate_omega
-from rvlp_analysis.store import Design, open_store
+from rvlp_analysis.store import Design
+from runtools import machine_line, parse_and_open
 
 
 def campaign_design(store, n_strata):
@@ -68,10 +67,14 @@ def subsample(store, mu, design, start_stratum, m, rng):
                                design=dataclasses.replace(design, n_starts=n_starts))
 
 
-def peak(phi, val):
+def peak(phi, val, lo=None, hi=None):
+    """The report's phi_rlp estimator on one series: peak_location of log(val), weighted by
+    sigma_S = (hi - lo)/(2 x 1.96 val) where an interval is given (unit weights otherwise)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(np.isfinite(val) & (val > 0), np.log(np.where(val > 0, val, 1.0)), np.nan)
-    return ent.peak_location(phi, s, np.ones_like(s))
+        e = np.ones_like(s) if lo is None else (hi - lo) / (2 * 1.96 * np.where(val > 0, val, np.nan))
+    e = np.where(np.isfinite(e) & (e > 0), e, np.nan)
+    return ent.peak_location(phi, s, e)
 
 
 def intervals(est, name, cv_band=None):
@@ -82,6 +85,8 @@ def intervals(est, name, cv_band=None):
         return est.design, est.design_lo95, est.design_hi95
     if name == "design_cv":
         return het.corrected(est, cv_band)
+    if name == "design_ht":
+        return est.design_ht, est.design_ht_lo95, est.design_ht_hi95
     if name == "occ":
         v, e = est.occ, est.occ_err
         lo = np.where(np.isfinite(v), np.maximum(v - z * e, est.n_obs), est.occ_lo95)
@@ -97,7 +102,7 @@ def intervals(est, name, cv_band=None):
     raise KeyError(name)
 
 
-ESTIMATORS = ("design_cv", "design", "occ", "omega", "eq1", "chao", "first")
+ESTIMATORS = ("design_cv", "design", "design_ht", "occ", "omega", "eq1", "chao", "first")
 
 
 def census_truth(store, mu, edges):
@@ -125,11 +130,9 @@ def main(argv=None):
     ap.add_argument("--subset", help="write the compact census subset (npz) for the CI test")
     ap.add_argument("--subset-mu", type=float, default=1.0, help="mu of the subset (default 1)")
     ap.add_argument("--cv-json", help="write the census CV(phi) table (json) here")
-    a = ap.parse_args(argv)
-    warnings.simplefilter("ignore")
-    store = open_store(a.run_dir)
+    a, store = parse_and_open(ap, argv)
     design, start_stratum = campaign_design(store, a.strata)
-    print(f"Machine: {platform.node()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; "
+    print(f"{machine_line()}; "
           f"census {a.run_dir}: N = {store.lattice.n}, {store.lattice.total:,} lattice configurations; "
           f"campaign design: {len(design.population)} strata (make_strata with {a.strata}), "
           f"populations {int(design.population.min())}–{int(design.population.max())}\n")
@@ -155,7 +158,10 @@ def main(argv=None):
             if len(c):
                 print(f"| {phi[j]:.3f} | {len(c)} | {c.sum()} | {c.mean():.1f} | {cvb[j]:.2f} | {hill[j]:.1f} |")
         pooled = het.pooled_cv(size, sb, nb, truth)
-        print(f"\nCV pooled over bins with >= 10 states (states-weighted): {pooled:.2f}\n")
+        slope, slope_err, used = het.cv_trend(phi, truth, cvb)
+        print(f"\nCV pooled over bins with >= 10 states (states-weighted): {pooled:.2f}; trend dCV/dφ = "
+              f"{slope:.1f} ± {slope_err:.1f} over {used} bins; argmax of the Hill-2 number − argmax of D = "
+              f"{peak(phi, hill) - true_peak:+.3f}\n")
         if a.cv_json:
             het.write_cv_table(a.cv_json, store.lattice.n, mu, phi, truth, cvb)
         if a.subset and mu == a.subset_mu:
@@ -194,7 +200,7 @@ def main(argv=None):
                     occupied = (truth > 0) & (est.n_runs > 0)
                     use = occupied & np.isfinite(v) & (v > 0)
                     rows[k]["lr"].extend(np.log10(v[use] / truth[use]))
-                    rows[k]["peak"].append(peak(phi, np.where(use, v, np.nan)))
+                    rows[k]["peak"].append(peak(phi, np.where(use, v, np.nan), lo, hi))
                     rows[k]["cov"].extend(((lo <= truth) & (truth <= hi))[occupied])
                     rows[k]["n"].append((int(use.sum()), int(occupied.sum())))
             pair_rows.append(f"| {m} | {np.median(pairs):.0f} | {np.percentile(pairs, 75):.0f} |")

@@ -8,10 +8,7 @@ Prints markdown (docs/reproduction/phi_conventions.md). Uses only rvlp_analysis.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
-import warnings
 
 import numpy as np
 
@@ -21,7 +18,7 @@ from rvlp_analysis.errors import AnalysisError
 from rvlp_analysis.omega import estimate_omega
 from rvlp_analysis.phi_convention import CONVENTIONS, with_convention
 from rvlp_analysis.report import measured_entropy
-from rvlp_analysis.store import open_store
+from runtools import machine_line, parse_and_open
 
 DPHI = (0.01, 0.03, 0.05, 0.1)
 
@@ -30,11 +27,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir")
     ap.add_argument("--bootstrap", type=int, default=50)
-    a = ap.parse_args(argv)
-    warnings.simplefilter("ignore")
-    raw = open_store(a.run_dir)
-    print(f"Machine: {platform.node()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; "
-          f"{a.run_dir}: N = {raw.lattice.n}, μ = {', '.join(f'{m:g}' for m in raw.mus)}\n")
+    a, raw = parse_and_open(ap, argv)
+    print(f"{machine_line()}; {a.run_dir}: N = {raw.lattice.n}, μ = {', '.join(f'{m:g}' for m in raw.mus)}\n")
     print("| convention | μ | φ_rlp (max of S, design) [95 %] | min φ_f | 0.1 % | median | crystal φ (h2y ≥ 0.87) | "
           "starts: mean φ' | tapping φ(δφ) at " + ", ".join(f"{d:g}" for d in DPHI) + " (measured S, largest μ) |")
     print("|---|---|---|---|---|---|---|---|---|")

@@ -9,10 +9,7 @@ maximum nor the zeros of Omega. Uses only rvlp_analysis (no simulation imports).
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
-import warnings
 
 import numpy as np
 
@@ -20,7 +17,7 @@ from rvlp_analysis import entropy as ent
 from rvlp_analysis.dedup import deduplicate
 from rvlp_analysis.errors import AnalysisError
 from rvlp_analysis.omega import estimate_omega
-from rvlp_analysis.store import open_store
+from runtools import machine_line, parse_and_open
 
 
 def main(argv=None):
@@ -30,11 +27,8 @@ def main(argv=None):
     ap.add_argument("--bin-widths", type=float, nargs="+", default=[0.005, 0.01, 0.02])
     ap.add_argument("--linkages", nargs="+", default=["greedy", "single"])
     ap.add_argument("--bootstrap", type=int, default=100)
-    a = ap.parse_args(argv)
-    warnings.simplefilter("ignore")
-    store = open_store(a.run_dir)
-    print(f"Machine: {platform.node()}, {os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f}; "
-          f"store {a.run_dir}")
+    a, store = parse_and_open(ap, argv)
+    print(f"{machine_line()}; store {a.run_dir}")
     print()
     print("| μ | δ (D) | linkage | bin width | distinct states | Σ Ω̂ | φ_rlp (max of S) | 95 % interval | CPU s |")
     print("|---|---|---|---|---|---|---|---|---|")

@@ -62,9 +62,10 @@ def write_cv_table(path, n, mu, phi, states, cv):
         json.dump(dict(sorted(table.items())), fh, indent=1)
 
 
-def cv_band(path=CALIBRATION, min_states=10, tail=0.05):
+def cv_band(path=CALIBRATION, min_states=10, tail=0.0):
     """(low, central, high) CV from the calibration table: over every census and every bin with
-    >= min_states states, the tail, 50 % and 1 - tail points of CV weighted by states."""
+    >= min_states states, the tail, 50 % and 1 - tail points of CV weighted by states (default:
+    the smallest, the median and the largest CV measured)."""
     with open(path) as fh:
         table = json.load(fh)
     cv, w = [], []
@@ -76,7 +77,7 @@ def cv_band(path=CALIBRATION, min_states=10, tail=0.05):
     cv, w = np.asarray(cv), np.asarray(w, float)
     order = np.argsort(cv)
     cum = np.cumsum(w[order]) / w.sum()
-    q = lambda p: float(cv[order][np.searchsorted(cum, p)])
+    q = lambda p: float(cv[order][min(np.searchsorted(cum, p), len(cv) - 1)])
     return q(tail), q(0.50), q(1.0 - tail)
 
 
@@ -93,3 +94,20 @@ def corrected(est, band):
     lo = np.where(fin, est.design_lo95, np.maximum(est.occ_lo95, est.n_obs))
     hi = np.where(fin, est.design_hi95 * (1.0 + hi_cv ** 2), np.inf)
     return v, lo, hi
+
+
+def cv_trend(phi, states, cv, min_states=10):
+    """(slope dCV/dphi, its standard error, bins used): states-weighted straight line through the
+    CV of the bins with >= min_states states, residual-scaled errors."""
+    phi, d = np.asarray(phi, float), np.asarray(states, float)
+    cv = np.asarray([np.nan if c is None else c for c in cv], float)
+    u = (d >= min_states) & np.isfinite(cv)
+    if u.sum() < 3:
+        return float("nan"), float("nan"), int(u.sum())
+    a = np.vstack([np.ones(u.sum()), phi[u] - phi[u].mean()]).T
+    w = np.sqrt(d[u])
+    coef = np.linalg.lstsq(a * w[:, None], cv[u] * w, rcond=None)[0]
+    r = cv[u] - a @ coef
+    s2 = np.sum(d[u] * r * r) / (u.sum() - 2)
+    cov = s2 * np.linalg.inv((a * w[:, None]).T @ (a * w[:, None]))
+    return float(coef[1]), float(np.sqrt(cov[1, 1])), int(u.sum())

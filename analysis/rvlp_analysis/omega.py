@@ -97,6 +97,9 @@ class OmegaEstimate:
     design_hi95: np.ndarray = None
     design_basin: np.ndarray = None  # c^: configurations per state seen by a run
     boot_design: np.ndarray = None  # (B, bins) log-normal parametric replicates (for phi_peak's CI)
+    design_ht: np.ndarray = None    # the same with design-weighted runs: T^^2/(T^ + 2P^) (inf: no repeat)
+    design_ht_lo95: np.ndarray = None
+    design_ht_hi95: np.ndarray = None
     n_planned: int = 0
     n_rows: int = 0
     n_settled: int = 0
@@ -396,6 +399,7 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         occ[j], occ_err[j] = occupancy_mle(n_runs[j], n_obs[j])
     boot_occ = occupancy_bootstrap(n_runs, occ, n_boot, rng)
     des = design_estimate(cls, strat, pop, m, cbi, nb)
+    des_ht = design_estimate(cls, strat, pop, m, cbi, nb, run_weights="ht")
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         sig_log = np.where(np.isfinite(des.est) & (des.est > 0), des.err / np.where(des.est > 0, des.est, 1.0), 0.0)
         boot_design = des.est[None, :] * np.exp(sig_log[None, :] * rng.standard_normal((n_boot, nb))
@@ -409,6 +413,7 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         n_pairs=n_pairs.astype(np.int64), occ=occ, occ_err=occ_err, occ_lo95=occ_lo95,
         boot_occ=boot_occ, design=des.est, design_err=des.err, design_lo95=des.lo95,
         design_hi95=des.hi95, design_basin=des.basin, boot_design=boot_design,
+        design_ht=des_ht.est, design_ht_lo95=des_ht.lo95, design_ht_hi95=des_ht.hi95,
         n_planned=int(res.planned),
         n_rows=int(res.n_rows), n_settled=n_settled, n_unsettled=int(res.n_rows - n_settled),
         n_distinct=int(n_cls), n_distinct_single=int(single.n_states),
@@ -446,7 +451,7 @@ def run_other_weights(strat, population, m):
     return other, same
 
 
-def design_estimate(cls, strat, population, m, state_bin, nb):
+def design_estimate(cls, strat, population, m, state_bin, nb, run_weights="equal"):
     """Design-aware equal-basin estimate of the number of states per bin.
 
     cls: state of every settled run; strat: its stratum; population[k] = N_k, m[k] = settled runs
@@ -455,8 +460,11 @@ def design_estimate(cls, strat, population, m, state_bin, nb):
     an unbiased estimate of c_s(i) - 1, whatever the strata the basin lies in. Under equal basins
     (c_s = c in the bin) c - 1 = E[x_i] for every run of every stratum, so
       c^ = 1 + sum_i x_i / n,   D^ = T^ / c^,   T^ = sum_i N_k(i)/m_k(i).
-    With unequal basins D^ estimates the Hill number (sum c)^2 / sum c^2 = D / (1 + CV^2) of the
-    bin at every coverage (CV: coefficient of variation of the basin sizes over the bin's states)."""
+    run_weights="equal" averages the x_i with equal weights (the default: smallest variance when
+    the fractions differ); "ht" with the design weights N_k/m_k, which makes D^ = T^^2/(T^ + 2 P^).
+    With unequal basins the "ht" form estimates the Hill number (sum c)^2 / sum c^2 = D / (1 + CV^2)
+    of the bin at every coverage (CV: coefficient of variation of the basin sizes over the bin's
+    states); the "equal" form estimates the same if basin sizes do not depend on the stratum."""
     strat = np.asarray(strat)
     cls = np.asarray(cls)
     n_cls = len(state_bin)
@@ -466,13 +474,18 @@ def design_estimate(cls, strat, population, m, state_bin, nb):
     key = cls * k + strat
     hk = np.bincount(key, minlength=n_cls * k).reshape(n_cls, k).astype(float)
     h = hk.sum(axis=1)
-    # per state: sum_i x_i = sum_l h_sl [(h_s - h_sl) N_l/m_l + (h_sl - 1)(N_l-1)/(m_l-1)]
-    x_state = (hk * ((h[:, None] - hk) * other[None, :] + np.clip(hk - 1.0, 0, None) * same[None, :])).sum(axis=1)
+    v = np.ones(k) if run_weights == "equal" else other            # weight of a run of stratum k
+    if run_weights not in ("equal", "ht"):
+        raise ValueError(f"run_weights must be 'equal' or 'ht', got {run_weights!r}")
     t_state = (hk * other[None, :]).sum(axis=1)              # HT configurations per state
+    # per state: sum_i v_i x_i = sum_l v_l h_sl [(t_s - h_sl N_l/m_l) + (h_sl - 1)(N_l-1)/(m_l-1)]
+    x_state = (v[None, :] * hk * ((t_state[:, None] - hk * other[None, :])
+                                  + np.clip(hk - 1.0, 0, None) * same[None, :])).sum(axis=1)
+    h_w = (hk * v[None, :]).sum(axis=1)                      # weighted runs per state
     sb = np.asarray(state_bin)
     inside = sb < nb
     nbins = lambda v: np.bincount(sb[inside], weights=v[inside], minlength=nb)[:nb]
-    n = nbins(h)
+    n = nbins(h_w)
     x = nbins(x_state)
     t = nbins(t_state)
     d = nbins(np.ones(n_cls))
@@ -489,7 +502,7 @@ def design_estimate(cls, strat, population, m, state_bin, nb):
     var = np.zeros(nb)
     for j in np.nonzero(repeat)[0]:
         sel = sb == j
-        z = dt_[j] * t_state[sel] + dx_[j] * x_state[sel] + dn_[j] * h[sel]
+        z = dt_[j] * t_state[sel] + dx_[j] * x_state[sel] + dn_[j] * h_w[sel]
         var[j] = float(np.sum((z - z.mean()) ** 2)) * sel.sum() / max(sel.sum() - 1, 1)
     for j in range(nb):
         if d[j] == 0:

@@ -90,7 +90,10 @@ def fit_verdict(fit, name):
     p = float(chi2.sf(fit.chi2_red * dof, dof))
     if p < FIT_P_MIN:
         return f"power-law fit rejected: chi2/dof = {fit.chi2_red:.2f} on {dof} dof (p = {p:.2g} < {FIT_P_MIN})"
-    if name in fit.errors.get("at_bound", []):
+    pinned = fit.errors.get("at_bound", [])
+    if name == "phi_max" and pinned:      # the argmax depends on every parameter
+        return f"power-law parameters at their bounds: {', '.join(pinned)}"
+    if name in pinned:
         return f"{name} of the power-law fit is at its bound"
     return None
 

@@ -3,6 +3,7 @@ on small populations where every stratified sample can be enumerated."""
 import itertools
 
 import numpy as np
+import pytest
 
 from rvlp_analysis import omega
 
@@ -120,3 +121,17 @@ def test_unequal_basins_give_the_hill_number():
     hill = sizes.sum() ** 2 / np.sum(sizes ** 2.0)
     assert abs(np.mean(est) / hill - 1) < 0.03
     assert hill < 0.6 * len(sizes)                  # D = 300
+
+
+def test_ht_weighted_form_is_the_hill_bound_of_the_ht_terms():
+    """run_weights="ht": D^ = T^^2/(T^ + 2 P^) with the Horvitz-Thompson T^, P^ of Eq. (1)."""
+    rng = np.random.default_rng(5)
+    cfg_state, cfg_stratum = _strata_world(rng, n_states=300, c=6)
+    pop = np.bincount(cfg_stratum).astype(float)
+    m = np.minimum(40, pop).astype(int)
+    s = np.concatenate([rng.choice(np.nonzero(cfg_stratum == k)[0], m[k], replace=False) for k in range(len(pop))])
+    t, p = _ht_terms(s, cfg_stratum, cfg_state, pop, m.astype(float))
+    u, cls = np.unique(cfg_state[s], return_inverse=True)
+    out = omega.design_estimate(cls, cfg_stratum[s], pop, m, np.zeros(len(u), int), 1, run_weights="ht")
+    assert p > 0
+    assert out.est[0] == pytest.approx(t * t / (t + 2 * p), rel=1e-12)
