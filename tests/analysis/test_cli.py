@@ -93,7 +93,7 @@ def test_tapping_and_eos_from_a_run(run_dir, capsys):
     assert d["2.0"]["distinct"] <= d["2.0"]["settled"]
 
 
-@pytest.mark.parametrize("kind", ["missing", "text", "hdf5", "truncated", "dupe", "nosettled", "flag"])
+@pytest.mark.parametrize("kind", ["missing", "text", "hdf5", "truncated", "dupe", "nosettled", "flag", "convention"])
 def test_bad_input_one_line_exit_2(run_dir, tmp_path, kind):
     d = tmp_path / "bad"
     d.mkdir()
@@ -118,6 +118,8 @@ def test_bad_input_one_line_exit_2(run_dir, tmp_path, kind):
         synthetic.synthetic_campaign(str(d / "store.h5"), unsettled=1.0, seed=2)
     elif kind == "flag":
         args = ["tapping", "--entropy", "paper", "--dphi", "-1"]
+    elif kind == "convention":
+        args = ["report", str(run_dir), "--phi-convention", "top"]
     r = _run(*args)
     assert r.returncode == 2, (kind, r.stdout, r.stderr)
     lines = [l for l in r.stderr.splitlines() if not l.startswith("rvlp-analyze: warning:")]

@@ -57,3 +57,20 @@ def test_band_minimum_is_exact_between_separated_disks():
 def test_unknown_convention_is_an_error():
     with pytest.raises(AnalysisError, match="unknown phi convention"):
         pc.phi_of(_crystal(), 4.0, "top")
+
+
+def test_with_convention_recomputes_minima_and_starts(tmp_path):
+    """A store in another convention: every settled minimum's and every start's phi is the
+    convention's phi of its stored positions; h2y returns the store itself."""
+    from rvlp_analysis import store, synthetic
+    path, *_ = synthetic.synthetic_campaign(str(tmp_path / "store.h5"), seed=3)
+    st = store.open_store(path)
+    assert pc.with_convention(st, "h2y") is st
+    sv = pc.with_convention(st, "surface")
+    for mu, res in sv.results.items():
+        ok = res.settled
+        pos = st.results[mu].positions[ok]
+        assert np.allclose(res.phi[ok], [pc.phi_of(p, st.width, "surface") for p in pos], rtol=1e-12)
+    assert np.allclose(sv.starts.phi_lattice[:5], [pc.phi_of(p, st.width, "surface") for p in st.starts.positions[:5]])
+    with pytest.raises(AnalysisError, match="unknown phi convention"):
+        pc.with_convention(st, "top")
