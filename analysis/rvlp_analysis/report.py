@@ -315,8 +315,8 @@ def _report_md(store, estimates, fits, summary, robust, loose):
     L.append("## Runs and states per μ\n")
     L.append("Distinct states: greedy (leader) clusters at δ = D/5 in start order; single linkage "
              "(chains merged) in brackets. Σ over bins: T = first term (lattice configurations, an upper "
-             "bound on the number of states), Ω̂ = equal-basin likelihood estimate (bins with at least "
-             "one coincidence), Ω_lb = max(Eq. (1), Hill-2 bound) (equal to T in bins without a "
+             "bound on the number of states), Ω̂ = design-aware equal-basin estimate (bins where a "
+             "state was hit twice), Ω_lb = max(Eq. (1), Hill-2 bound) (equal to T in bins without a "
              "coincidence, which dominate its sum). Crystal: φ_f ≥ 0.87.\n")
     L.append("| μ | planned | settled | unsettled | distinct (single) | coincident pairs | Σ T | Σ Ω̂ | Σ Ω_lb | Σ Chao–Lin | bins with Eq. (1) < 0 | crystal | φ_f: min, 0.1 %, 1 %, median |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -324,7 +324,7 @@ def _report_md(store, estimates, fits, summary, robust, loose):
         lz = loose[e.mu]
         L.append(f"| {e.mu:g} | {e.n_planned} | {e.n_settled} | {e.n_unsettled} ({100 * lz['unsettled_fraction']:.2f} %) | "
                  f"{e.n_distinct} ({e.n_distinct_single}) | {int(e.n_pairs.sum()):,} | {e.first.sum():.3g} | "
-                 f"{e.occ[np.isfinite(e.occ)].sum():.3g} | {e.omega.sum():.3g} | {e.chao.sum():.3g} | "
+                 f"{e.design[np.isfinite(e.design)].sum():.3g} | {e.omega.sum():.3g} | {e.chao.sum():.3g} | "
                  f"{int(((e.eq1 < 0) & (e.n_runs > 0)).sum())} of {int((e.n_runs > 0).sum())} | "
                  f"{100 * lz['crystal_fraction']:.1f} % | {lz['min']:.3f}, {lz['q001']:.3f}, {lz['q01']:.3f}, {lz['median']:.3f} |")
     L.append("")
@@ -356,8 +356,9 @@ def _report_md(store, estimates, fits, summary, robust, loose):
         pinned = er.get("at_bound", [])
         cell = lambda k, nd=3: f"{p[k]:.{nd}f} ± {er[k]:.{nd}f}" + (" (at bound)" if k in pinned else "")
         L.append(f"| {e.mu:g} | {ent.ESTIMATORS[f.estimator]} | {cell('A', 2)} | {cell('phi_rvlp')} | {cell('phi_rcp')} | "
-                 f"{cell('alpha')} | {cell('beta')} | {f.chi2_red:.2f} | {f.phi_rlp:.4f} | {_ci(f.phi_rlp_ci, 4)} |" + (
-                     "" if fit_verdict(f, "phi_max") is None else f" ({fit_verdict(f, 'phi_max')})"))
+                 f"{cell('alpha')} | {cell('beta')} | {f.chi2_red:.2f} | {f.phi_rlp:.4f}" + (
+                     "" if fit_verdict(f, "phi_max") is None else f" (not quoted: {fit_verdict(f, 'phi_max')})")
+                 + f" | {_ci(f.phi_rlp_ci, 4)} |")
     L.append("")
     L.append("## Ours against the paper\n")
     hi = max(fits) if fits else None
@@ -378,9 +379,12 @@ def _report_md(store, estimates, fits, summary, robust, loose):
              "the supplement's own parameters put the maximum of S at (αφ_rcp + βφ_rvlp)/(α+β) = 0.802 |")
     L.append("")
     L.append("### Notes\n")
-    L.append("- Eq. (1) is second-order inclusion–exclusion; one sampled coincidence carries the pair weight "
-             "1/π_ij ≈ (N_k/m_k)², so wherever two runs of a bin reached the same minimum Eq. (1) is negative "
-             "(column *bins with Eq. (1) < 0*). The estimates used instead are defined in docs/analysis.md.")
+    L.append("- Eq. (1) is second-order inclusion–exclusion. Its terms are Horvitz–Thompson estimators of "
+             "T = Σc_s and P = Σc_s(c_s − 1)/2 (c_s: configurations ending in minimum s), so E[Eq. (1)] = "
+             "Σc_s(3 − c_s)/2, negative whenever basins hold more than three configurations, even for a "
+             "census; a sampled coincidence carries the pair weight 1/π_ij ≈ (N_k/m_k)², which makes it "
+             "negative in the sample too (column *bins with Eq. (1) < 0*). The estimates used instead are "
+             "defined in docs/analysis.md.")
     L.append("- Ω̂ (design-aware) assumes that all minima of a bin have equally large basins of lattice "
              "configurations (the paper's uniform-sampling ansatz) and weights every run by the design "
              "(strata of unequal sampling fractions); with unequal basins it estimates the Hill number "
