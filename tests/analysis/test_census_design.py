@@ -63,4 +63,4 @@ def test_design_estimator_finds_the_maximum_and_covers_under_equal_allocation():
     errs = np.asarray(errs)
     assert true_peak == np.float64(true_peak) and abs(true_peak - 0.637) < 0.002
     assert np.mean(errs <= 0.01) >= 0.85          # measured 0.92
-    assert np.mean(cover) >= 0.88                 # measured 0.94 (95 % intervals with the systematic band)
+    assert np.mean(cover) >= 0.88                 # measured 0.95 (95 % intervals with the systematic band)
