@@ -101,7 +101,7 @@ def _models(args):
 def cmd_report(args):
     from .report import run_report
     s = run_report(args.run_dir, bin_width=args.bin_width, n_boot=args.bootstrap, seed=args.seed,
-                   mus=args.mu, force=args.force)
+                   mus=args.mu, force=args.force, phi_convention=args.phi_convention)
     out = os.path.join(args.run_dir, "analysis")
     if args.json:
         # exactly the summary.json just written, for pipelines (`... --json | jq .phi_peak`)
@@ -109,8 +109,8 @@ def cmd_report(args):
             sys.stdout.write(fh.read() + "\n")
     else:
         from .entropy import ESTIMATORS
-        for m, p, ci, nd, est in zip(s["mu"], s["phi_peak"], s["phi_peak_ci"], s["n_distinct"], s["estimator"]):
-            what = "phi_rlp (max of S)" if est in (None, "occupancy") else f"peak of the {ESTIMATORS[est]} estimate"
+        for m, p, ci, nd, est in zip(s["mu"], s["phi_rlp"], s["phi_rlp_ci"], s["n_distinct"], s["estimator"]):
+            what = "phi_rlp (max of S)" if est in (None, "occupancy", "design") else f"peak of the {ESTIMATORS[est]} estimate"
             ps = "no estimate" if p is None else f"{what} = {p:.4f}" + (
                 "" if ci is None or None in ci else f" [{ci[0]:.4f}, {ci[1]:.4f}]")
             print(f"mu = {m:g}: {nd} distinct states, {ps}")
@@ -195,6 +195,9 @@ def build_parser():
     r.add_argument("--mu", type=_mu, action="append", help="analyse only this mu (repeatable)")
     r.add_argument("--force", action="store_true", help="overwrite an analysis of another campaign")
     r.add_argument("--json", action="store_true", help="print summary.json to stdout (instead of the table)")
+    r.add_argument("--phi-convention", choices=["h2y", "band", "surface"], default="h2y",
+                   help="volume fraction of a pack: h = 2<y> (default), a band from the floor to the "
+                        "surface's lowest point, or the mean free-surface height (docs/analysis.md)")
     r.set_defaults(func=cmd_report)
 
     for name, func, helptext in (("tapping", cmd_tapping, "tap sequence and steady state (Eq. 2)"),
