@@ -65,7 +65,7 @@ def test_report_json_prints_exactly_summary_json(run_dir, capsys):
     written = (run_dir / "analysis" / "summary.json").read_text()
     assert out == written + "\n"                      # nothing else on stdout (warnings go to stderr)
     s = _strict(out)                                  # strict JSON: missing estimates are null, not NaN
-    assert s["mu"] == [1.0] and "omega" in s and s["phi_peak"][0] is not None
+    assert s["mu"] == [1.0] and "omega" in s and s["phi_rlp"][0] is not None
 
 
 def test_report_refuses_an_unwritable_analysis_directory(tmp_path):
