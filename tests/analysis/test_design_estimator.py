@@ -102,8 +102,8 @@ def test_equal_allocation_monte_carlo_unbiased_and_covers():
         occ.append(omega.occupancy_mle(len(s), len(u))[0] / n_states)
     assert abs(np.mean(ratio) - 1) < 0.05                 # measured 1.02
     assert np.std(ratio) < 0.15
-    assert 0.85 <= np.mean(covered) <= 1.0                # nominal 95 %
-    assert np.mean(occ) < 0.7                             # the pooled occupancy MLE is biased here
+    assert 0.85 <= np.mean(covered) <= 1.0                # nominal 95 %, measured 0.90
+    assert np.mean(occ) < 0.7                             # the pooled occupancy MLE is biased here (0.57)
 
 
 def test_unequal_basins_give_the_hill_number():
