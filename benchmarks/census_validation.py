@@ -105,6 +105,43 @@ def intervals(est, name, cv_band=None):
 ESTIMATORS = ("design_cv", "design", "design_ht", "occ", "omega", "eq1", "chao", "first")
 
 
+def figure(path, phi, truth, hill, cv, vals, true_peak, hill_peak, title):
+    """log of the true count, of the Hill-2 number and the replicates' median estimate per bin;
+    CV of the basin sizes on a second axis."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.6))
+    good = truth > 0
+    ax.semilogy(phi[good], truth[good], "ko-", label="true number of states D")
+    ax.semilogy(phi[good], hill[good], "k--", label="Hill-2 number D/(1+CV²)")
+    for (k, v), c in zip(vals.items(), ("C0", "C1")):
+        v = np.asarray(v)
+        med = np.nanmedian(v, axis=0)
+        lo, hi = np.nanpercentile(v, 16, axis=0), np.nanpercentile(v, 84, axis=0)
+        ok = np.isfinite(med)
+        ax.errorbar(phi[ok] + (0.001 if k == "occ" else -0.001), med[ok],
+                    yerr=[med[ok] - lo[ok], hi[ok] - med[ok]], fmt="s", ms=4, color=c, capsize=2,
+                    label=f"{k}: median, 16–84 % of replicates")
+    ax.axvline(true_peak, color="k", lw=0.8)
+    ax.axvline(hill_peak, color="k", lw=0.8, ls=":")
+    ax.set_xlabel("φ (h2y)")
+    ax.set_ylabel("states per bin of width 0.01")
+    ax2 = ax.twinx()
+    ax2.plot(phi[good], cv[good], "^", color="C3", ms=5, label="CV of basin sizes")
+    ax2.set_ylabel("CV of basin sizes", color="C3")
+    ax2.set_ylim(0, 2.5)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper right")
+    ax.set_title(f"{title}\nmaximum of S: true (solid) {true_peak:.3f}, Hill-2 (dotted) {hill_peak:.3f}",
+                 fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def census_truth(store, mu, edges):
     """Labels, basin sizes, per-bin truth D, Hill-2 number and CV of the basin sizes."""
     res = store.results[mu]
@@ -128,6 +165,8 @@ def main(argv=None):
     ap.add_argument("--bin-width", type=float, default=0.01)
     ap.add_argument("--n-boot", type=int, default=30, help="bootstrap replicates per subsample")
     ap.add_argument("--subset", help="write the compact census subset (npz) for the CI test")
+    ap.add_argument("--figure", help="PNG: true S, Hill-2 and the estimators' median S per bin, CV(φ)")
+    ap.add_argument("--figure-starts", type=int, default=40, help="starts per stratum shown in --figure")
     ap.add_argument("--subset-mu", type=float, default=1.0, help="mu of the subset (default 1)")
     ap.add_argument("--cv-json", help="write the census CV(phi) table (json) here")
     a, store = parse_and_open(ap, argv)
@@ -188,6 +227,7 @@ def main(argv=None):
         print("|---|---|---|---|---|---|---|---|")
         rng = np.random.default_rng(a.seed)
         pair_rows = []
+        fig_vals = {}
         for m in a.starts:
             rows = {k: {"lr": [], "peak": [], "cov": [], "n": []} for k in ESTIMATORS}
             pairs = []
@@ -195,6 +235,10 @@ def main(argv=None):
                 sub = subsample(store, mu, design, start_stratum, m, rng)
                 est = estimate_omega(sub, mu, edges=edges, n_boot=a.n_boot)
                 pairs.extend(est.n_pairs[est.n_runs > 0])
+                if m == a.figure_starts:
+                    for k in ("design", "occ"):
+                        fig_vals.setdefault(k, []).append(np.where(np.isfinite(getattr(est, k)) & (getattr(est, k) > 0),
+                                                                   getattr(est, k), np.nan))
                 for k in ESTIMATORS:
                     v, lo, hi = intervals(est, k, band)
                     occupied = (truth > 0) & (est.n_runs > 0)
@@ -219,6 +263,11 @@ def main(argv=None):
                       f"{100 * np.mean(r['cov']):.0f} % |", flush=True)
         print("\n| starts/stratum | coincident pairs per occupied bin: median | 75 % |\n|---|---|---|")
         print("\n".join(pair_rows))
+        if a.figure and fig_vals:
+            path = a.figure.replace(".png", f"_mu{mu:g}.png")
+            figure(path, phi, truth, hill, cvb, fig_vals, true_peak, peak(phi, hill),
+                   f"N = {store.lattice.n}, μ = {mu:g}, {a.figure_starts} starts per stratum, {a.repeats} replicates")
+            print(f"(figure: {path})")
         print(f"\n(mu = {mu:g}: {time.process_time() - t0:.0f} CPU s)\n")
 
 
