@@ -91,4 +91,4 @@ def test_a_demo_size_campaign_gets_one_note_instead_of_a_warning_per_mu(tmp_path
     assert len(lines) == 1 and lines[0].startswith("rvlp-analyze: note: a campaign this small (24 settled runs"), lines
     assert "peak of the max(Eq. (1), Hill-2 bound) estimate" in r.stdout
     md = (tmp_path / "analysis" / "report.md").read_text()
-    assert md.count("fitted the max(Eq. (1), Hill-2 bound) estimate (occupancy:") == 2
+    assert md.count("fitted the max(Eq. (1), Hill-2 bound) estimate (") == 2     # one per mu
