@@ -28,11 +28,11 @@ OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "out", "accuracy"
 STRICT = dict(rest_ke=1e-6, rest_force=2e-3, rest_disp=5e-4, rest_window=2.0)
 SETTINGS = {
     "reference": dict(dt=0.5e-4, max_steps=4_000_000, **STRICT),
-    "dt1e-4": dict(dt=1e-4),                   # the default of c7772f0
-    "dt2e-4": dict(dt=2e-4),
-    "dt3e-4": dict(dt=3e-4),
-    "dt4e-4": dict(dt=4e-4),
-    "dt3e-4-window0.5": dict(dt=3e-4, rest_window=0.5),
+    "dt1e-4": dict(dt=1e-4, rest_window=1.0),  # the defaults of c7772f0
+    "dt2e-4": dict(dt=2e-4, rest_window=1.0),
+    "dt3e-4": dict(dt=3e-4, rest_window=1.0),
+    "dt4e-4": dict(dt=4e-4, rest_window=1.0),
+    "dt3e-4-window0.5": dict(dt=3e-4, rest_window=0.5),   # the defaults since issue 12
 }
 CHUNK = 100
 
