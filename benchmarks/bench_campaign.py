@@ -44,6 +44,7 @@ starts_per_stratum = {starts}
 [dem]
 mu = [0.2, 1.0]
 """
+# --max-steps: fast units (every sedimentation stops at the step limit) to measure the dispatcher
 
 
 def run(job: Path, ranks: int, cwd: Path):
@@ -92,7 +93,10 @@ def main():
     ap.add_argument("--starts-per-stratum", type=int, default=8)
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--workdir", default=str(ROOT / "benchmarks" / "out" / "campaign"))
+    ap.add_argument("--max-steps", type=int, default=None,
+                    help="dem.max_steps of the measured runs (tiny: fast units, the dispatcher's cost per unit)")
     args = ap.parse_args()
+    extra = "" if args.max_steps is None else f"max_steps = {args.max_steps}\n"
     work = Path(args.workdir).resolve()
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
@@ -109,7 +113,7 @@ def main():
             src = work / "prep" / "checkpoint" / name
             (shutil.copytree if src.is_dir() else shutil.copy)(src, d / "checkpoint" / name)
         job = work / f"n{n}.toml"
-        job.write_text(JOB.format(directory=f"n{n}", strata=args.strata, starts=args.starts_per_stratum))
+        job.write_text(JOB.format(directory=f"n{n}", strata=args.strata, starts=args.starts_per_stratum) + extra)
         # resume-from-checkpoint: job.json of the same campaign, no sedimentation results yet
         from rvlp_hpc.campaign.jobfile import load_job
         j = load_job(job)
@@ -133,14 +137,16 @@ def main():
           f"preparation run (lattice count + starts + warm-up) {t_prep:.0f} s\n")
     print("| ranks | sedimentations | stage wall time (s) | throughput (sed/s) | speed-up vs 1 rank | "
           "DEM busy per rank (% of stage) | CPU s (all ranks, whole run) | whole run (s) | "
-          "rank-0 dispatcher CPU (% of stage) | load avg before | store identical to n=1 |")
-    print("|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|:---:|")
+          "rank-0 dispatcher CPU (% of stage) | dispatcher CPU per unit (ms) | load avg before | "
+          "store identical to n=1 |")
+    print("|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|:---:|")
     for n, done, el, wall, cpu, busy, load, same, disp in rows:
         thr = done / el
         util = ", ".join(f"{100 * b / el:.0f}" for b in busy)
         dsp = f"{100 * disp / el:.1f}" if disp is not None else "- (computes inline)"
+        per = f"{1e3 * disp / done:.2f}" if disp is not None else "-"     # one start per unit
         print(f"| {n} | {done} | {el:.1f} | {thr:.3f} | {thr / base:.2f}x | {util} | {cpu:.0f} | {wall:.1f} | "
-              f"{dsp} | {load:.1f} | {'yes' if same else 'NO'} |")
+              f"{dsp} | {per} | {load:.1f} | {'yes' if same else 'NO'} |")
 
 
 if __name__ == "__main__":
