@@ -41,7 +41,7 @@ def test_frames_are_the_settle_run_and_kinetic_energy_is_exact_in_free_fall():
     _, end = trajectory(START, model, ref.steps, every=ref.steps)
     assert np.array_equal(np.mod(end[0, :, 0], 4.0), ref.positions[:, 0])
     # before the first impact (0.2 D of fall: t < 0.63 tau) every disk is in free fall: E = N (g t)^2 / 2
-    t = steps * 1e-4
+    t = steps * SettleParams().dt
     early = (t > 0) & (t < 0.6)
     assert early.sum() >= 3
     assert np.allclose(M.kinetic_energy(states[early]), 12 * t[early] ** 2 / 2, rtol=1e-9, atol=0)

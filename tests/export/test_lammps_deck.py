@@ -13,6 +13,8 @@ from rvlp_hpc.dem.io import read_minima
 from rvlp_hpc.dem.starts import deposition_starts
 from rvlp_hpc.export.lammps import read_dump, run_deck
 
+DT = 1e-4            # tau: 5000 steps = 0.5 tau
+
 pytestmark = pytest.mark.skipif(not lammps_peer.available(), reason="lammps (PyPI lammps[mpi]) not installed")
 
 
@@ -20,10 +22,12 @@ def deck_against_rvlp(tmp_path, monkeypatch, export_argv, start, mu, steps, ever
     """Max |deck - rvlp trajectory| over x, y, vx, vy, omega and the rvlp record."""
     assert main(["export", *export_argv, "--out", str(tmp_path / "sed.data")]) == 0
     monkeypatch.chdir(tmp_path)                     # the deck names its files relative to its directory
-    assert run_deck("sed.in", max_steps=steps, chunk=1000, dump_every=every)["steps"] == steps
+    # 0.5 tau at dt = 1e-4 on both sides (the window the 1e-8 claim is about; the deck's -var dt
+    # overrides the exported default, as any of its settings can be)
+    assert run_deck("sed.in", max_steps=steps, chunk=1000, dump_every=every, dt=DT)["steps"] == steps
     n = start.shape[0]
     lmp = read_dump(tmp_path / "sed.dump", n)      # frame 0 is the start
-    status, ref = trajectory(start, ContactModel(mu=mu), steps, every=every, width=4.0, params=SettleParams())
+    status, ref = trajectory(start, ContactModel(mu=mu), steps, every=every, width=4.0, params=SettleParams(dt=DT))
     assert status != "unstable" and lmp.shape[0] == ref.shape[0] + 1
     assert np.array_equal(lmp[0, :, :2], start)
     return float(np.max(np.abs(lmp[1:] - ref[..., :5]))), ref
