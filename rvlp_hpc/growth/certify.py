@@ -251,8 +251,9 @@ class Certificate:
         return self.admissible and self.stays_put
 
 
-def certify_statics(positions, width: float, mu: float, *, with_margins: bool = True) -> Certificate:
-    """Admissibility at mu (with the residual if not), the normal margin, mu_min."""
+def certify_statics(positions, width: float, mu: float, *, with_margins: bool = True):
+    """Admissibility at mu (with the residual if not), the normal margin, mu_min.
+    Returns (Certificate, ContactNetwork, normal forces of the least-load admissible solution)."""
     import time
 
     t0 = time.perf_counter()
@@ -264,4 +265,4 @@ def certify_statics(positions, width: float, mu: float, *, with_margins: bool = 
     return Certificate(mu=float(mu), n=net.n, contacts=len(net), admissible=adm.feasible,
                        residual=adm.residual, unbalanced=tuple(int(k) for k in adm.unbalanced),
                        normal_margin=nm, mu_min=mu_min,
-                       lp_time=time.perf_counter() - t0)
+                       lp_time=time.perf_counter() - t0), net, adm.fn

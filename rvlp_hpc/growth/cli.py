@@ -160,7 +160,7 @@ def run_certify(args) -> int:
     if args.mu is None or not (math.isfinite(args.mu) and args.mu > 0):
         raise UserError(f"--certify needs --mu, a finite friction coefficient > 0 (got {args.mu!r})")
     pack, attrs = read_pack(args.certify)
-    cert = certify_statics(pack.positions, pack.width, args.mu)
+    cert, net, fn = certify_statics(pack.positions, pack.width, args.mu)
     print(f"{cert.n} disks, {cert.contacts} contacts (gap <= 1e-6 D, floor included); LPs {cert.lp_time:.1f} s")
     if cert.admissible:
         print(f"statically admissible at mu = {args.mu:g}: yes; margin (max-min normal force) "
@@ -170,6 +170,14 @@ def run_certify(args) -> int:
               f"on {len(cert.unbalanced)} disks (heights "
               f"{', '.join(f'{pack.positions[k, 1]:.1f}' for k in cert.unbalanced[:8])} D)")
     print(f"mu_min (least friction for admissibility) = {cert.mu_min:.4g}")
+    png = _png_path(args, os.path.splitext(args.certify)[0] + f"_forces_mu_{args.mu:g}.png")
+    if png:
+        from rvlp_hpc.growth.plot import plot_force_network
+        plot_force_network(png, net, fn, pack.kind,
+                           f"{'admissible' if cert.admissible else 'NOT admissible'} at μ = {args.mu:g}: "
+                           f"N = {cert.n}, μ_min = {cert.mu_min:.3g}; line width ∝ normal force",
+                           unbalanced=cert.unbalanced, max_height=_view_height(pack))
+        print(f"wrote {png}")
     dem = None if args.no_dem else read_relaxed_attrs(args.certify, args.mu)
     if dem is None and not args.no_dem:
         rc = run_relax(_relax_args(args))

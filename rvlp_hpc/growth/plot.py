@@ -88,3 +88,35 @@ def plot_before_after(path, before, after, kind, width, band, title_before, titl
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_force_network(path, net, fn, kind, title, unbalanced=(), max_height=None):
+    """Disks (pale, by kind) and the contact force network: a segment between the centres of every
+    contact (to the floor for floor contacts) with line width proportional to the normal force;
+    disks that cannot be balanced are outlined in red."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    pos, width = net.positions, net.width
+    h = float(pos[:, 1].max()) + 1 if max_height is None else max_height
+    fig_w = 8.0
+    fig, ax = plt.subplots(figsize=(fig_w, min(max(3.0, fig_w * h / width * 0.9 + 1.0), 14.0)))
+    _axes_pack(ax, pos, kind, width, None, title, edge="0.6")
+    f = np.nan_to_num(np.asarray(fn, float))
+    a = pos[net.i]
+    b = a - net.normal * np.where(net.j >= 0, 1.0, 0.5)[:, None]     # the image of j next to i
+    keep = f > 1e-9
+    lw = 3.0 * f[keep] / max(float(np.percentile(f[keep], 99)) if keep.any() else 1.0, 1e-12)
+    segs = np.stack([a[keep], b[keep]], axis=1)
+    ax.add_collection(LineCollection(segs, linewidths=np.clip(lw, 0.05, 4.0), colors="k"))
+    if len(unbalanced):
+        u = np.asarray(unbalanced, int)
+        ax.scatter(pos[u, 0], pos[u, 1], s=60, facecolors="none", edgecolors="red", linewidths=1.5,
+                   label="unbalanced")
+    if max_height is not None:
+        ax.set_ylim(0, max_height)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -85,3 +85,25 @@ def test_cli_certify_statics_and_bad_input(tmp_path):
     r = subprocess.run([sys.executable, "-m", "rvlp_hpc.cli", "grow", "--certify", str(out)],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "--certify needs --mu" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_preloaded_start_is_in_equilibrium():
+    """The groove preloaded with its (unique) admissible forces: the DEM's first step sees the target
+    contact forces and no net force, and the pack then stays put."""
+    from rvlp_hpc.dem import ContactModel, SettleParams, settle
+    from rvlp_hpc.growth.preload import compatible_forces, preloaded_start
+
+    net = contact_network(groove(0.8), 10.0)
+    model = ContactModel(mu=1.0, gamma_t=50.0)
+    fn, ft, _, slack = compatible_forces(net, 1.0, model.kn, interior=0.05)
+    assert slack.max() < 1e-9
+    assert np.sort(fn) == pytest.approx([0.5, 0.5, 1.5, 1.5], abs=1e-6)
+    pos, springs, mismatch = preloaded_start(net, fn, ft, model.kn, model.kt)
+    assert mismatch < 1e-12
+    first = settle(pos, model, width=10.0, params=SettleParams(max_steps=1), springs=springs)
+    assert np.abs(first.forces).max() < 1e-3 and np.abs(first.torques).max() < 1e-4
+    assert np.sort(first.contacts.fn) == pytest.approx([0.5, 0.5, 1.5, 1.5], abs=1e-3)
+    assert np.sort(np.abs(first.contacts.ft)) == pytest.approx(np.sort(np.abs(ft)), abs=1e-3)
+    # unloaded springs instead: the same positions are far from equilibrium at the first step
+    cold = settle(pos, model, width=10.0, params=SettleParams(max_steps=1))
+    assert np.abs(cold.forces).max() > 0.1
