@@ -151,7 +151,7 @@ def admissible(net: ContactNetwork, mu: float, *, residual: bool = True) -> Admi
         return Admissibility(mu, False, nan, nan, math.nan, np.zeros(0, np.int64), res.message)
     m = 3 * net.n
     g2 = sp.hstack([g, sp.eye(m), -sp.eye(m)]).tocsr()
-    r = _linprog(np.concatenate([np.full(2 * c, 1e-3), np.ones(2 * m)]), None, None, g2, b, (0, None))
+    r = _linprog(np.concatenate([np.full(2 * c, 1e-7), np.ones(2 * m)]), None, None, g2, b, (0, None))
     slack = (r.x[2 * c:2 * c + m] + r.x[2 * c + m:]).reshape(net.n, 3)
     bad = np.flatnonzero(slack.sum(axis=1) > 1e-7)
     fn, ft = _forces(r.x[:2 * c], c, mu)
