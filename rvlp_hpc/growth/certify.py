@@ -151,7 +151,7 @@ def admissible(net: ContactNetwork, mu: float, *, residual: bool = True) -> Admi
         return Admissibility(mu, False, nan, nan, math.nan, np.zeros(0, np.int64), res.message)
     m = 3 * net.n
     g2 = sp.hstack([g, sp.eye(m), -sp.eye(m)]).tocsr()
-    r = _linprog(np.concatenate([np.full(2 * c, 1e-3), np.ones(2 * m)]), None, None, g2, b, (0, None))
+    r = _linprog(np.concatenate([np.full(2 * c, 1e-7), np.ones(2 * m)]), None, None, g2, b, (0, None))
     slack = (r.x[2 * c:2 * c + m] + r.x[2 * c + m:]).reshape(net.n, 3)
     bad = np.flatnonzero(slack.sum(axis=1) > 1e-7)
     fn, ft = _forces(r.x[:2 * c], c, mu)
@@ -251,8 +251,9 @@ class Certificate:
         return self.admissible and self.stays_put
 
 
-def certify_statics(positions, width: float, mu: float, *, with_margins: bool = True) -> Certificate:
-    """Admissibility at mu (with the residual if not), the normal margin, mu_min."""
+def certify_statics(positions, width: float, mu: float, *, with_margins: bool = True):
+    """Admissibility at mu (with the residual if not), the normal margin, mu_min.
+    Returns (Certificate, ContactNetwork, normal forces of the least-load admissible solution)."""
     import time
 
     t0 = time.perf_counter()
@@ -264,4 +265,4 @@ def certify_statics(positions, width: float, mu: float, *, with_margins: bool = 
     return Certificate(mu=float(mu), n=net.n, contacts=len(net), admissible=adm.feasible,
                        residual=adm.residual, unbalanced=tuple(int(k) for k in adm.unbalanced),
                        normal_margin=nm, mu_min=mu_min,
-                       lp_time=time.perf_counter() - t0)
+                       lp_time=time.perf_counter() - t0), net, adm.fn
