@@ -31,7 +31,8 @@ class Campaign:
         self.job, self.comm, self.mode = job, comm, mode
         self.rank, self.size = comm.Get_rank(), comm.Get_size()
         self.run_dir = job.run_dir
-        self.ck = Checkpoints(self.run_dir, job.campaign_id(), job.run.checkpoint_interval)
+        self.campaign_id = job.campaign_id()
+        self.ck = Checkpoints(self.run_dir, self.campaign_id, job.run.checkpoint_interval)
         self.model = job.lattice
         self._prefixes = None
         self.runner = UnitRunner(job, self.rank)
@@ -39,7 +40,6 @@ class Campaign:
         self.log = campaign_log(self.run_dir / "log.txt") if self.rank == 0 else (lambda msg: None)
         self.coordinated = False     # True when every rank knows about the error being raised
         self.lock = None             # rank 0's RunLock, held for the whole run
-        self.campaign_id = job.campaign_id()
 
     # every rank calls run(); rank 0 decides, the others follow
     def run(self) -> int:
@@ -89,10 +89,10 @@ class Campaign:
 
     def _setup(self):
         job = self.job
+        self.ck.check_owned()            # before anything is written
         self.ck.dir.mkdir(parents=True, exist_ok=True)
         backend = resolve_backend_name(job.run.backend)
         job_json = self.ck.path("job.json")
-        self.ck.check_owned()
         if self.mode == "resume":
             old = json.loads(job_json.read_text())
             bad, extends = compare(old["content"], job.content())
@@ -110,14 +110,14 @@ class Campaign:
                     (self.run_dir / "job.toml").read_text())
         else:
             self.sessions = 1
-        write_json_atomic(job_json, {"content": job.content(), "campaign_id": job.campaign_id(),
+        write_json_atomic(job_json, {"content": job.content(), "campaign_id": self.campaign_id,
                                      "backend": backend, "sessions": self.sessions,
                                      "source": job.source})
         (self.run_dir / "job.toml").write_text(job.text)
         self.backend_name = backend
         self.root_attrs = fmt.root_attrs(fmt.STORE, job_toml=job.text, campaign_id=self.campaign_id)
         self.log(f"rvlp-hpc {__version__}: {'resuming' if self.mode == 'resume' else 'starting'} campaign "
-                 f"{job.campaign_id()} in {self.run_dir} with {self.size} rank(s), backend {backend}")
+                 f"{self.campaign_id} in {self.run_dir} with {self.size} rank(s), backend {backend}")
 
     @property
     def progress(self) -> Progress:

@@ -156,9 +156,10 @@ class _Inspector:
         """Checks store.h5; for mpio its commit marks are the committed rows (returned)."""
         path = self.run_dir / "store.h5"
         if not path.exists():
-            if committed is not None and any(committed.values()) or self.backend == "mpio":
-                self.problem("store.h5 is missing (the next run republishes it)"
-                             if self.backend == "shards" else "store.h5 is missing")
+            if self.backend == "mpio":
+                self.problem("store.h5 is missing")
+            elif any(committed.values()):
+                self.problem("store.h5 is missing (the next run republishes it)")
             return committed
         if path.is_dir():
             self.problem("store.h5 is a directory, not the store")
@@ -207,11 +208,10 @@ class _Inspector:
 
     def sediment(self, n_starts):
         st = self.out.stages["sediment"]
-        planned = n_starts if n_starts is not None else 0
-        committed = self.committed_shards(planned) if self.backend == "shards" and n_starts is not None \
-            else None
         if n_starts is None:
             return
+        planned = n_starts
+        committed = self.committed_shards(planned) if self.backend == "shards" else None
         committed = self.published(planned, committed)
         st.total = planned * len(self.mus)
         st.done = sum(len(committed.get(m, ())) for m in self.mus) if committed is not None else 0

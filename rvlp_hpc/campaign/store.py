@@ -87,6 +87,7 @@ class StoreBackend:
         self.campaign_id = str(campaign_id)     # every file written carries it; readers check it
         self.rank = comm.Get_rank() if comm is not None else int(rank)
         self.fields = fmt.result_fields(n_disks)
+        self.row_bytes = sum(np.dtype(dt).itemsize * int(np.prod(shape)) for _, dt, shape in self.fields)
 
     @property
     def store_path(self) -> Path:
@@ -138,8 +139,7 @@ class ShardsBackend(StoreBackend):
         """Validate every shard, trim uncommitted rows, set aside unreadable shards."""
         self.rows = {}                 # (shard file name, mu) -> committed rows
         done = {float(m): set() for m in mus}
-        for path in self._shards():
-            self._check_owner(path)
+        for path in self._shards():     # their owners were checked before anything was written
             try:
                 found = self._validate(path, planned)
             except Exception as exc:   # noqa: BLE001 - any failure to read back means corrupt
@@ -159,9 +159,6 @@ class ShardsBackend(StoreBackend):
                 done[mu].update(ids)
                 self.rows[(path.name, mu)] = len(ids)
         return done
-
-    def _check_owner(self, path: Path):
-        check_shard_owner(path, self.campaign_id, self.run_dir)
 
     def _validate(self, path: Path, planned: int) -> dict[float, list[int]]:
         out = {}
@@ -231,8 +228,7 @@ class ShardsBackend(StoreBackend):
     def _check_space(self, n_rows: int):
         """HDF5 may crash, not raise, when the disk fills inside a write: refuse the write before,
         while every committed row is safe, with room for the rows, their chunks and metadata."""
-        row_bytes = sum(np.dtype(dt).itemsize * int(np.prod(shape)) for _, dt, shape in self.fields)
-        need = SPACE_MARGIN + 4 * self.CHUNK_ROWS * row_bytes * max(1, n_rows)
+        need = SPACE_MARGIN + 4 * self.CHUNK_ROWS * self.row_bytes * max(1, n_rows)
         st = os.statvfs(self.shard_path(self.rank).parent)
         free = st.f_bavail * st.f_frsize
         if free < need:
@@ -292,17 +288,12 @@ class MpioBackend(StoreBackend):
             with h5py.File(self.store_path, "r") as f:
                 if f.attrs.get("format") != fmt.STORE:
                     raise ValueError("not an rvlp store")
-                if f.attrs.get("campaign_id") != self.campaign_id:
-                    raise UserError(f"store.h5 belongs to campaign {f.attrs.get('campaign_id')}, this run "
-                                    f"directory holds campaign {self.campaign_id}; move it out of {self.run_dir}")
                 for name, g in f["results"].items():
                     ids = g["start_id"][()]
                     for fname, _, _ in self.fields:
                         g[fname][()]               # read everything back: catches truncation
                     ids = ids[ids >= 0]
                     done[float(g.attrs["mu"])] = set(int(s) for s in ids)
-        except UserError:
-            raise
         except Exception as exc:  # noqa: BLE001
             aside = self.store_path.with_name(f"store.h5.corrupt-{int(time.time())}")
             os.replace(self.store_path, aside)
