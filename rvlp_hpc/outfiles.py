@@ -1,4 +1,5 @@
-"""Output files of the CLIs: refuse before any work what would fail or overwrite, write atomically."""
+"""Atomic writing of output files (the checks of an output path before any work are
+rvlp_hpc.cliargs.check_output)."""
 from __future__ import annotations
 
 import os
@@ -6,12 +7,6 @@ from contextlib import contextmanager
 
 from rvlp_hpc.cliargs import check_output
 from rvlp_hpc.errors import UserError
-
-
-def check_new_output(path, overwrite: bool, flag: str = "--force") -> None:
-    """UserError if ``path`` could not be written as a new output (rvlp_hpc.cliargs.check_output:
-    a directory, an existing file unless ``overwrite``, a missing or unwritable directory, no space)."""
-    check_output(path, "--out", overwrite=overwrite, overwrite_flag=flag)
 
 
 @contextmanager
@@ -35,7 +30,7 @@ def write_texts(files: dict, overwrite: bool, flag: str = "--force") -> None:
     """Write {path: text}; every path is checked before the first is written, and each one is
     replaced atomically, so nothing existing is lost if a write fails."""
     for path in files:
-        check_new_output(path, overwrite, flag)
+        check_output(path, "--out", overwrite=overwrite, overwrite_flag=flag)
     for path, text in files.items():
         with replaced_atomically(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text)

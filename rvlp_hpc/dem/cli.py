@@ -122,12 +122,11 @@ def cmd_movie(args) -> int:
     from rvlp_hpc.dem.model import ContactModel, SettleParams
     from rvlp_hpc.dem.movie import MovieParams, make_movie, writer_for
     from rvlp_hpc.errors import UserError
-    from rvlp_hpc.outfiles import check_new_output
 
     movie = MovieParams(frames=args.frames, hold=args.hold, fps=args.fps, dpi=args.dpi)
     model, params = ContactModel(mu=args.mu), SettleParams(dt=args.dt, max_steps=args.max_steps)
     writer_for(args.out)
-    check_new_output(args.out, args.overwrite, "--overwrite")
+    check_output(args.out, "--out", overwrite=args.overwrite, overwrite_flag="--overwrite")
     starts, file_width, ids = read_starts(args.inp)
     if not 0 <= args.index < starts.shape[0]:
         raise UserError(f"--index {args.index} out of range: the file has {starts.shape[0]} starts (0..{starts.shape[0] - 1})")

@@ -33,12 +33,13 @@ def cmd_export(args) -> int:
     from rvlp_hpc.errors import UserError
     from rvlp_hpc.export import extxyz_texts, lammps_texts, read_configuration
     from rvlp_hpc.export.sources import check_finite
-    from rvlp_hpc.outfiles import check_new_output, write_texts
+    from rvlp_hpc.cliargs import check_output
+    from rvlp_hpc.outfiles import write_texts
 
     fmt = args.format or FORMATS.get(os.path.splitext(args.out)[1].lower())
     if fmt is None:
         raise UserError(f"--out {args.out}: unknown extension; use .xyz, .extxyz, .data or .lmp, or --format")
-    check_new_output(args.out, args.force)
+    check_output(args.out, "--out", overwrite=args.force)
     config = read_configuration(args.source, index=args.index, row=args.row, start_id=args.start_id,
                                 mu=args.mu, start=args.start)
     check_finite(config)
