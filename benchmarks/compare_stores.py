@@ -5,7 +5,7 @@ Used by docs/reproduction for the accuracy check of the paper campaign: the subs
 (defaults). Starts are matched by their exact lattice rank, so the two designs need not number
 them alike. Prints a markdown table per mu: starts compared, mean and max |Δφ_f|, the fraction that
 end in the same state (every disk within δ = D/5, periodic), a paired Wilcoxon signed-rank test of
-the φ_f shift and an (unpaired) two-sample KS test of φ_f.
+the φ_f shift and (unpaired) two-sample KS tests of φ_f: raw, rounded to 1e-3, and below the crystal.
 
     .venv/bin/python benchmarks/compare_stores.py runs/paper runs/paper_accurate [--json out.json]
 """
@@ -22,6 +22,8 @@ from scipy import stats
 
 from rvlp_analysis import store as st
 from rvlp_analysis.dedup import DELTA, same_state
+
+CRYSTAL = 0.87          # φ_f of the triangular crystal of 20 disks and above (h2y)
 
 
 def ranks(path):
@@ -47,6 +49,12 @@ def compare(ref_path, test_path):
         dphi = np.abs(a.phi[ia] - b.phi[ib])
         same = np.array([same_state(a.positions[i], b.positions[j], width, DELTA) for i, j in zip(ia, ib)])
         ks = stats.ks_2samp(a.phi[ia], b.phi[ib])
+        # The crystal is one φ_f to 1e-7 (thousands of ties), and the two settings compress it by
+        # amounts ~1e-7 apart: the raw KS test then "detects" a shift 10^5 times smaller than a
+        # φ bin. Also reported: KS on φ_f rounded to 1e-3 (a tenth of a bin) and on the non-crystal runs.
+        ks_rounded = stats.ks_2samp(np.round(a.phi[ia], 3), np.round(b.phi[ib], 3))
+        glassy_a, glassy_b = a.phi[ia][a.phi[ia] < CRYSTAL], b.phi[ib][b.phi[ib] < CRYSTAL]
+        ks_glassy = stats.ks_2samp(glassy_a, glassy_b)
         diff = b.phi[ib] - a.phi[ia]
         # Paired test of a shift (the same starts in both stores); identical pairs carry no information.
         moved = diff[np.abs(diff) > 1e-9]
@@ -56,6 +64,7 @@ def compare(ref_path, test_path):
                          mean_phi_ref=float(a.phi[ia].mean()), mean_phi_test=float(b.phi[ib].mean()),
                          sem_dphi=float((a.phi[ia] - b.phi[ib]).std(ddof=1) / np.sqrt(len(ia))),
                          same_state_fraction=float(same.mean()), ks_p=float(ks.pvalue),
+                         ks_p_rounded=float(ks_rounded.pvalue), ks_p_noncrystal=float(ks_glassy.pvalue),
                          wilcoxon_p=wilcoxon_p))
     return rows
 
@@ -71,12 +80,13 @@ def main(argv=None):
     except st.AnalysisError as exc:
         print(f"compare_stores: error: {exc}", file=sys.stderr)
         return 2
-    print("| μ | starts compared | mean φ_f (defaults) | mean φ_f (accurate) | mean Δφ_f ± s.e. | mean \\|Δφ_f\\| | max \\|Δφ_f\\| | same state (δ = D/5) | paired Wilcoxon p | KS p (unpaired) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| μ | starts compared | mean φ_f (defaults) | mean φ_f (accurate) | mean Δφ_f ± s.e. | mean \\|Δφ_f\\| | max \\|Δφ_f\\| | same state (δ = D/5) | paired Wilcoxon p | KS p (unpaired) | KS p, φ_f to 1e-3 | KS p, φ_f < 0.87 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['mu']:g} | {r['compared']} | {r['mean_phi_ref']:.4f} | {r['mean_phi_test']:.4f} | "
               f"{r['mean_phi_test'] - r['mean_phi_ref']:+.4f} ± {r['sem_dphi']:.4f} | {r['mean_abs_dphi']:.4f} | "
-              f"{r['max_abs_dphi']:.4f} | {r['same_state_fraction']:.2f} | {r['wilcoxon_p']:.2f} | {r['ks_p']:.2f} |")
+              f"{r['max_abs_dphi']:.4f} | {r['same_state_fraction']:.2f} | {r['wilcoxon_p']:.2f} | {r['ks_p']:.3f} | "
+              f"{r['ks_p_rounded']:.2f} | {r['ks_p_noncrystal']:.2f} |")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
