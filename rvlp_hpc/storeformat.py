@@ -108,15 +108,32 @@ def write_lattice_group(f, model, height_sum, counts) -> None:
     g.create_dataset("count_exact", data=fixed_strings(counts))
 
 
+DRAW_SCHEME = ("uniform without replacement within each stratum, from the stream "
+               "SeedSequence(seed, spawn_key=(1, stratum)); the first n draws of a stratum are the same "
+               "for every n")
+START_ORDER = ("start ids layer by layer (row l of allocation: cumulative starts per stratum after "
+               "session l), within a layer draw-major (draw j of every stratum, then j + 1)")
+
+
 def write_design_group(f, *, seed: int, s_lo, s_hi, n_starts, population,
-                       starts_per_stratum: int | None = None) -> None:
-    """`/design`: strata of height sums, each sampled uniformly without replacement."""
+                       starts_per_stratum=None, allocation=None) -> None:
+    """`/design`: strata of height sums, each sampled uniformly without replacement; the inclusion
+    probability of a configuration of stratum k is n_starts[k] / population[k] exactly.
+    `allocation`: the cumulative starts per stratum after each session (default: one, n_starts)."""
     g = f.create_group("design")
     g.attrs["kind"] = "stratified-height-sum"
     g.attrs["seed"] = int(seed)
     g.attrs["replacement"] = False
-    if starts_per_stratum is not None:
+    g.attrs["draw_scheme"] = DRAW_SCHEME
+    g.attrs["start_order"] = START_ORDER
+    if isinstance(starts_per_stratum, int):      # one number for every stratum (before the caps)
         g.attrs["starts_per_stratum"] = int(starts_per_stratum)
+    layers = np.asarray([n_starts] if allocation is None else allocation, dtype=np.int64).reshape(-1, len(s_lo))
+    if not np.array_equal(layers[-1], np.asarray(n_starts, dtype=np.int64)):
+        raise ValueError("the last allocation layer must be n_starts")
+    g.create_dataset("allocation", data=layers)
+    g.create_dataset("inclusion_probability",
+                     data=np.array([int(n) / int(p) for n, p in zip(n_starts, population)], dtype=np.float64))
     g.create_dataset("stratum", data=np.arange(len(s_lo), dtype=np.int64))
     g.create_dataset("s_lo", data=np.asarray(s_lo, dtype=np.int64))
     g.create_dataset("s_hi", data=np.asarray(s_hi, dtype=np.int64))

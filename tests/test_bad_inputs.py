@@ -253,7 +253,8 @@ JOB_BAD = {
     "lattice.floor_rows": [0, -1, "x"],
     "design.seed": [-1, 2**64 + 1, 1.5, "x", True],            # issue: design.seed = 2**64 + 1
     "design.strata": [0, -1, 1.5, "x"],
-    "design.starts_per_stratum": [0, -1, "x"],
+    "design.starts_per_stratum": [0, -1, "x", [], [1, 2], [1, 0, 1], [1, "x", 1], [1.5, 1, 1]],
+    "design.extensions": [3, "x", [1, 2, 3], [[1, -1, 0]], [[1, 2]], [[]]],
     "dem.mu": [[], [-1.0], [NAN], [INF], "x", 0.2, [0.2, 0.2], ["x"]],
     "dem.kn": [0, -1, NAN, INF, "x", 1e30],
     "dem.kt_over_kn": [-1, NAN, "x"],
@@ -329,6 +330,17 @@ for p in BAD_RUN_DIRS:
 flag_cases("dedup", "rvlp-analyze", DEDUP_BASE, "--mu", ["7"] + NONNEGATIVE)
 flag_cases("dedup", "rvlp-analyze", DEDUP_BASE, "--delta", POSITIVE)
 flag_cases("dedup", "rvlp-analyze", DEDUP_BASE, "--linkage", ["bogus"])
+PLAN_BASE = ["plan", "run", "--budget", "5"]
+for p in BAD_RUN_DIRS:
+    case(f"plan-{p}", "rvlp-analyze", ["plan", p, "--budget", "5"], path_hints(p) + ["store.h5"])
+case("plan-store-without-a-job", "rvlp-analyze", PLAN_BASE, ["job_toml"])
+case("plan-no-budget", "rvlp-analyze", ["plan", "run"], ["--budget"])
+flag_cases("plan", "rvlp-analyze", PLAN_BASE, "--budget", COUNT + ["1000000000"])
+flag_cases("plan", "rvlp-analyze", PLAN_BASE, "--target", ["bogus", "PEAK"])
+flag_cases("plan", "rvlp-analyze", PLAN_BASE, "--mu", ["7"] + NONNEGATIVE)
+flag_cases("plan", "rvlp-analyze", PLAN_BASE, "--bin-width", ["1e-9"] + POSITIVE)
+for out in ("nodir/x.toml", "afile/x.toml", "adir", "x.txt", "existing.toml"):
+    case(f"plan--out={out}", "rvlp-analyze", PLAN_BASE + ["--out", out], ["--out"], files=[("existing.toml", "x = 1\n")])
 for a in (["bogus"], ["report"], ["report", "run", "--bogus"]):
     case("analyze-argv-" + "-".join(a), "rvlp-analyze", a, ["bogus", "RUN_DIR", "invalid choice", "unrecognized"])
 

@@ -5,6 +5,8 @@
   rvlp-analyze tapping --entropy RUN_DIR [--mu MU] --dphi 0.05 [--json]
   rvlp-analyze eos --entropy paper|RUN_DIR [--json]
   rvlp-analyze dedup RUN_DIR [--mu MU] [--json]    distinct states per mu
+  rvlp-analyze plan RUN_DIR --budget N [--target loose|peak|all] [--out JOB.toml]
+                                                   a job file extending the campaign where it pays
 """
 from __future__ import annotations
 
@@ -182,6 +184,38 @@ def cmd_dedup(args):
     return 0
 
 
+def cmd_plan(args):
+    from . import planner
+    from .store import open_store
+    if args.out is not None:
+        planner.check_output(args.out, args.force)          # before any work
+    store = open_store(args.run_dir)
+    for w in store.warnings:
+        warnings.warn(w, AnalysisWarning)
+    plan = planner.plan_allocation(store, args.budget, target=args.target, mus=args.mu,
+                                   bin_width=args.bin_width)
+    lines = planner.describe(store, plan)
+    header = ["written by rvlp-analyze plan " + " ".join(
+        [args.run_dir, "--budget", str(args.budget), "--target", args.target]
+        + [f"--mu {m:g}" for m in (args.mu or [])] + ["--bin-width", f"{args.bin_width:g}"]),
+        f"extends campaign {store.campaign_id} ({int(store.design.n_starts.sum()):,} starts) by the last "
+        "design.extensions entry (new starts per stratum)"] + lines
+    text = planner.extension_job(store, plan, header)
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        planner.write_text_atomic(args.out, text)
+        print("\n".join(lines))
+        print(f"wrote {args.out}: run it with `rvlp run {args.out}` from where the campaign was started")
+    return 0
+
+
+def _budget(text):
+    from .planner import MAX_BUDGET
+    return _number(text, minimum=1, maximum=MAX_BUDGET, integer=True,
+                   why="the campaign's maximum number of starts")
+
+
 def build_parser():
     p = _Parser(prog="rvlp-analyze", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"rvlp-analysis {__version__}")
@@ -227,6 +261,18 @@ def build_parser():
                    help="distinct states: greedy representatives (default) or connected components")
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=cmd_dedup)
+
+    pl = sub.add_parser("plan", help="a job file that extends the campaign with new starts where they buy most")
+    pl.add_argument("run_dir", metavar="RUN_DIR")
+    pl.add_argument("--budget", type=_budget, required=True, help="number of new starts (each sedimented "
+                    "at every mu of the job)")
+    pl.add_argument("--target", choices=["loose", "peak", "all"], default="loose",
+                    help="bins looser than the maximum of S (default), those around it, or every bin")
+    pl.add_argument("--mu", type=_mu, action="append", help="plan for this mu's bins (repeatable; default all)")
+    pl.add_argument("--bin-width", type=_bin_width, default=0.01, help="phi bin width (default 0.01)")
+    pl.add_argument("--out", metavar="JOB.toml", default=None, help="write the job file here (default: stdout)")
+    pl.add_argument("--force", action="store_true", help="replace an existing --out file")
+    pl.set_defaults(func=cmd_plan)
     return p
 
 

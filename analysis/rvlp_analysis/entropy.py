@@ -297,7 +297,10 @@ def fit_entropy_auto(est, *, n=20, width=4.0) -> EntropyFit:
     raise AnalysisError("no estimate can be fitted (" + "; ".join(errors) + ")")
 
 
-def peak_location(phi, s, s_err, half_width=0.035):
+PEAK_HALF_WIDTH = 0.035     # phi window around the largest S that locates its maximum
+
+
+def peak_location(phi, s, s_err, half_width=PEAK_HALF_WIDTH):
     """phi of the maximum of a measured S: vertex of a weighted parabola through the bins within
     `half_width` of the largest S (at least 3 bins); the bin centre if the parabola opens upwards
     or its vertex leaves the window."""

@@ -100,6 +100,8 @@ class OmegaEstimate:
     design_ht: np.ndarray = None    # the same with design-weighted runs: T^^2/(T^ + 2P^) (inf: no repeat)
     design_ht_lo95: np.ndarray = None
     design_ht_hi95: np.ndarray = None
+    transition: np.ndarray = None   # (K, bins): settled runs of stratum k whose state lies in the bin
+    stratum_runs: np.ndarray = None  # (K,): runs stored per stratum (settled or not): P_mu(k -> bin) = ratio
     n_planned: int = 0
     n_rows: int = 0
     n_settled: int = 0
@@ -414,6 +416,8 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         boot_occ=boot_occ, design=des.est, design_err=des.err, design_lo95=des.lo95,
         design_hi95=des.hi95, design_basin=des.basin, boot_design=boot_design,
         design_ht=des_ht.est, design_ht_lo95=des_ht.lo95, design_ht_hi95=des_ht.hi95,
+        transition=np.bincount(strat * (nb + 1) + run_bin, minlength=k * (nb + 1)).reshape(k, nb + 1)[:, :nb],
+        stratum_runs=np.bincount(store.starts.stratum[res.start_id], minlength=k),
         n_planned=int(res.planned),
         n_rows=int(res.n_rows), n_settled=n_settled, n_unsettled=int(res.n_rows - n_settled),
         n_distinct=int(n_cls), n_distinct_single=int(single.n_states),

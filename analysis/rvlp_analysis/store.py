@@ -42,6 +42,8 @@ class Design:
     s_hi: np.ndarray
     n_starts: np.ndarray
     population: np.ndarray     # float64 [K]
+    allocation: np.ndarray = None   # int64 [L, K]: cumulative starts per stratum after each session
+    inclusion_probability: np.ndarray = None   # float64 [K]: n_starts / population (per start drawn)
 
 
 @dataclass
@@ -153,6 +155,35 @@ def _job_mus(job_toml) -> list:
         return [float(m) for m in mus] if isinstance(mus, list) else []
     except (tomllib.TOMLDecodeError, TypeError, ValueError, AttributeError):
         return []
+
+
+def start_strata(allocation) -> np.ndarray:
+    """Stratum of every start id under the layered order of docs/store-format.md: session by
+    session (rows of `allocation`, cumulative), within one draw-major (draw j of every stratum that
+    has it, then draw j + 1)."""
+    out, prev = [], np.zeros(np.shape(allocation)[1], np.int64)
+    for row in np.asarray(allocation, np.int64):
+        for j in range(int(prev.min(initial=0)), int(row.max(initial=0))):
+            out.append(np.flatnonzero((prev <= j) & (j < row)))
+        prev = row
+    return np.concatenate(out).astype(np.int64) if out else np.zeros(0, np.int64)
+
+
+def _read_allocation(g, design):
+    """The optional /design allocation layers and inclusion probabilities, checked against n_starts."""
+    k = len(design.n_starts)
+    if "allocation" in g:
+        a = _ds(g, "allocation", "/design", ndim=2, dtype_kind="int")
+        if a.shape[0] == 0 or a.shape[1] != k:
+            raise AnalysisError(f"store /design/allocation has shape {a.shape}, expected (L >= 1, {k})")
+        if not np.array_equal(a[-1], design.n_starts) or np.any(a < 0) or np.any(np.diff(a, axis=0) < 0):
+            raise AnalysisError("store /design/allocation must be non-decreasing per stratum and end at n_starts")
+        design.allocation = a
+    if "inclusion_probability" in g:
+        p = _ds(g, "inclusion_probability", "/design", dtype_kind="float", length=k)
+        if not np.allclose(p, design.n_starts / design.population, rtol=1e-12, atol=0):
+            raise AnalysisError("store /design/inclusion_probability differs from n_starts / population")
+        design.inclusion_probability = p
 
 
 def _check_sources(f, path, campaign_id):
@@ -269,6 +300,7 @@ def _read(f, path, load_positions) -> Store:
         raise AnalysisError("store /design/stratum is not 0..K-1")
     if np.any(design.n_starts < 0) or np.any(design.n_starts > design.population):
         raise AnalysisError("store /design: n_starts must be between 0 and population")
+    _read_allocation(g, design)
 
     g = _group(f, "starts")
     s = len(_ds(g, "start_id", "/starts", dtype_kind="int"))
@@ -286,6 +318,9 @@ def _read(f, path, load_positions) -> Store:
     per = np.bincount(starts.stratum, minlength=k)
     if np.any(per > design.n_starts):
         raise AnalysisError("store /starts has more starts in a stratum than /design/n_starts")
+    if design.allocation is not None and s == int(design.n_starts.sum()) and \
+            not np.array_equal(starts.stratum, start_strata(design.allocation)):
+        raise AnalysisError("store /starts/stratum is not in the order /design/allocation gives the start ids")
     lo, hi = design.s_lo[starts.stratum], design.s_hi[starts.stratum]
     if np.any((starts.height_sum < lo) | (starts.height_sum > hi)):
         raise AnalysisError("store /starts/height_sum lies outside its stratum's [s_lo, s_hi]")

@@ -246,3 +246,36 @@ def synthetic_campaign(path, *, counts_by_s=None, strata=None, n_per_stratum=Non
                 population=first, start_rows=rows, start_stratum=st, start_pos=start_pos,
                 results=results, complete=complete)
     return path, pops, rows, strata
+
+
+def transition_store(path, *, populations, runs, mu=1.0, job_toml="# synthetic store\n", seed=0,
+                     jitter_radius=0.09, n=20, width=4.0):
+    """A store whose transitions are given run by run (the planner's tests).
+
+    Stratum k holds `populations[k]` configurations (all at height sum 260 + 4k) and one start per
+    entry of `runs[k]`, a list of (phi, state): the settled run ends in minimum `state` (any
+    hashable; runs of one state are jittered copies of one packing, so the deduplication joins
+    them) with volume fraction phi; phi None marks an unsettled run (status step_limit)."""
+    rng = np.random.default_rng(seed)
+    labels = sorted({s for rk in runs for phi, s in rk if phi is not None}, key=repr)
+    packing = dict(zip(labels, ballistic_packings(len(labels), n, width, rng)))
+    heights = [260 + 4 * k for k in range(len(runs))]
+    rows, strata, status, phi, pos = [], [], [], [], []
+    for k, rk in enumerate(runs):
+        for p, s in rk:
+            rows.append(heights[k])
+            strata.append(k)
+            status.append(0 if p is not None else 1)
+            phi.append(np.nan if p is None else float(p))
+            pos.append(jitter(packing[s], jitter_radius, width, rng) if p is not None else np.zeros((n, 2)))
+    m = len(rows)
+    start_pos = np.zeros((m, n, 2))
+    start_pos[..., 0] = rng.uniform(0, width, (m, n))
+    start_pos[..., 1] = 0.5 + rng.uniform(0, 6, (m, n))
+    perm = rng.permutation(m)                      # rows in no particular order
+    results = {mu: dict(start_id=np.arange(m)[perm], status=np.asarray(status)[perm],
+                        phi=np.asarray(phi)[perm], positions=np.asarray(pos)[perm], planned=m)}
+    return write_store(path, lattice_counts=dict(zip(heights, (int(p) for p in populations))),
+                       strata=[(h, h) for h in heights], n_starts=[len(rk) for rk in runs], population=None,
+                       start_rows=rows, start_stratum=strata, start_pos=start_pos, results=results,
+                       n=n, width=width, job_toml=job_toml)

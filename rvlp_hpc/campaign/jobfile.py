@@ -5,7 +5,7 @@ A job file has four tables (every key optional except where noted; defaults belo
     [run]      directory (required), backend, checkpoint_interval, progress_interval,
                batch_size, prefix_depth
     [lattice]  the fields of rvlp_hpc.lattice.LatticeModel (n, resolution, tau, width, floor_rows)
-    [design]   seed, strata, starts_per_stratum
+    [design]   seed, strata, starts_per_stratum (one integer, or one per stratum), extensions
     [dem]      mu (list, required) + the fields of rvlp_hpc.dem.ContactModel except mu
                + the fields of rvlp_hpc.dem.SettleParams
 
@@ -34,6 +34,9 @@ BACKENDS = ("auto", "shards", "mpio")
 MAX_PREFIX_DEPTH = 8
 # Keys that may change between sessions of one campaign without changing its results.
 OPERATIONAL_KEYS = ("run.checkpoint_interval", "run.progress_interval", "run.batch_size", "run.backend")
+# Keys that say how many starts each stratum gets: an extension may change them (see compare), the
+# campaign id ignores them (every start is fixed by seed, stratum and draw, whatever the allocation).
+ALLOCATION_KEYS = ("design.starts_per_stratum", "design.extensions")
 # (run.backend may be restated, e.g. "auto" -> "shards", but the stored backend must be kept.)
 
 
@@ -121,16 +124,59 @@ class RunConfig:
 
 @dataclass(frozen=True)
 class DesignConfig:
-    """Stratified sampling in S = Σ j: `strata` equal-width bins of S over [S_min, S_max]."""
+    """Stratified sampling in S = Σ j: `strata` equal-width bins of S over [S_min, S_max] (the
+    empty ones dropped; "stratum k" is the k-th of the rest, as in /design).
+
+    `starts_per_stratum` is one integer for every stratum or a list with one entry per stratum
+    (an unequal allocation); each entry of `extensions` is a later session's list of additional
+    starts per stratum. Every count is capped by the stratum's population (no replacement)."""
 
     seed: int = 0
     strata: int = 8
-    starts_per_stratum: int = 10        # capped by the stratum's population (no replacement)
+    starts_per_stratum: int | tuple = 10
+    extensions: tuple = ()
 
     def __post_init__(self):
         _want_int("design.seed", self.seed, minimum=0, maximum=MAX_SEED, why="stored as a 64-bit integer")
         _want_int("design.strata", self.strata, minimum=1)
-        _want_int("design.starts_per_stratum", self.starts_per_stratum, minimum=1)
+        if isinstance(self.starts_per_stratum, (list, tuple)):
+            object.__setattr__(self, "starts_per_stratum",
+                               _int_list("design.starts_per_stratum", self.starts_per_stratum, minimum=1))
+        else:
+            _want_int("design.starts_per_stratum", self.starts_per_stratum, minimum=1)
+        if not isinstance(self.extensions, (list, tuple)):
+            raise UserError(f"design.extensions must be a list of lists (additional starts per stratum, "
+                            f"one list per extension), got {_type_name(self.extensions)} ({self.extensions!r})")
+        object.__setattr__(self, "extensions", tuple(
+            _int_list(f"design.extensions[{i}]", e, minimum=0) for i, e in enumerate(self.extensions)))
+
+    @property
+    def uniform(self) -> bool:
+        """One integer for every stratum and never extended unequally (the strata need not be known)."""
+        return isinstance(self.starts_per_stratum, int) and not self.extensions
+
+    def allocations(self, populations) -> list[list[int]]:
+        """Cumulative starts per stratum after the first session and after each extension, each
+        capped by the stratum's population: the layers of `lattice.sampling.start_order`."""
+        pops = [int(p) for p in populations]
+        k = len(pops)
+        base = self.starts_per_stratum
+        if isinstance(base, tuple) and len(base) != k:
+            raise UserError(f"design.starts_per_stratum lists {len(base)} entries, but the design has {k} "
+                            f"strata (the non-empty ones of design.strata = {self.strata} bins of S)")
+        layers = [[min(int(n), p) for n, p in zip(base if isinstance(base, tuple) else [base] * k, pops)]]
+        for i, add in enumerate(self.extensions):
+            if len(add) != k:
+                raise UserError(f"design.extensions[{i}] lists {len(add)} entries, but the design has {k} strata")
+            layers.append([min(n + a, p) for n, a, p in zip(layers[-1], add, pops)])
+        return layers
+
+
+def _int_list(key, value, *, minimum):
+    if not isinstance(value, (list, tuple)) or not value:
+        raise UserError(f"{key} must be a non-empty list of integers (one per stratum), got "
+                        f"{_type_name(value)} ({value!r})")
+    return tuple(_want_int(f"{key}[{i}]", v, minimum=minimum) for i, v in enumerate(value))
 
 
 @dataclass(frozen=True)
@@ -145,7 +191,7 @@ class Job:
     mus: tuple[float, ...]
     text: str = field(repr=False, default="")
     source: str = ""
-    max_starts: int = 0      # bound on the number of starts (strata x starts_per_stratum, capped by Omega_L)
+    max_starts: int = 0      # bound on the number of starts (the allocation, capped by Omega_L)
 
     @property
     def run_dir(self) -> Path:
@@ -162,15 +208,22 @@ class Job:
                if f.name != "directory"}
         out.update({f"lattice.{k}": v for k, v in _asdict(self.lattice).items()})
         out.update({f"design.{f.name}": getattr(self.design, f.name) for f in fields(self.design)})
+        out["design.starts_per_stratum"] = _plain(self.design.starts_per_stratum)
+        if self.design.extensions:    # absent when empty: the content of jobs from before extensions
+            out["design.extensions"] = _plain(self.design.extensions)
+        else:
+            del out["design.extensions"]
         out.update({f"dem.{k}": v for k, v in _asdict(self.contact).items() if k != "mu"})
         out.update({f"dem.{k}": v for k, v in _asdict(self.settle).items()})
         out["dem.mu"] = list(self.mus)
         return out
 
     def campaign_id(self) -> str:
-        """Hash of the scientific content that an extension (more starts, more μ) keeps fixed."""
+        """Hash of the scientific content that an extension (more starts, more μ) keeps fixed:
+        everything but the allocation (ALLOCATION_KEYS) and dem.mu. Two jobs of one id draw the
+        same starts from every stratum (the first n of a stratum are the same for every n)."""
         c = {k: v for k, v in self.content().items()
-             if k not in OPERATIONAL_KEYS and k not in ("dem.mu", "design.starts_per_stratum")}
+             if k not in OPERATIONAL_KEYS and k != "dem.mu" and k not in ALLOCATION_KEYS}
         return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -178,21 +231,55 @@ def _asdict(obj) -> dict:
     return {f.name: getattr(obj, f.name) for f in fields(obj)}
 
 
+def _plain(value):
+    """Tuples as lists (the content is compared with its JSON round trip, checkpoint/job.json)."""
+    return [_plain(v) for v in value] if isinstance(value, (list, tuple)) else value
+
+
+def allocation_change(old: dict, new: dict) -> tuple[str | None, bool]:
+    """(why the change of allocation is refused, or None; whether it extends the campaign).
+
+    Valid extensions keep every stored start id: design.extensions may gain entries at its end
+    (any shape), and a single integer starts_per_stratum may grow while there are no extensions
+    (the new draws of every stratum then follow all the old ones, as before unequal allocations)."""
+    key_n, key_e = ALLOCATION_KEYS
+    a, b = old.get(key_n), new.get(key_n)
+    ea, eb = old.get(key_e) or [], new.get(key_e) or []
+    if a == b and ea == eb:
+        return None, False
+    if eb[:len(ea)] != ea:
+        i = next((i for i, (x, y) in enumerate(zip(ea, eb)) if x != y), len(eb))
+        return (f"{key_e} may only gain entries at its end (entry {i} of the stored {len(ea)} "
+                f"{'differs' if i < len(eb) else 'is missing'})"), False
+    if a != b:
+        if ea:
+            return (f"{key_n} cannot change once {key_e} has entries; add the new starts as another "
+                    f"{key_e} entry"), False
+        if not (isinstance(a, int) and isinstance(b, int)):
+            return (f"a per-stratum {key_n} cannot change in place (start ids would move); add the new "
+                    f"starts as a {key_e} entry"), False
+        if b < a:
+            return f"{key_n} cannot decrease ({a} -> {b}): stored starts would be dropped", False
+    return None, True
+
+
 def compare(old: dict, new: dict) -> tuple[list[str], bool]:
     """(keys that differ and forbid a resume, whether the change extends the campaign)."""
     bad, extends = [], False
+    refused, grows = allocation_change(old, new)
+    if refused:
+        bad += [k for k in ALLOCATION_KEYS if old.get(k) != new.get(k)]
+    extends = grows and not refused
     for key in sorted(set(old) | set(new)):
         a, b = old.get(key), new.get(key)
-        if a == b or key in OPERATIONAL_KEYS:
+        if a == b or key in OPERATIONAL_KEYS or key in ALLOCATION_KEYS:
             continue
-        if key == "design.starts_per_stratum" and isinstance(a, int) and isinstance(b, int) and b > a:
-            extends = True
-        elif key == "dem.mu" and a is not None and b is not None and set(a) < set(b) \
+        if key == "dem.mu" and a is not None and b is not None and set(a) < set(b) \
                 and [m for m in b if m in a] == list(a):
             extends = True
         else:
             bad.append(key)
-    return bad, extends
+    return sorted(bad), extends
 
 
 def parse_job(text: str, source: str = "<job>") -> Job:
@@ -221,7 +308,10 @@ def parse_job(text: str, source: str = "<job>") -> Job:
 
     run = _dataclass_from("run", RunConfig, run_d)
     lattice = _dataclass_from("lattice", LatticeModel, lat_d)
-    design = _dataclass_from("design", DesignConfig, des_d)
+    allocation = {k: des_d[k] for k in ("starts_per_stratum", "extensions") if k in des_d}
+    # the allocation may be lists, which DesignConfig checks itself
+    scalar = _dataclass_from("design", DesignConfig, {k: v for k, v in des_d.items() if k not in allocation})
+    design = DesignConfig(seed=scalar.seed, strata=scalar.strata, **allocation)
 
     mu = dem_d["mu"]
     if not isinstance(mu, list):
@@ -243,10 +333,26 @@ def parse_job(text: str, source: str = "<job>") -> Job:
                mus=mus, text=text, source=source, max_starts=_max_starts(design, lattice))
 
 
+def design_strata(design: DesignConfig, lattice):
+    """The design's strata [(s_lo, s_hi, population)], from the exact count of the lattice (0.6 s at
+    N = 20, K = 5: done up front only for allocations that need the strata)."""
+    from rvlp_hpc.lattice.counting import count
+    from rvlp_hpc.lattice.sampling import make_strata
+    hist = count(lattice)
+    return make_strata(hist.height_sum, hist.count, design.strata)
+
+
 def _max_starts(design: DesignConfig, lattice) -> int:
     """Refuse more starts than MAX_STARTS, up front. Strata are capped by their populations, so a
     census (starts_per_stratum far above every population) is bounded by the exact total Omega_L,
-    counted only then (instant for the small N a census is made for)."""
+    counted only then (instant for the small N a census is made for). An unequal allocation is
+    checked against the strata here (one entry per stratum), so the lattice is counted for it."""
+    if not design.uniform:
+        starts = sum(design.allocations([p for _, _, p in design_strata(design, lattice)])[-1])
+        if starts > MAX_STARTS:
+            raise UserError(f"design.starts_per_stratum and design.extensions allocate {starts:,} starts, more "
+                            f"than the maximum {MAX_STARTS:,} (10^6 starts take ~2 GB at N = 20)")
+        return starts
     starts = design.strata * design.starts_per_stratum
     if starts > MAX_STARTS:
         from rvlp_hpc.lattice.counting import count
@@ -313,15 +419,16 @@ def check_run_directory(job: Job) -> str:
         raise UserError(f"run.directory {d}: checkpoint/job.json is unreadable or corrupt") from None
     bad, _ = compare(old_content, job.content())
     if bad:
+        why = allocation_change(old_content, job.content())[0] or "only more starts or another mu may be added"
         raise UserError(f"run.directory {d} holds a different campaign (id {old_id}); the job file "
-                        f"differs in: {', '.join(bad)} (only more starts or another mu may be added)")
+                        f"differs in: {', '.join(bad)} ({why})")
     return "resume"
 
 
 def disk_estimate(job: Job) -> int:
     """Bytes the finished run directory needs, generously: a fixed 2 MiB (checkpoints, HDF5
     metadata, the lattice histogram) plus twice every planned result row and start."""
-    n, starts = job.lattice.n, job.max_starts or job.design.strata * job.design.starts_per_stratum
+    n, starts = job.lattice.n, job.max_starts
     row = 24 * n + 100          # positions (n, 2) and angles (n,) in float64, plus the scalars
     start = 16 * n + 100        # positions and the exact rank
     return 2 * 2**20 + 2 * starts * (len(job.mus) * row + start)

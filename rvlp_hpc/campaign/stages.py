@@ -7,7 +7,8 @@ checkpoints) and returns what the next stage needs on rank 0.
    which sums them into Ω_L(S) and checkpoints the finished subtrees.
 2. ``starts``   — units are strata of S; each draws its starts uniformly without replacement from
    its own stream (rvlp_hpc.lattice.sampling.stratum_draws), so the draws do not depend on ranks
-   and a larger ``starts_per_stratum`` only appends draws (an extension keeps the old starts).
+   and more starts in a stratum only append draws; the start ids are layered by session
+   (start_order), so an extension, equal or not, keeps every old start id.
 3. ``sediment`` — units are (μ, batch of start ids); the rank that runs the DEM writes each result
    to the store itself and reports the commit to rank 0.
 """
@@ -84,7 +85,8 @@ def draw_starts(c, hist):
     design, units = c.job.design, []
     if c.rank == 0:
         strata = make_strata(*hist, design.strata)
-        n_starts = [min(design.starts_per_stratum, pop) for _, _, pop in strata]
+        layers = design.allocations([pop for _, _, pop in strata])
+        n_starts = layers[-1]
         c.ck.path("starts").mkdir(exist_ok=True)
         done = {}
         for k, (lo, hi, pop) in enumerate(strata):
@@ -111,15 +113,16 @@ def draw_starts(c, hist):
             c.progress.advance()
     if c.rank == 0:
         c.progress.end()
-        write_static(c, hist, strata, n_starts, done)
+        write_static(c, hist, strata, layers, done)
     sleepy_barrier(c.comm)
 
 
-def write_static(c, hist, strata, n_starts, done):
-    """checkpoint/static.h5: /lattice, /design, /starts, /dem — the store's fixed part."""
+def write_static(c, hist, strata, layers, done):
+    """checkpoint/static.h5: /lattice, /design, /starts, /dem — the store's fixed part. `layers`:
+    the cumulative starts per stratum after each session (DesignConfig.allocations)."""
     from rvlp_hpc.dem.model import MOMENT_OF_INERTIA
     job, model = c.job, c.model
-    order = start_order(n_starts)
+    order = start_order(*layers)
     sites = np.array([done[k]["sites"][j] for j, k in order], dtype=np.int64).reshape(-1, model.n, 2)
     ranks = [done[k]["rank"][j] for j, k in order]
     start_stratum = np.array([k for _, k in order], dtype=np.int64)
@@ -141,9 +144,9 @@ def write_static(c, hist, strata, n_starts, done):
         f.attrs["campaign_id"] = c.campaign_id
         fmt.write_lattice_group(f, model, *hist)
         fmt.write_design_group(f, seed=job.design.seed, s_lo=[a for a, _, _ in strata],
-                               s_hi=[b for _, b, _ in strata], n_starts=n_starts,
+                               s_hi=[b for _, b, _ in strata], n_starts=layers[-1],
                                population=[p for _, _, p in strata],
-                               starts_per_stratum=job.design.starts_per_stratum)
+                               starts_per_stratum=job.design.starts_per_stratum, allocation=layers)
         fmt.write_starts_group(f, model, sites, ranks, start_stratum)
         fmt.write_dem_group(f, job.contact, job.settle, model.width, MOMENT_OF_INERTIA)
     faults.point("checkpoint.tmp_written", c.rank)

@@ -229,10 +229,24 @@ def stratum_draws(seed: int, stratum: int, population: int, n_draws: int) -> lis
     return out
 
 
-def start_order(n_starts: list[int]) -> list[tuple[int, int]]:
-    """(draw, stratum) of start ids 0, 1, ...: draw-major, so that more starts per stratum only
-    appends ids."""
-    return [(j, k) for j in range(max(n_starts, default=0)) for k in range(len(n_starts)) if j < n_starts[k]]
+def start_order(*allocations: list[int]) -> list[tuple[int, int]]:
+    """(draw, stratum) of start ids 0, 1, ...
+
+    `allocations` are the cumulative starts per stratum after each session of a campaign (one list:
+    a campaign never extended). Ids are layer-major: first every draw of the first allocation, then
+    the draws each later one adds; within a layer draw-major (draw j of every stratum that has it,
+    then draw j + 1, ...). So an extension -- another layer, of any shape -- only appends ids, and
+    for equal allocations a larger one is also a valid last layer (its new draws follow the old)."""
+    out, prev = [], None
+    for alloc in allocations:
+        alloc = [int(n) for n in alloc]
+        prev = [0] * len(alloc) if prev is None else prev
+        if len(alloc) != len(prev) or any(a < p for a, p in zip(alloc, prev)):
+            raise ValueError(f"allocations must have one entry per stratum and never decrease: {prev} -> {alloc}")
+        out += [(j, k) for j in range(min(prev, default=0), max(alloc, default=0))
+                for k in range(len(alloc)) if prev[k] <= j < alloc[k]]
+        prev = alloc
+    return out
 
 
 def sample_starts(model: LatticeModel, count: int, seed: int, phi_min=None, phi_max=None,

@@ -135,3 +135,53 @@ def test_ht_weighted_form_is_the_hill_bound_of_the_ht_terms():
     out = omega.design_estimate(cls, cfg_stratum[s], pop, m, np.zeros(len(u), int), 1, run_weights="ht")
     assert p > 0
     assert out.est[0] == pytest.approx(t * t / (t + 2 * p), rel=1e-12)
+
+
+@pytest.mark.parametrize("m", [(3, 2, 2), (2, 3, 3), (5, 2, 2)])
+def test_every_piece_is_exact_in_expectation_under_unequal_counts(m):
+    """Unequal starts per stratum (an extended or planned campaign, m_k >= 2): enumerating every
+    sample, E[T^] = T, E[P^] = P and E[c^] = c exactly, so the design weights N_k/m_k (inclusion
+    probability m_k/N_k per configuration) need nothing but the per-stratum counts."""
+    stratum, state = _population()
+    pop = np.bincount(stratum).astype(float)
+    m = np.array(m)
+    t_all, p_all, c_all = [], [], []
+    for s in _all_samples(stratum, m):
+        t, p = _ht_terms(s, stratum, state, pop, m.astype(float))
+        u, cls = np.unique(state[s], return_inverse=True)
+        out = omega.design_estimate(cls, stratum[s], pop, m, np.zeros(len(u), int), 1)
+        assert out.first[0] == pytest.approx(t, rel=1e-12)
+        t_all.append(t)
+        p_all.append(p)
+        c_all.append(out.basin[0])
+    c = np.bincount(state)
+    assert np.mean(t_all) == pytest.approx(c.sum(), rel=1e-12)
+    assert np.mean(p_all) == pytest.approx(np.sum(c * (c - 1) / 2), rel=1e-12)
+    assert np.mean(c_all) == pytest.approx(3.0, rel=1e-12)
+
+
+def test_unequal_allocation_of_a_synthetic_store_recovers_the_known_count(tmp_path):
+    """A store sampled unequally (fractions 0.08 … 1 across strata, as a planned extension makes
+    them), equal basins of 4 that straddle strata: estimate_omega's design estimate recovers the
+    known number of states from the stored per-stratum counts alone (measured: total 0.999 of the
+    truth, bins 0.75 … 1.16; the pooled occupancy MLE, blind to the design: 0.65)."""
+    from rvlp_analysis import store as st_mod
+    from rvlp_analysis import synthetic
+    counts = {s: 10 * int(round(300 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 200 for s in range(260, 341, 4)}
+    svals = sorted(counts)
+    strata = [(svals[i], svals[i + 2]) for i in range(0, len(svals) - 2, 3)]
+    pops = [sum(counts[s] for s in svals if lo <= s <= hi) for lo, hi in strata]
+    fractions = [0.08, 0.3, 0.08, 1.0, 0.08, 0.3, 0.08]
+    n_per = [max(2, int(f * p)) for f, p in zip(fractions, pops)]
+    path, populations, _, _ = synthetic.synthetic_campaign(str(tmp_path / "store.h5"), counts_by_s=counts,
+                                                          strata=strata, n_per_stratum=n_per,
+                                                          class_sizes=(4,), seed=22)
+    store = st_mod.open_store(path)
+    assert store.design.n_starts.tolist() == n_per and n_per[3] == pops[3]      # one stratum a census
+    est = omega.estimate_omega(store, 0.5, n_boot=2)
+    truth = np.histogram(populations[0.5].class_phi, bins=est.edges)[0]
+    ok = np.isfinite(est.design) & (truth >= 20)
+    assert ok.sum() >= 15
+    assert est.design[ok].sum() == pytest.approx(truth[ok].sum(), rel=0.03)
+    assert np.all(np.abs(est.design[ok] / truth[ok] - 1) < 0.3)
+    assert est.occ[ok].sum() < 0.8 * truth[ok].sum()

@@ -151,3 +151,41 @@ def test_placeholder_rows_in_a_complete_store_are_corrupt(good, tmp_path):
         g["start_id"][...] = sid
     with pytest.raises(AnalysisError, match="not in /starts"):
         store.open_store(p)
+
+
+def _allocated(tmp_path, runs):
+    path = tmp_path / "alloc.h5"
+    synthetic.transition_store(str(path), populations=(50, 50, 50), runs=runs)
+    return path
+
+
+@pytest.mark.parametrize("change,message", [
+    (lambda g: g.create_dataset("allocation", data=[[2, 2, 2]]), "order /design/allocation gives"),
+    (lambda g: g.create_dataset("allocation", data=[[1, 1, 1]]), "end at n_starts"),
+    (lambda g: g.create_dataset("allocation", data=[[2, 2], [2, 2]]), "shape"),
+    (lambda g: g.create_dataset("allocation", data=[[2, 2, 2], [1, 2, 2]]), "non-decreasing"),
+    (lambda g: g.create_dataset("inclusion_probability", data=[0.04, 0.04, 0.05]), "inclusion_probability"),
+])
+def test_design_allocation_is_checked(tmp_path, change, message):
+    """/design/allocation fixes the stratum of every start id (layered, draw-major): a store
+    whose starts are in another order, or whose layers or probabilities disagree, is refused."""
+    path = _allocated(tmp_path, [[(0.7, i), (0.7, 10 + i)] for i in range(3)])   # stratum-major ids
+    with h5py.File(path, "r+") as f:
+        change(f["design"])
+    with pytest.raises(AnalysisError, match=message):
+        store.open_store(path)
+
+
+def test_design_allocation_of_a_layered_store_is_read(tmp_path):
+    path = _allocated(tmp_path, [[(0.7, i)] for i in range(3)])          # one start per stratum
+    with h5py.File(path, "r+") as f:
+        f["design"].create_dataset("allocation", data=[[1, 0, 1], [1, 1, 1]])
+        f["design"].create_dataset("inclusion_probability", data=[0.02, 0.02, 0.02])
+    with pytest.raises(AnalysisError, match="order"):                   # ids 0, 1, 2 = strata 0, 2, 1
+        store.open_store(path)
+    with h5py.File(path, "r+") as f:
+        del f["design/allocation"]
+        f["design"].create_dataset("allocation", data=[[1, 1, 0], [1, 1, 1]])
+    s = store.open_store(path)
+    assert s.design.allocation.tolist() == [[1, 1, 0], [1, 1, 1]]
+    assert s.design.inclusion_probability.tolist() == [0.02, 0.02, 0.02]
