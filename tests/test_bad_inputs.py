@@ -341,6 +341,9 @@ flag_cases("plan", "rvlp-analyze", PLAN_BASE, "--mu", ["7"] + NONNEGATIVE)
 flag_cases("plan", "rvlp-analyze", PLAN_BASE, "--bin-width", ["1e-9"] + POSITIVE)
 for out in ("nodir/x.toml", "afile/x.toml", "adir", "x.txt", "existing.toml"):
     case(f"plan--out={out}", "rvlp-analyze", PLAN_BASE + ["--out", out], ["--out"], files=[("existing.toml", "x = 1\n")])
+for out in BAD_OUT_PNG:
+    case(f"plan--figure={out}", "rvlp-analyze", PLAN_BASE + ["--figure", out], ["--figure"])
+case("plan--out-is--figure", "rvlp-analyze", PLAN_BASE + ["--out", "same.png", "--figure", "same.png"], ["--out"])
 for a in (["bogus"], ["report"], ["report", "run", "--bogus"]):
     case("analyze-argv-" + "-".join(a), "rvlp-analyze", a, ["bogus", "RUN_DIR", "invalid choice", "unrecognized"])
 

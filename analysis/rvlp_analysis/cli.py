@@ -5,7 +5,7 @@
   rvlp-analyze tapping --entropy RUN_DIR [--mu MU] --dphi 0.05 [--json]
   rvlp-analyze eos --entropy paper|RUN_DIR [--json]
   rvlp-analyze dedup RUN_DIR [--mu MU] [--json]    distinct states per mu
-  rvlp-analyze plan RUN_DIR --budget N [--target loose|peak|all] [--out JOB.toml]
+  rvlp-analyze plan RUN_DIR --budget N [--target loose|peak|all] [--out JOB.toml] [--figure PLAN.png]
                                                    a job file extending the campaign where it pays
 """
 from __future__ import annotations
@@ -187,8 +187,12 @@ def cmd_dedup(args):
 def cmd_plan(args):
     from . import planner
     from .store import open_store
-    if args.out is not None:
-        planner.check_output(args.out, args.force)          # before any work
+    if args.out is not None:                                  # before any work
+        planner.check_output(args.out, args.force)
+    if args.figure is not None:
+        planner.check_output(args.figure, args.force, "--figure", ".png")
+        if args.out is not None and os.path.abspath(args.out) == os.path.abspath(args.figure):
+            raise AnalysisError("--out and --figure name the same file")
     store = open_store(args.run_dir)
     for w in store.warnings:
         warnings.warn(w, AnalysisWarning)
@@ -201,6 +205,8 @@ def cmd_plan(args):
         f"extends campaign {store.campaign_id} ({int(store.design.n_starts.sum()):,} starts) by the last "
         "design.extensions entry (new starts per stratum)"] + lines
     text = planner.extension_job(store, plan, header)
+    if args.figure is not None:
+        planner.plan_figure(args.figure, store, plan)
     if args.out is None:
         sys.stdout.write(text)
     else:
@@ -271,7 +277,9 @@ def build_parser():
     pl.add_argument("--mu", type=_mu, action="append", help="plan for this mu's bins (repeatable; default all)")
     pl.add_argument("--bin-width", type=_bin_width, default=0.01, help="phi bin width (default 0.01)")
     pl.add_argument("--out", metavar="JOB.toml", default=None, help="write the job file here (default: stdout)")
-    pl.add_argument("--force", action="store_true", help="replace an existing --out file")
+    pl.add_argument("--figure", metavar="PLAN.png", default=None,
+                    help="draw the plan: relative errors per target bin now and after, starts per stratum")
+    pl.add_argument("--force", action="store_true", help="replace an existing --out / --figure file")
     pl.set_defaults(func=cmd_plan)
     return p
 

@@ -13,9 +13,11 @@ The planner minimises
 
 over the integer allocation a (sum a_k = budget, 0 <= a_k <= population_k - n_starts_k): convex,
 solved by greedy marginal steps of decreasing size, then pairwise exchanges until none improves.
-A bin without a repeat has D^ = inf; it is planned with D_b = max(d_b, n_b (n_b - 1)), the number
-of states at which half a coincident pair is expected among its n_b runs. Bins without runs carry
-no transition and cannot be planned for (they are reported).
+A bin without a repeat has D^ = inf; it is planned with D_b = max(d_b, n_b (n_b - 1)/6, T^_b / c^),
+with T^_b its Horvitz-Thompson number of configurations and c^ the design estimate's basin size of
+the nearest bin (in phi) that has a repeat (1 if none has): the basin size varies smoothly with phi,
+and n (n - 1)/6 is the 95 % lower limit its n_b runs without a repeat set. Bins without runs carry
+no transition and cannot be planned for.
 """
 from __future__ import annotations
 
@@ -80,11 +82,17 @@ def target_bins(mp_centers, n_runs, phi_peak, target):
     return occupied & (mp_centers < phi_peak)
 
 
-def planning_states(design, n_runs, n_obs):
-    """D_b of the plan: the design estimate where a state was hit twice, else the number of states
-    at which half a coincident pair is expected among the bin's runs (n (n - 1))."""
+def planning_states(centers, design, basin, first, n_runs, n_obs):
+    """D_b of the plan: the design estimate where a state was hit twice; elsewhere
+    max(d, n (n - 1)/6, T^ / c^ of the nearest bin with a repeat) (see the module docstring)."""
     finite = np.isfinite(design) & (design > 0)
-    return np.where(finite, design, np.maximum(n_obs, n_runs * (n_runs - 1.0))), finite
+    if finite.any():
+        near = np.flatnonzero(finite)[np.argmin(np.abs(centers[:, None] - centers[finite][None, :]), axis=1)]
+        c = basin[near]
+    else:
+        c = np.ones(len(centers))
+    guess = np.maximum.reduce([n_obs, n_runs * (n_runs - 1.0) / 6.0, first / c])
+    return np.where(finite, design, guess), finite
 
 
 def mu_plan(store: Store, mu: float, target: str, bin_width: float) -> MuPlan:
@@ -92,7 +100,8 @@ def mu_plan(store: Store, mu: float, target: str, bin_width: float) -> MuPlan:
     s, s_err, _, _ = estimate_series(est, "design")
     phi_peak = peak_location(est.centers, s, s_err) if np.isfinite(s).any() else float("nan")
     n = est.n_runs.astype(float)
-    states, two_sided = planning_states(est.design, n, est.n_obs.astype(float))
+    states, two_sided = planning_states(est.centers, est.design, est.design_basin, est.first, n,
+                                        est.n_obs.astype(float))
     runs = est.stratum_runs.astype(float)
     gain = np.where(runs[:, None] > 0, est.transition / np.where(runs > 0, runs, 1.0)[:, None], 0.0)
     return MuPlan(mu, est.centers, n, states, two_sided, target_bins(est.centers, n, phi_peak, target),
@@ -261,20 +270,20 @@ def describe(store: Store, plan: Plan) -> list[str]:
     return out + [f"note: {n}" for n in plan.notes]
 
 
-def check_output(path, force):
-    """Refuse a job-file path before any work: not .toml, a directory, a missing or unwritable
-    parent, an existing file without --force."""
-    if not path.endswith(".toml"):
-        raise AnalysisError(f"--out {path}: a job file must end in .toml")
+def check_output(path, force, flag="--out", suffix=".toml"):
+    """Refuse an output path before any work: another ending than `suffix`, a directory, a missing
+    or unwritable parent, an existing file without --force."""
+    if not path.lower().endswith(suffix):
+        raise AnalysisError(f"{flag} {path}: the file must end in {suffix}")
     if os.path.isdir(path):
-        raise AnalysisError(f"--out {path} is a directory")
+        raise AnalysisError(f"{flag} {path} is a directory")
     parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent):
-        raise AnalysisError(f"--out {path}: its directory {parent} does not exist")
+        raise AnalysisError(f"{flag} {path}: its directory {parent} does not exist")
     if not os.access(parent, os.W_OK):
-        raise AnalysisError(f"--out {path}: its directory {parent} is not writable")
+        raise AnalysisError(f"{flag} {path}: its directory {parent} is not writable")
     if os.path.lexists(path) and not force:
-        raise AnalysisError(f"--out {path} exists (use --force to replace it)")
+        raise AnalysisError(f"{flag} {path} exists (use --force to replace it)")
 
 
 def write_text_atomic(path, text):
@@ -287,3 +296,41 @@ def write_text_atomic(path, text):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise AnalysisError(f"--out {path}: cannot write it ({exc.strerror})") from None
+
+
+def plan_figure(path, store: Store, plan: Plan):
+    """Left: the planning model's relative error of D per target bin, now (open) and expected after
+    the extension (filled), per mu; right: starts per stratum now and the new ones, against phi'."""
+    from .figures import _save, plt
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11.0, 4.2))
+    colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(plan.per_mu), 1)))
+    for c, mp in zip(colors, plan.per_mu):
+        t = mp.target
+        before = np.sqrt(2 * mp.states[t]) / mp.n_runs[t]
+        after = np.sqrt(2 * mp.states[t]) / (mp.n_runs[t] + plan.added_runs(mp)[t])
+        ax.semilogy(mp.centers[t], before, "o", mfc="none", color=c, ms=5)
+        ax.semilogy(mp.centers[t], after, "o", color=c, ms=4, label=rf"$\mu$ = {mp.mu:g}")
+        one_sided = t & ~mp.two_sided
+        if one_sided.any():
+            ax.semilogy(mp.centers[one_sided], np.sqrt(2 * mp.states[one_sided]) / mp.n_runs[one_sided], "x",
+                        color=c, ms=7)
+        if np.isfinite(mp.phi_peak):
+            ax.axvline(mp.phi_peak, color=c, lw=0.7, ls=":")
+    ax.set_xlabel(r"$\phi$ (bin centre)")
+    ax.set_ylabel(r"relative error of $\hat D$ $\approx 1/\sqrt{\mathrm{pairs}}$")
+    ax.set_title(f"target bins ({plan.target}): open = now, filled = after;\nx = no repeat yet "
+                 "(only a lower limit); dotted = max of S", fontsize=9)
+    ax.legend(fontsize=8)
+    lat = store.lattice
+    d = store.design
+    centre = np.interp(0.5 * (d.s_lo + d.s_hi), lat.height_sum, lat.phi)
+    w = 0.8 * np.min(np.abs(np.diff(centre))) if len(centre) > 1 else 0.01
+    bx.bar(centre, d.n_starts, width=w, color="0.75", label="starts now")
+    bx.bar(centre, plan.allocation, width=w, bottom=d.n_starts, color="C3", label=f"new ({int(plan.allocation.sum()):,})")
+    bx.set_xlabel(r"$\phi'$ of the stratum (lattice)")
+    bx.set_ylabel("starts per stratum")
+    bx.set_title(f"objective (sum of squared relative errors) {plan.objective_before:.3g} -> "
+                 f"{plan.objective_after:.3g}", fontsize=9)
+    bx.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -56,7 +56,7 @@ def test_loose_target_goes_to_the_only_stratum_that_reaches_the_loose_end(tmp_pa
     assert mp.target.sum() == 1 and abs(mp.centers[b] - 0.655) < 1e-9
     # the measured transition: 10 of stratum 0's 40 runs (2 unsettled count) end in the loose bin
     assert mp.gain[:, b].tolist() == [0.25, 0.0, 0.0]
-    assert not mp.two_sided[b] and mp.states[b] == 10 * 9          # no repeat: half a pair expected
+    assert not mp.two_sided[b] and mp.states[b] >= 10 * 9 / 6         # no repeat: >= its 95 % lower limit
     # the peak target never pays for stratum 0's loose runs
     peak = planner.plan_allocation(store, 120, target="peak")
     assert peak.allocation.sum() == 120 and peak.objective_after < peak.objective_before
@@ -69,17 +69,35 @@ def test_two_equal_loose_bins_split_the_budget_evenly(tmp_path):
     assert plan.allocation.tolist() == [50, 50, 0]
 
 
+def test_planning_states_by_hand():
+    """The number of states a bin is planned with: D^ where a state was hit twice, else
+    max(d, n (n - 1)/6, T^ / c^ of the nearest bin with a repeat)."""
+    states, two_sided = planner.planning_states(
+        centers=np.array([0.65, 0.66, 0.67, 0.70]), design=np.array([np.inf, np.inf, 50.0, np.inf]),
+        basin=np.array([1.0, 1.0, 4.0, 1.0]), first=np.array([400.0, 40.0, 200.0, 4000.0]),
+        n_runs=np.array([3.0, 5.0, 10.0, 30.0]), n_obs=np.array([3.0, 5.0, 8.0, 30.0]))
+    assert states.tolist() == [100.0, 10.0, 50.0, 1000.0] and two_sided.tolist() == [False, False, True, False]
+    states, _ = planner.planning_states(np.array([0.65, 0.7]), np.array([np.inf, np.inf]), np.ones(2),
+                                        np.array([50.0, 60.0]), np.array([30.0, 2.0]), np.array([30.0, 2.0]))
+    assert states.tolist() == [145.0, 60.0]                 # no repeat anywhere: c = 1
+
+
 def test_unequal_bins_get_the_analytic_optimum(tmp_path):
-    """Bin A: 4 runs of stratum 0 (P = 0.1), no repeat -> D = 12; bin B: 8 runs of stratum 1
-    (P = 0.2), no repeat -> D = 56. F(a) = 24/(4 + 0.1 a)^2 + 112/(8 + 0.2 (B - a))^2."""
+    """Bin A: 4 runs of stratum 0 (P = 0.1), bin B: 8 runs of stratum 1 (P = 0.2), neither with a
+    repeat, planned with D_A, D_B: F(a) = 2 D_A/(4 + 0.1 a)^2 + 2 D_B/(8 + 0.2 (B - a))^2."""
     store = write(tmp_path, [loose_runs(4, 0.655, "a") + peak_runs(36, "p0"),
                              loose_runs(8, 0.675, "b") + peak_runs(32, "p1"), peak_runs(40, "p2")])
     budget = 200
     plan = planner.plan_allocation(store, budget, target="loose")
-    f = lambda a: 24 / (4 + 0.1 * a) ** 2 + 112 / (8 + 0.2 * (budget - a)) ** 2
+    mp = plan.per_mu[0]
+    (ba, bb), = [np.flatnonzero(mp.target)]
+    assert mp.gain[:, ba].tolist() == [0.1, 0, 0] and mp.gain[:, bb].tolist() == [0, 0.2, 0]
+    da, db = mp.states[ba], mp.states[bb]
+    assert da >= 4 and db >= 8 * 7 / 6
+    f = lambda a: 2 * da / (4 + 0.1 * a) ** 2 + 2 * db / (8 + 0.2 * (budget - a)) ** 2
     ints = np.arange(budget + 1)
     best = int(ints[np.argmin([f(a) for a in ints])])
-    cont = brentq(lambda a: -2 * 0.1 * 24 / (4 + 0.1 * a) ** 3 + 2 * 0.2 * 112 / (8 + 0.2 * (budget - a)) ** 3,
+    cont = brentq(lambda a: -2 * 0.1 * 2 * da / (4 + 0.1 * a) ** 3 + 2 * 0.2 * 2 * db / (8 + 0.2 * (budget - a)) ** 3,
                   0, budget)
     assert plan.allocation.tolist() == [best, budget - best, 0]
     assert abs(best - cont) <= 1 and 0 < best < budget
@@ -129,9 +147,11 @@ def test_plan_writes_an_extension_of_the_stores_job(tmp_path, capsys):
     assert cli.main(["plan", str(tmp_path / "run"), "--budget", "30", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0] and out.read_bytes() == before
-    # stdout without --out: the same job text
-    assert cli.main(["plan", str(tmp_path / "run"), "--budget", "30"]) == 0
+    # stdout without --out: the same job text; --figure draws the plan
+    fig = tmp_path / "plan.png"
+    assert cli.main(["plan", str(tmp_path / "run"), "--budget", "30", "--figure", str(fig)]) == 0
     assert capsys.readouterr().out == out.read_text()
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_extension_job_keeps_earlier_extensions(tmp_path):

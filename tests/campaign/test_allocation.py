@@ -186,20 +186,19 @@ def test_kill_during_an_unequal_extension_resumes_to_the_fresh_store(tmp_path, r
 
 
 @pytest.mark.mpi
-@pytest.mark.mpio
-def test_per_stratum_campaign_does_not_depend_on_ranks(tmp_path):
-    stores = []
-    for ranks in (1, 2):
-        d = tmp_path / f"r{ranks}"
-        d.mkdir()
-        job = write_job(d / "job.toml", "run", mu=(1.0,))
-        job.write_text(job.read_text().replace("starts_per_stratum = 3", "starts_per_stratum = [1, 4, 2]"))
-        r = rvlp_run(job, ranks, cwd=d)
-        assert r.returncode == 0, r.stderr
-        stores.append(d / "run" / "store.h5")
-    assert_same_store(*stores)
-    d = _design(stores[0])
+def test_per_stratum_campaign_from_the_start(tmp_path):
+    """A first session with a list allocation (rank-count independence of unequal designs: the
+    extension tests above, 3, 2 and 1 ranks)."""
+    job = write_job(tmp_path / "job.toml", "run", mu=(1.0,))
+    job.write_text(job.read_text().replace("starts_per_stratum = 3", "starts_per_stratum = [1, 4, 2]"))
+    r = rvlp_run(job, 0, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    d = _design(tmp_path / "run" / "store.h5")
     assert d["n_starts"].tolist() == [1, 4, 2] and d["allocation"].tolist() == [[1, 4, 2]]
+    assert d["stratum"].tolist() == [0, 1, 2, 1, 2, 1, 1]
+    with h5py.File(tmp_path / "run" / "store.h5", "r") as f:
+        assert "starts_per_stratum" not in f["design"].attrs
+        assert sorted(f["results/mu_1.0/start_id"][()]) == list(range(7))
 
 
 @pytest.mark.mpi
@@ -227,7 +226,7 @@ def test_the_planners_job_extends_the_campaign(tmp_path, reference):
     import tomllib
     added = tomllib.loads(plan.read_text())["design"]["extensions"][-1]
     assert sum(added) == 4
-    r = rvlp_run(plan, 2, cwd=tmp_path)
+    r = rvlp_run(plan, 0, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     d = _design(tmp_path / "run" / "store.h5")
     assert d["allocation"].tolist() == [[3, 3, 3], [3 + a for a in added]]
