@@ -169,7 +169,7 @@ def plan_allocation(store: Store, budget: int, *, target: str = "loose", mus=Non
                     bin_width: float = 0.01) -> Plan:
     if target not in TARGETS:
         raise AnalysisError(f"--target must be one of {', '.join(TARGETS)}, got {target!r}")
-    mus = store.mus if not mus else list(mus)
+    mus = store.mus if not mus else list(dict.fromkeys(mus))     # a repeated --mu counts once
     for m in mus:
         if m not in store.results:
             raise AnalysisError(f"store has no results for mu = {m:g} (has {', '.join(f'{x:g}' for x in store.mus)})")
