@@ -8,11 +8,14 @@ with width W >= 2; y >= 1/2 above the floor.  Two disks overlap if their centres
 Data structures (all O(1) per disk, so the growth is O(N log N) with the heap and O(N) otherwise):
 * a cell list with cells ``W / floor(W) >= 1`` D wide and 1 D high, the row array grown as the
   pack grows; neighbours within 2 D are found in the 5 x 5 surrounding cells;
-* a binary heap of candidate n = 1 positions keyed by height (ties by creation order), each with
-  its two supports and the friction it needs; candidates are validated lazily when popped (disks are
-  only ever added, so a candidate that overlaps a disk stays invalid).
+* a heap (``heapq``) of candidate n = 1 positions keyed by (height, creation number), so ties in
+  height go to the older candidate; each entry names a slot holding its position, its two supports
+  and the friction it needs; candidates are validated lazily when popped (disks are only ever
+  added, so a candidate that overlaps a disk stays invalid).
 """
 from __future__ import annotations
+
+import heapq
 
 import numpy as np
 from numba import njit
@@ -120,51 +123,6 @@ def neighbours_within2(px, py, x, y, head, nxt, ncx, ncy, cw, width, out_j, out_
     return m
 
 
-# --- candidate heap (key: y, then sequence number) -----------------------------------------------
-@njit(cache=True)
-def _less(hy, hs, a, b):
-    return hy[a] < hy[b] or (hy[a] == hy[b] and hs[a] < hs[b])
-
-
-@njit(cache=True)
-def heap_push(h, hy, hs, size, slot):
-    h[size] = slot
-    i = size
-    while i > 0:
-        p = (i - 1) // 2
-        if _less(hy, hs, h[i], h[p]):
-            t = h[i]
-            h[i] = h[p]
-            h[p] = t
-            i = p
-        else:
-            break
-    return size + 1
-
-
-@njit(cache=True)
-def heap_pop(h, hy, hs, size):
-    top = h[0]
-    size -= 1
-    h[0] = h[size]
-    i = 0
-    while True:
-        l = 2 * i + 1
-        r = l + 1
-        s = i
-        if l < size and _less(hy, hs, h[l], h[s]):
-            s = l
-        if r < size and _less(hy, hs, h[r], h[s]):
-            s = r
-        if s == i:
-            break
-        t = h[i]
-        h[i] = h[s]
-        h[s] = t
-        i = s
-    return top, size
-
-
 # --- the growth -------------------------------------------------------------------------------
 @njit(cache=True)
 def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_rule=False,
@@ -195,12 +153,12 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
     cs2 = np.empty(cap, np.int64)
     cmu = np.empty(cap)
     cseq = np.empty(cap, np.int64)
-    heap = np.empty(cap, np.int64)
     free = np.empty(cap, np.int64)      # recycled candidate slots
     nfree = 0
     ncand = 0                           # slots ever used
-    hsize = 0
     seq = 0
+    heap = [(0.0, np.int64(0), np.int64(0))]    # (y, creation number, slot); typed by this entry
+    heap.pop()
 
     nb_j = np.empty(256, np.int64)
     nb_dx = np.empty(256)
@@ -274,7 +232,6 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
                             cs2 = _grow_i(cs2, cap)
                             cmu = _grow_f(cmu, cap)
                             cseq = _grow_i(cseq, cap)
-                            heap = _grow_i(heap, cap)
                             free = _grow_i(free, cap)
                         slot = ncand
                         ncand += 1
@@ -284,15 +241,15 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
                     cs2[slot] = j
                     cmu[slot] = mu
                     cseq[slot] = seq
+                    heapq.heappush(heap, (cy_[slot], cseq[slot], np.int64(slot)))
                     seq += 1
-                    hsize = heap_push(heap, cy_, cseq, hsize, slot)
                     stats[6] += 1
         new_lo = placed
 
-        if hsize == 0:
+        if len(heap) == 0:
             break       # no open position left (not seen in practice); grow() reports it
         # the lowest valid candidate
-        slot, hsize = heap_pop(heap, cy_, cseq, hsize)
+        slot = heapq.heappop(heap)[2]
         if overlaps_any(cx_[slot], cy_[slot], x, y, head, nxt, ncx, ncy, cw, width):
             free[nfree] = slot
             nfree += 1
@@ -406,7 +363,7 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
                 break
         if done:
             # the popped candidate goes back; it is re-validated when it is popped again
-            hsize = heap_push(heap, cy_, cseq, hsize, slot)
+            heapq.heappush(heap, (cy_[slot], cseq[slot], slot))
         else:
             # n = 1 (or every bridge attempt failed): the new disk takes the lowest position
             x[placed] = cx_[slot]

@@ -88,6 +88,23 @@ def test_seeded_and_reproducible():
     assert not np.array_equal(a.positions, c.positions)
 
 
+# Packs grown before the candidate heap became ``heapq`` (issue 15; the hand-written binary heap of
+# commit 3104b00): the same (height, creation number) order must give the same packs bit for bit.
+HEAP_REFERENCE = [dict(n=400, width=12, seed=3), dict(n=300, width=2.5, seed=5, p_bridge=0.9),
+                  dict(n=500, width=20, seed=11, mu_max=1.0), dict(n=200, width=7.3, seed=2, bridge_rule="paper")]
+
+
+@pytest.mark.parametrize("case", range(len(HEAP_REFERENCE)))
+def test_same_packs_as_the_hand_written_heap(case):
+    import pathlib
+    ref = np.load(pathlib.Path(__file__).with_name("data") / "heap_reference.npz")
+    pack = grow(GrowthParams(**HEAP_REFERENCE[case]))
+    assert np.array_equal(pack.kind, ref[f"kind_{case}"])
+    assert np.array_equal(pack.supports, ref[f"supports_{case}"])
+    assert np.array_equal(list(pack.stats.values()), ref[f"stats_{case}"])
+    assert np.abs(pack.positions - ref[f"positions_{case}"]).max() <= 1e-12   # bit-identical here
+
+
 def test_mu_max_is_respected():
     pack = grow(GrowthParams(n=1000, width=12, p_bridge=0.7, mu_max=0.5, seed=2))
     assert pack.mu_required.max() <= 0.5 + 1e-12
