@@ -1,7 +1,8 @@
 """Growth plus static certificate (admissibility LP at mu, max-min normal force, mu_min by
 bisection), wall time against N on one core; the DEM verdict is not included (see docs/growth.md).
 
-    NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/bench_certify.py [--p-bridge P] [N ...]
+    NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/bench_certify.py [--solver highs|clarabel]
+        [--p-bridge P] [--mu MU] [N ...]
     NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/bench_certify.py --series PNG
 
 --series: small packs (N 200-800) at several bridge mixes, each certified at mu = 10 (statics and
@@ -70,28 +71,31 @@ def series(png):
 
 
 def main():
+    import os
     args = sys.argv[1:]
     if args[:1] == ["--series"]:
         series(args[1])
         return
-    p_bridge = 0.5
-    if args[:1] == ["--p-bridge"]:
-        p_bridge, args = float(args[1]), args[2:]
+    opts = {"--p-bridge": 0.5, "--mu": 10.0, "--solver": "clarabel"}
+    while args[:1] and args[0] in opts:
+        opts[args[0]], args = type(opts[args[0]])(args[1]), args[2:]
+    p_bridge, mu, solver = opts["--p-bridge"], opts["--mu"], opts["--solver"]
     sizes = [int(float(a)) for a in args] or [1000, 3000, 10000]
     grow(GrowthParams(n=50, width=5, seed=0))
-    print(f"machine: {platform.node()} {platform.processor() or platform.machine()}\n")
-    print(f"p_bridge {p_bridge:g}\n")
-    print("| N | width | growth (s) | certificate (s) | admissible at mu = 10 | unbalanced disks | mu_min |")
-    print("|---|---|---|---|---|---|---|")
+    print(f"machine: {platform.node()} {platform.processor() or platform.machine()}; load {os.getloadavg()[0]:.1f}\n")
+    print(f"p_bridge {p_bridge:g}, mu {mu:g}, LP solver {solver}\n")
+    print("| N | width | contacts | growth (s) | certificate wall (s) | certificate CPU (s) | admissible | "
+          "unbalanced disks | margin (mg) | mu_min | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         w = max(20, round(math.sqrt(n)))
         t0 = time.perf_counter()
         pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge))
-        t1 = time.perf_counter()
-        c = certify_statics(pk.positions, w, 10.0)[0]
-        t2 = time.perf_counter()
-        print(f"| {n} | {w} | {t1 - t0:.2f} | {t2 - t1:.1f} | {c.admissible} | {len(c.unbalanced)} | {c.mu_min:.4g} |",
-              flush=True)
+        t1, c1 = time.perf_counter(), time.process_time()
+        c = certify_statics(pk.positions, w, mu, solver=solver)[0]
+        t2, c2 = time.perf_counter(), time.process_time()
+        print(f"| {n} | {w} | {c.contacts} | {t1 - t0:.2f} | {t2 - t1:.1f} | {c2 - c1:.1f} | {c.admissible} | "
+              f"{len(c.unbalanced)} | {c.normal_margin:.3g} | {c.mu_min:.4g} | {os.getloadavg()[0]:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

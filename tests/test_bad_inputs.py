@@ -176,6 +176,7 @@ flag_cases("grow", "rvlp", GROW_BASE, "--seed", SEED)
 flag_cases("grow", "rvlp", GROW_BASE, "--p-bridge", ["-0.1", "1.5", "nan", "abc"])
 flag_cases("grow", "rvlp", GROW_BASE, "--mu-max", ["-1", "nan", "abc"])
 flag_cases("grow", "rvlp", GROW_BASE, "--max-tries", ["0", "-1", "abc"])
+flag_cases("grow", "rvlp", GROW_BASE, "--admissible-mu", ["0", "-1", "nan", "abc"])
 flag_cases("grow", "rvlp", GROW_BASE, "--n-min", ["-1", "nan", "inf", "abc"])
 flag_cases("grow", "rvlp", GROW_BASE, "--bridge-rule", ["bogus"])
 for p in BAD_OUT_H5:

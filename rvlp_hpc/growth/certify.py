@@ -131,37 +131,132 @@ class Admissibility:
     message: str = ""
 
 
-def _linprog(cost, a_ub, b_ub, a_eq, b_eq, bounds):
+SOLVERS = ("clarabel", "highs")
+DEFAULT_SOLVER = "clarabel"
+_VERBOSE = False
+RESIDUAL_TOL = 1e-6      # mg: a least total residual below this counts as balanced (interior-point accuracy)
+
+
+@dataclass(frozen=True)
+class LPResult:
+    status: str              # "optimal"; "almost" (clarabel: met only its reduced tolerances, ~1e-5);
+                             # "infeasible"; "unbounded"; "undecided" (stopped short without a point)
+    x: np.ndarray | None
+    message: str = ""
+
+
+def _solve_highs(cost, a_eq, b_eq, a_ub, b_ub, lower, upper):
     from scipy.optimize import linprog
-    return linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+
+    n = a_eq.shape[1]
+    bounds = np.column_stack([np.zeros(n) if lower is None else lower,
+                              np.full(n, np.inf) if upper is None else upper])
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    status = {0: "optimal", 2: "infeasible", 3: "unbounded"}.get(res.status, "undecided")
+    return LPResult(status, res.x if res.status == 0 else None, res.message)
 
 
-def admissible(net: ContactNetwork, mu: float, *, residual: bool = True) -> Admissibility:
+def _bound_rows(n, bound, sign):
+    """Rows sign * x_k <= sign * bound_k for the finite entries of ``bound``."""
+    k = np.flatnonzero(np.isfinite(bound))
+    return sp.csr_matrix((np.full(k.size, sign), (np.arange(k.size), k)), shape=(k.size, n)), sign * bound[k]
+
+
+def _solve_clarabel(cost, a_eq, b_eq, a_ub, b_ub, lower, upper, tie_break):
+    """Clarabel's interior-point method with a sparse LDL^T factorisation of the KKT system: the
+    balance rows couple only touching disks, so the factor stays sparse (docs/benchmarks.md).
+    Rows: a_eq x = b_eq (zero cone), then a_ub x <= b_ub, -x <= -lower and x <= upper (non-negative
+    cone)."""
+    import clarabel
+
+    n = a_eq.shape[1]
+    blocks, rhs = [sp.csr_matrix(a_eq)], [np.asarray(b_eq, float)]
+    if a_ub is not None:
+        blocks.append(sp.csr_matrix(a_ub))
+        rhs.append(np.asarray(b_ub, float))
+    for bound, sign in ((np.zeros(n) if lower is None else np.asarray(lower, float), -1.0),
+                        (np.full(n, np.inf) if upper is None else np.asarray(upper, float), 1.0)):
+        rows, r = _bound_rows(n, bound, sign)
+        blocks.append(rows)
+        rhs.append(r)
+    a = sp.vstack(blocks).tocsc()
+    m_eq = a_eq.shape[0]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = bool(_VERBOSE)
+    cones = [clarabel.ZeroConeT(m_eq), clarabel.NonnegativeConeT(a.shape[0] - m_eq)]
+    p = sp.csc_matrix((n, n)) if tie_break is None else sp.diags(np.asarray(tie_break, float)).tocsc()
+    sol = clarabel.DefaultSolver(p, np.asarray(cost, float), a,
+                                 np.concatenate(rhs), cones, settings).solve()
+    name = str(sol.status).split(".")[-1]
+    if name in ("Solved", "AlmostSolved"):   # clip the interior point's ~1e-10 excursions past the bounds
+        x = np.clip(np.array(sol.x), np.zeros(n) if lower is None else lower, None if upper is None else upper)
+        return LPResult("optimal" if name == "Solved" else "almost", x, name)
+    if name == "PrimalInfeasible":
+        return LPResult("infeasible", None, name)
+    if name == "DualInfeasible":
+        return LPResult("unbounded", None, name)
+    return LPResult("undecided", None, name)
+
+
+def solve_lp(cost, a_eq, b_eq, *, a_ub=None, b_ub=None, lower=None, upper=None, tie_break=None,
+             solver: str = DEFAULT_SOLVER) -> LPResult:
+    """min cost x  subject to  a_eq x = b_eq, a_ub x <= b_ub, lower <= x <= upper (None: 0 and no
+    upper bound; entries may be -inf / inf).  ``solver``: "clarabel" (interior point, the default:
+    fast on large packs) or "highs" (scipy's HiGHS, the reference it is validated against in
+    tests/growth).  ``tie_break`` (clarabel only): weights w of a tiny quadratic term sum w x^2 / 2
+    that makes free variables without cost unique (an interior point stalls on such directions;
+    the simplex picks a vertex and needs none)."""
+    if solver == "clarabel":
+        return _solve_clarabel(cost, a_eq, b_eq, a_ub, b_ub, lower, upper, tie_break)
+    if solver == "highs":
+        return _solve_highs(cost, a_eq, b_eq, a_ub, b_ub, lower, upper)
+    raise ValueError(f"unknown LP solver {solver!r}; one of {SOLVERS}")
+
+
+def admissible(net: ContactNetwork, mu: float, *, residual: bool = True,
+               solver: str = DEFAULT_SOLVER) -> Admissibility:
     """Whether forces with N_c >= 0, |T_c| <= mu N_c balance every disk.  If not and ``residual``,
     the least L1 residual force (slack on every balance row) and the disks that need it.
     Of the admissible forces it returns those of least total normal force (no self-stress loops)."""
     c = len(net)
     g, b = cone_matrix(net, mu)
-    res = _linprog(np.ones(2 * c), None, None, g, b, (0, None))
-    if res.status == 0:
+    res = solve_lp(np.ones(2 * c), g, b, solver=solver)
+    if res.status == "optimal":
         fn, ft = _forces(res.x, c, mu)
         return Admissibility(mu, True, fn, ft, 0.0, np.zeros(0, np.int64))
     nan = np.full(c, np.nan)
-    if not residual:
+    if not residual and res.status == "infeasible":
         return Admissibility(mu, False, nan, nan, math.nan, np.zeros(0, np.int64), res.message)
-    m = 3 * net.n
-    g2 = sp.hstack([g, sp.eye(m), -sp.eye(m)]).tocsr()
-    r = _linprog(np.concatenate([np.full(2 * c, 1e-7), np.ones(2 * m)]), None, None, g2, b, (0, None))
-    slack = (r.x[2 * c:2 * c + m] + r.x[2 * c + m:]).reshape(net.n, 3)
-    bad = np.flatnonzero(slack.sum(axis=1) > 1e-7)
-    fn, ft = _forces(r.x[:2 * c], c, mu)
+    fn, ft, slack = _residual_programme(net, mu, g, b, solver)
     total = float(slack.sum())
-    return Admissibility(mu, bool(total < 1e-9), fn, ft, total, bad, res.message)
+    # the L1 optimum need not be unique: an interior-point solution spreads the slack over the
+    # disks that can share it, a simplex vertex puts it on as few as possible; both are "disks that
+    # need it" (the total is unique)
+    bad = np.flatnonzero(slack > RESIDUAL_TOL)
+    ok = total <= RESIDUAL_TOL
+    return Admissibility(mu, ok, fn, ft, 0.0 if ok else total, np.zeros(0, np.int64) if ok else bad,
+                         res.message)
 
 
-def normal_margin(net: ContactNetwork, mu: float):
+def _residual_programme(net, mu, g, b, solver):
+    """The least L1 slack on the balance rows (always feasible), with a force cost of 1e-7 per mg
+    (small: slack is never traded for force).  Returns (fn, ft, slack per disk)."""
+    c, m = len(net), 3 * net.n
+    g2 = sp.hstack([g, sp.identity(m), -sp.identity(m)]).tocsr()
+    r = solve_lp(np.concatenate([np.full(2 * c, 1e-7), np.ones(2 * m)]), g2, b, solver=solver)
+    if r.status not in ("optimal", "almost"):      # pragma: no cover - a feasible, bounded programme
+        raise RuntimeError(f"residual programme failed ({solver}: {r.message})")
+    slack = (r.x[2 * c:2 * c + m] + r.x[2 * c + m:]).reshape(net.n, 3).sum(axis=1)
+    fn, ft = _forces(r.x[:2 * c], c, mu)
+    return fn, ft, slack
+
+
+def normal_margin(net: ContactNetwork, mu: float, *, solver: str = DEFAULT_SOLVER):
     """The issue's margin: the largest s such that admissible forces at mu have every N_c >= s
-    (max-min normal force, mg).  Returns (s, N, T); s = NaN if not admissible at mu."""
+    (max-min normal force, mg; inf if a self-stress makes it unbounded).  Returns (s, N, T);
+    s = NaN if not admissible at mu.  This programme is degenerate (many contacts share the least
+    force): the interior point often meets only its reduced tolerances, ~1e-4 relative in s
+    (tested against the simplex)."""
     c = len(net)
     g, b = cone_matrix(net, mu)
     # g = (a, b): N_c = a_c + b_c >= s  ->  -a_c - b_c + s <= 0
@@ -171,51 +266,109 @@ def normal_margin(net: ContactNetwork, mu: float):
                        shape=(c, 2 * c + 1))
     cost = np.zeros(2 * c + 1)
     cost[-1] = -1.0
-    bounds = np.column_stack([np.zeros(2 * c + 1), np.full(2 * c + 1, np.inf)])
-    bounds[-1, 1] = 1e6
-    res = _linprog(cost, ub, np.zeros(c), sp.hstack([g, sp.csr_matrix((g.shape[0], 1))]).tocsr(), b, bounds)
-    if res.status != 0:
-        nan = np.full(c, np.nan)
+    res = solve_lp(cost, sp.hstack([g, sp.csr_matrix((g.shape[0], 1))]).tocsr(), b,
+                   a_ub=ub, b_ub=np.zeros(c), solver=solver)
+    nan = np.full(c, np.nan)
+    if res.status == "unbounded":
+        return math.inf, nan, nan
+    if res.status not in ("optimal", "almost"):
         return math.nan, nan, nan
     fn, ft = _forces(res.x[:2 * c], c, mu)
     return float(res.x[-1]), fn, ft
 
 
-def is_admissible(net: ContactNetwork, mu: float) -> bool:
-    """Feasibility only: HiGHS on G g = b, g >= 0; when it cannot decide (status 4 on nearly
-    feasible packs) the residual programme does."""
+def _feasible(net: ContactNetwork, mu: float, solver: str):
+    """(admissible at mu?, the least friction its solution uses, or mu).  When the solver cannot
+    decide (simplex status 4, interior point 'almost' on nearly feasible packs), the residual
+    programme does."""
     c = len(net)
     g, b = cone_matrix(net, mu)
-    res = _linprog(np.ones(2 * c), None, None, g, b, (0, None))
-    if res.status in (0, 2):
-        return res.status == 0
-    return admissible(net, mu).feasible
+    res = solve_lp(np.ones(2 * c), g, b, solver=solver)
+    if res.status == "optimal":
+        fn, ft = _forces(res.x, c, mu)
+        loaded = fn > 1e-7      # ignored: contacts with less (at most mu * 1e-7 mg off their cone at 'used')
+        used = float(np.max(np.abs(ft[loaded]) / fn[loaded])) if loaded.any() else 0.0
+        return True, min(mu, used)
+    if res.status == "infeasible":
+        return False, mu
+    return bool(_residual_programme(net, mu, g, b, solver)[2].sum() <= RESIDUAL_TOL), mu
+
+
+def is_admissible(net: ContactNetwork, mu: float, *, solver: str = DEFAULT_SOLVER) -> bool:
+    """Feasibility only (the residual programme where the solver cannot decide)."""
+    return _feasible(net, mu, solver)[0]
 
 
 def least_friction(net: ContactNetwork, *, rel_tol: float = 1e-2, mu_hi: float = MU_CEILING,
-                   mu_hint: float | None = None) -> float:
+                   mu_hint: float | None = None, solver: str = DEFAULT_SOLVER) -> float:
     """The least mu at which the pack is admissible, by bisection on feasibility (geometric in mu
     above 1e-3, to ``rel_tol``); inf if it is not admissible even at ``mu_hi`` (some disk needs
     tension), 0 if it is frictionless-admissible.  ``mu_hint``: a mu known to be feasible
-    (narrows the bracket)."""
+    (narrows the bracket).  A feasible solution at mu whose largest |T|/N is below mu lowers the
+    upper end of the bracket to that ratio (it is an admissible solution there too)."""
     hi = mu_hi if mu_hint is None else mu_hint
-    if not is_admissible(net, hi):
-        if hi >= mu_hi or not is_admissible(net, mu_hi):
+    ok, used = _feasible(net, hi, solver)
+    if not ok:
+        if hi >= mu_hi:
             return math.inf
-        lo, hi = hi, mu_hi
+        ok, used = _feasible(net, mu_hi, solver)
+        if not ok:
+            return math.inf
+        lo, hi = hi, used
     else:
-        if is_admissible(net, 0.0):
+        hi = max(used, 1e-3)
+        if is_admissible(net, 0.0, solver=solver):
             return 0.0
         lo = 1e-3
-        if is_admissible(net, lo):
+        if is_admissible(net, lo, solver=solver):
             return lo
     while hi / lo > 1 + rel_tol:
         mid = math.sqrt(lo * hi)
-        if is_admissible(net, mid):
-            hi = mid
+        ok, used = _feasible(net, mid, solver)
+        if ok:
+            hi = min(mid, used) if used > lo else mid
         else:
             lo = mid
     return hi
+
+
+def prune_to_admissible(positions, width: float, mu: float, *, partner=None, max_rounds: int = 1000,
+                        solver: str = DEFAULT_SOLVER):
+    """Remove disks that cannot be balanced at mu until the rest is statically admissible.
+
+    Each round solves the admissibility programme of the disks kept so far.  The disks that need a
+    residual force form clusters of touching disks; of each cluster and the disks touching it the
+    latest (the largest id: the growth places disks on earlier ones, so the latest move is the one
+    that overloaded the others; e.g. a disk whose push leaves its supports unbalanced) is removed
+    with its ``partner`` (the other disk of a bridge: partner[k] = -1 for none).  One disk per
+    cluster, because the least residual need not be unique and an interior-point solution spreads
+    it over every disk that could carry it.  Returns (keep mask, rounds)."""
+    from scipy.sparse.csgraph import connected_components
+
+    p = np.asarray(positions, float)
+    keep = np.ones(len(p), bool)
+    for rounds in range(max_rounds):
+        idx = np.flatnonzero(keep)
+        net = contact_network(p[idx], width)
+        adm = admissible(net, mu, solver=solver)
+        if adm.feasible:
+            return keep, rounds
+        bad = np.zeros(len(idx), bool)
+        bad[adm.unbalanced] = True
+        link = (net.j >= 0) & bad[net.i] & bad[np.maximum(net.j, 0)]
+        graph = sp.csr_matrix((np.ones(int(link.sum())), (net.i[link], net.j[link])), shape=(len(idx),) * 2)
+        _, label = connected_components(graph, directed=False)
+        latest = np.full(label.max() + 1, -1)
+        np.maximum.at(latest, label[bad], np.flatnonzero(bad))
+        for a, b in ((net.i, net.j), (net.j, net.i)):     # ... or the latest disk touching the cluster
+            m = (a >= 0) & (b >= 0) & bad[np.maximum(a, 0)]
+            np.maximum.at(latest, label[a[m]], b[m])
+        drop = idx[np.unique(latest[latest >= 0])]
+        keep[drop] = False
+        if partner is not None:
+            mate = np.asarray(partner)[drop]
+            keep[mate[mate >= 0]] = False
+    raise RuntimeError(f"no admissible subset at mu = {mu:g} after {max_rounds} rounds")
 
 
 # --- the certificate of a pack: statics + the DEM verdict ------------------------------------------
@@ -251,17 +404,17 @@ class Certificate:
         return self.admissible and self.stays_put
 
 
-def certify_statics(positions, width: float, mu: float, *, with_margins: bool = True):
+def certify_statics(positions, width: float, mu: float, *, with_margins: bool = True,
+                    solver: str = DEFAULT_SOLVER):
     """Admissibility at mu (with the residual if not), the normal margin, mu_min.
     Returns (Certificate, ContactNetwork, normal forces of the least-load admissible solution)."""
     import time
 
     t0 = time.perf_counter()
     net = contact_network(positions, width)
-    adm = admissible(net, mu)
-    nm = normal_margin(net, mu)[0] if (with_margins and adm.feasible) else math.nan
-    mu_min = least_friction(net, mu_hint=mu if adm.feasible else None) if adm.feasible else \
-        least_friction(net)
+    adm = admissible(net, mu, solver=solver)
+    nm = normal_margin(net, mu, solver=solver)[0] if (with_margins and adm.feasible) else math.nan
+    mu_min = least_friction(net, mu_hint=mu if adm.feasible else None, solver=solver)
     return Certificate(mu=float(mu), n=net.n, contacts=len(net), admissible=adm.feasible,
                        residual=adm.residual, unbalanced=tuple(int(k) for k in adm.unbalanced),
                        normal_margin=nm, mu_min=mu_min,

@@ -23,8 +23,12 @@ def register(subparsers, name):
     g.add_argument("--seed", type=seed, default=1, help="random seed (default 1)")
     g.add_argument("--p-bridge", type=float, default=0.5,
                    help="probability that a move tries an n = 2 bridge (default 0.5)")
-    g.add_argument("--mu-max", type=float, default=math.inf,
-                   help="friction the moves may rely on (default inf: the paper's infinite friction)")
+    g.add_argument("--mu-max", type=float, default=None,
+                   help="friction the moves may rely on (default: --admissible-mu if given, else inf, "
+                   "the paper's infinite friction)")
+    g.add_argument("--admissible-mu", type=float, default=math.inf,
+                   help="the friction the pack is meant for: remove the disks (and bridges) the "
+                   "admissibility LP cannot balance at it until the pack is admissible (default inf: no pruning)")
     g.add_argument("--max-tries", type=int, default=50, help="bridge attempts per move (default 50)")
     g.add_argument("--n-min", type=float, default=0.0,
                    help="smallest normal force (mg) a bridge contact may carry (default 0)")
@@ -40,6 +44,9 @@ def register(subparsers, name):
     r.add_argument("--gamma-t", type=float, default=None,
                    help="DEM tangential damping for --relax (default 50 = gamma_n)")
     r.add_argument("--max-steps", type=int, default=None, help="DEM step limit for --relax")
+    r.add_argument("--preload", action="store_true",
+                   help="--relax/--certify: start the DEM from the pack's compatible admissible force network "
+                   "(overlaps and tangential springs preloaded) instead of unloaded contacts")
     c = p.add_argument_group("certificate")
     c.add_argument("--certify", metavar="PACK", default=None,
                    help="static admissibility (LP), margin and mu_min of this pack at --mu, and the DEM verdict")
@@ -75,9 +82,11 @@ def run_grow(args) -> int:
         raise UserError("--n is required (number of disks to grow), or use --relax PACK")
     if args.out is None:
         raise UserError("--out is required (the pack file to write)")
-    params = GrowthParams(n=args.n, width=args.width, p_bridge=args.p_bridge, mu_max=args.mu_max,
+    mu_max = args.mu_max if args.mu_max is not None else (
+        args.admissible_mu if isinstance(args.admissible_mu, float) and math.isfinite(args.admissible_mu) else math.inf)
+    params = GrowthParams(n=args.n, width=args.width, p_bridge=args.p_bridge, mu_max=mu_max,
                           max_tries=args.max_tries, seed=args.seed,
-                          bridge_rule=args.bridge_rule, n_min=args.n_min)
+                          bridge_rule=args.bridge_rule, n_min=args.n_min, admissible_mu=args.admissible_mu)
     band = Band(floor_margin=args.floor_margin, top_margin=args.top_margin)
     # positions, kind, supports, mu_required: ~50 B per disk
     check_output(args.out, "--out", overwrite=args.force, size=64 * 1024 + 64 * params.n)
@@ -94,6 +103,9 @@ def run_grow(args) -> int:
           f"bridge rule {params.bridge_rule})")
     print(f"bridges: {pack.stats['bridges']} ({100 * pack.bridge_fraction:.1f}% of disks), "
           f"n=1 moves: {pack.stats['moves_single']}")
+    if "pruned_disks" in pack.stats:
+        print(f"admissible at mu = {params.admissible_mu:g} after removing {pack.stats['pruned_disks']} disks "
+              f"in {pack.stats['prune_rounds']} rounds: {pack.n} disks left")
     print(f"phi = {phi:.4f} in the band {lo:.2f} <= y <= {hi:.2f} D   (phi_h = {phi_h(pack.positions, pack.width):.4f})")
     print(f"wrote {args.out}")
     if png:
@@ -135,8 +147,14 @@ def run_relax(args) -> int:
     top_margin = float(attrs.get("band_top_margin", 3.0))
     print(f"relaxing {pack.n} disks (width {pack.width:g} D) with the DEM at mu = {args.mu:g} ...",
           file=sys.stderr, flush=True)
+    # the preloaded network is admissible at the pack's own friction when it was made admissible at
+    # a lower one (a friction margin: docs/growth.md), else at the relaxation's
+    own = pack.params.admissible_mu
+    preload_mu = own if (math.isfinite(own) and own <= args.mu) else args.mu
+    if args.preload:
+        print(f"preloading the force network admissible at mu = {preload_mu:g}", file=sys.stderr, flush=True)
     res = relax(pack.positions, pack.width, args.mu, band, model=model, params=params, kind=pack.kind,
-                top_margin=top_margin)
+                top_margin=top_margin, preload=args.preload, preload_mu=preload_mu)
     band = res.band
     group = write_relaxed(args.relax, res, overwrite=args.force)
     print(f"status {res.status}{' (' + res.message + ')' if res.message else ''}: "

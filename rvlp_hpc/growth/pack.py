@@ -46,6 +46,29 @@ class Pack:
     def n(self) -> int:
         return len(self.positions)
 
+    def subset(self, keep) -> "Pack":
+        """The pack of the disks where ``keep`` is True (ids renumbered; supports on removed disks
+        become NONE).  Bridges must be kept or removed whole (alpha is followed by its beta)."""
+        keep = np.asarray(keep, bool)
+        alpha = np.flatnonzero(self.kind == KIND_ALPHA)
+        if np.any(keep[alpha] != keep[alpha + 1]):
+            raise ValueError("a bridge must be kept or removed whole")
+        new_id = np.full(self.n, NONE, np.int64)
+        new_id[keep] = np.arange(int(keep.sum()))
+        sup = self.supports[keep].copy()
+        disk = sup >= 0
+        sup[disk] = new_id[sup[disk]]
+        return Pack(params=self.params, positions=self.positions[keep], kind=self.kind[keep],
+                    supports=sup, mu_required=self.mu_required[keep], stats=dict(self.stats),
+                    wall_time=self.wall_time)
+
+    def bridge_partner(self) -> np.ndarray:
+        """For every disk the other disk of its bridge, -1 for disks not in a bridge."""
+        partner = np.full(self.n, -1, np.int64)
+        alpha = np.flatnonzero(self.kind == KIND_ALPHA)
+        partner[alpha], partner[alpha + 1] = alpha + 1, alpha
+        return partner
+
     @property
     def bridge_fraction(self) -> float:
         """Fraction of disks placed by n = 2 moves."""
@@ -64,12 +87,19 @@ def grow(params: GrowthParams) -> Pack:
                                                 float(params.p_bridge), float(params.mu_max),
                                                 float(params.kt_over_kn), int(params.max_tries), rng,
                                                 params.bridge_rule == "paper", float(params.n_min))
-    wall = time.perf_counter() - t0
     if len(x) != params.n:      # pragma: no cover - the floor always offers positions
         raise RuntimeError(f"growth stopped after {len(x)} of {params.n} disks: no open position")
-    return Pack(params=params, positions=np.column_stack([x, y]), kind=kind.astype(np.int8),
+    pack = Pack(params=params, positions=np.column_stack([x, y]), kind=kind.astype(np.int8),
                 supports=np.column_stack([s1, s2]), mu_required=mu,
-                stats={k: int(v) for k, v in zip(STAT_NAMES, stats)}, wall_time=wall)
+                stats={k: int(v) for k, v in zip(STAT_NAMES, stats)})
+    if math.isfinite(params.admissible_mu):
+        from rvlp_hpc.growth.certify import prune_to_admissible
+        keep, rounds = prune_to_admissible(pack.positions, pack.width, params.admissible_mu,
+                                           partner=pack.bridge_partner())
+        pack = pack.subset(keep)
+        pack.stats.update(pruned_disks=int((~keep).sum()), prune_rounds=rounds)
+    pack.wall_time = time.perf_counter() - t0
+    return pack
 
 
 # --- the measuring band ---------------------------------------------------------------------------

@@ -43,6 +43,10 @@ class GrowthParams:
     n_min      smallest normal force (mg) a bridge contact may carry (0: any compressive force).
                Bridges with small normal forces stand in statics but are the first to be shaken
                loose when the pack is relaxed with the DEM (docs/growth.md).
+    admissible_mu  friction at which the grown pack is made statically admissible: the disks (and
+               whole bridges) that the admissibility programme cannot balance are removed, round
+               after round, until the rest is admissible (certify.prune_to_admissible); inf = no
+               pruning.  The pack then has fewer than n disks.
     """
 
     n: int = 5000
@@ -54,6 +58,7 @@ class GrowthParams:
     seed: int = 1
     bridge_rule: str = "exact"
     n_min: float = 0.0
+    admissible_mu: float = math.inf
 
     def __post_init__(self):
         _number("n", self.n, integer=True)
@@ -89,7 +94,10 @@ class GrowthParams:
         _number("n_min", self.n_min)
         if not self.n_min >= 0:
             raise UserError(f"n_min must be >= 0 (mg), got {self.n_min!r}")
-        for name in ("width", "p_bridge", "mu_max", "kt_over_kn", "n_min"):
+        _number("admissible_mu", self.admissible_mu, allow_inf=True)
+        if not self.admissible_mu > 0:
+            raise UserError(f"admissible_mu must be > 0 (inf = no pruning), got {self.admissible_mu!r}")
+        for name in ("width", "p_bridge", "mu_max", "kt_over_kn", "n_min", "admissible_mu"):
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def as_attrs(self) -> dict:

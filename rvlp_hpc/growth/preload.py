@@ -68,15 +68,15 @@ def preloaded_start(net, fn, ft, kn: float, kt: float, newton: int = 4):
     return pos, (pi[order], pj[order], h[:, 0].copy(), h[:, 1].copy(), floor_h), resid
 
 
-def compatible_forces(net, mu: float, kn: float, interior: float = 0.0):
+def compatible_forces(net, mu: float, kn: float, interior: float = 0.0, *, solver: str = "clarabel"):
     """Admissible forces whose normal overlaps are compatible with disk displacements, by one LP:
     variables u' = kn u (2N, free), cone coordinates a, b >= 0 (N = a + b, T = mu (a - b)), and a
     slack on every balance row (cost 1; the disks that cannot be balanced, e.g. at the open top);
     N_c = kn overlap_c(u) exactly.  ``interior`` > 0: also maximise sum_c s_c with
     0 <= s_c <= interior, a_c >= s_c, b_c >= s_c (every contact as far inside its friction cone as
     it can be, up to ``interior`` mg; the plain LP answer is a vertex, with contacts at N = 0 or
-    at the Coulomb cap).  Returns (fn, ft, u, residual per disk)."""
-    from rvlp_hpc.growth.certify import _linprog, cone_matrix
+    at the Coulomb cap; an interior-point solution is not).  Returns (fn, ft, u, residual per disk)."""
+    from rvlp_hpc.growth.certify import cone_matrix, solve_lp
 
     c, n = len(net), net.n
     g, bvec = cone_matrix(net, mu)
@@ -106,8 +106,12 @@ def compatible_forces(net, mu: float, kn: float, interior: float = 0.0):
         a_ub = sp.vstack([sel, sel2]).tocsr()
         b_ub = np.zeros(2 * c)
         assert a_ub.shape[1] == nv + c
-    res = _linprog(cost, a_ub, b_ub, a_eq, b_eq, bounds)
-    if res.status != 0:
+    # u' is free and only its image B u' is constrained (a loose pack has fewer contacts than 2N
+    # translations): the tie-break picks the least-norm u' for the interior point
+    tie = np.concatenate([np.full(2 * n, 1e-6), np.zeros(a_eq.shape[1] - 2 * n)])
+    res = solve_lp(cost, a_eq, b_eq, a_ub=a_ub, b_ub=b_ub, lower=bounds[:, 0], upper=bounds[:, 1],
+                   tie_break=tie, solver=solver)
+    if res.status not in ("optimal", "almost"):    # "almost": fine here, preloaded_start matches fn exactly
         raise RuntimeError(f"compatible force LP failed: {res.message}")
     x = res.x
     u = x[:2 * n] / kn

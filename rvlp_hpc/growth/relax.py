@@ -47,6 +47,7 @@ class RelaxResult:
     contacts_ft: np.ndarray
     message: str = ""
     bridges_intact: float = math.nan   # fraction of grown bridges whose alpha-beta contact survives
+    preload_mu: float = math.nan       # started from a force network admissible at this mu (NaN: unloaded)
 
     @property
     def delta_phi(self) -> float:
@@ -80,11 +81,30 @@ def compaction(before, after, width, band, top_margin=3.0):
     return lo, hi, band_phi(before, width, lo, hi), band_phi(after, width, lo, hi)
 
 
+PRELOAD_INTERIOR = 0.5    # mg: preloaded forces are kept this far inside their friction cones where they can be
+
+
+def preloaded(positions, width: float, model, mu=None):
+    """The DEM start of ``positions`` preloaded with a compatible force network admissible at
+    ``mu`` (default: the model's; a smaller mu keeps every contact force further inside the DEM's
+    friction cone) (preload.py): (start positions, tangential springs, total unbalanced force in mg)."""
+    from rvlp_hpc.growth.certify import contact_network
+    from rvlp_hpc.growth.preload import compatible_forces, preloaded_start
+
+    net = contact_network(positions, width)
+    fn, ft, _, slack = compatible_forces(net, model.mu if mu is None else mu, model.kn, interior=PRELOAD_INTERIOR)
+    start, springs, _ = preloaded_start(net, fn, ft, model.kn, model.kt)
+    return start, springs, float(slack.sum())
+
+
 def relax(positions, width: float, mu: float, band: tuple, *, model=None, params=None,
-          kind=None, top_margin: float = 3.0) -> RelaxResult:
+          kind=None, top_margin: float = 3.0, preload: bool = False, preload_mu=None) -> RelaxResult:
     """Settle ``positions`` with the DEM at friction ``mu``; phi before/after in the grown pack's
     ``band`` (lo, hi), lowered if the relaxed pack's surface sank below it (:func:`common_band`).
-    ``kind`` (the grown pack's move kinds) enables the count of surviving bridge contacts."""
+    ``kind`` (the grown pack's move kinds) enables the count of surviving bridge contacts.
+    ``preload``: start from the pack's compatible admissible force network (:func:`preloaded`)
+    instead of unloaded contacts, with forces admissible at ``preload_mu`` (default mu); displacements
+    are still measured from ``positions``."""
     from rvlp_hpc.dem import ContactModel, SettleParams, settle
 
     if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu <= 0:
@@ -95,7 +115,10 @@ def relax(positions, width: float, mu: float, band: tuple, *, model=None, params
         params = SettleParams()
     positions = np.asarray(positions, float)
     lo, hi = band
-    res = settle(positions, model, width=float(width), params=params)
+    start, springs = positions, None
+    if preload:
+        start, springs, _ = preloaded(positions, width, model, preload_mu)
+    res = settle(start, model, width=float(width), params=params, springs=springs)
     disp = periodic_displacement(positions, res.positions, width)
     ok = np.all(np.isfinite(res.positions))
     c = res.contacts
@@ -115,4 +138,5 @@ def relax(positions, width: float, mu: float, band: tuple, *, model=None, params
         contacts_i=np.asarray(c.i), contacts_j=np.asarray(c.j), contacts_fn=np.asarray(c.fn),
         contacts_ft=np.asarray(c.ft), message=str(getattr(res, "message", "")),
         bridges_intact=(bridge_contacts_intact(res.positions, kind, width)
-                        if kind is not None and ok else math.nan))
+                        if kind is not None and ok else math.nan),
+        preload_mu=float(model.mu if preload_mu is None else preload_mu) if preload else math.nan)

@@ -126,7 +126,7 @@ def write_relaxed(path, result, *, overwrite: bool = False) -> str:
                        moved_fraction=result.moved_fraction, coordination=result.coordination,
                        steps=result.steps, sim_time=result.sim_time, wall_time=result.wall_time,
                        scene=result.scene, message=result.message,
-                       bridges_intact=result.bridges_intact)
+                       bridges_intact=result.bridges_intact, preload_mu=result.preload_mu)
     return f"/relaxed/{name}"
 
 

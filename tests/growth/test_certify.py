@@ -107,3 +107,76 @@ def test_preloaded_start_is_in_equilibrium():
     # unloaded springs instead: the same positions are far from equilibrium at the first step
     cold = settle(pos, model, width=10.0, params=SettleParams(max_steps=1))
     assert np.abs(cold.forces).max() > 0.1
+
+
+@pytest.mark.parametrize("p_bridge,seed", [(0.05, 1), (0.5, 1), (0.2, 2)])
+def test_interior_point_agrees_with_the_simplex(p_bridge, seed):
+    """The default LP solver (Clarabel's interior point) against scipy's HiGHS on grown packs, one
+    admissible with a margin, one not admissible at any mu, one needing friction: the same decisions,
+    the same least residual and margin (unique optima), mu_min within the bisection's 1 %."""
+    from rvlp_hpc.growth import GrowthParams, grow
+    pack = grow(GrowthParams(n=150 if p_bridge != 0.2 else 200, width=10, p_bridge=p_bridge, seed=seed))
+    net = contact_network(pack.positions, 10.0)
+    for mu in (1.0, 10.0):
+        ip, sx = admissible(net, mu, solver="clarabel"), admissible(net, mu, solver="highs")
+        assert ip.feasible == sx.feasible
+        assert ip.residual == pytest.approx(sx.residual, rel=1e-5, abs=1e-7)
+        if sx.feasible:
+            a, b = equilibrium_matrix(net)
+            assert np.abs(a @ np.concatenate([ip.fn, ip.ft]) - b).max() < 1e-6     # interior-point tolerance
+            assert ip.fn.min() >= 0 and np.all(np.abs(ip.ft) <= mu * ip.fn + 1e-9)
+            assert normal_margin(net, mu, solver="clarabel")[0] == pytest.approx(
+                normal_margin(net, mu, solver="highs")[0], rel=3e-4, abs=1e-7)
+        else:
+            assert set(sx.unbalanced) <= set(ip.unbalanced)    # the simplex picks a vertex of the same optimum
+        hint = mu if sx.feasible else None
+        m_ip, m_sx = (least_friction(net, mu_hint=hint, solver=s) for s in ("clarabel", "highs"))
+        assert m_ip == m_sx or m_ip == pytest.approx(m_sx, rel=0.011)
+
+
+def test_prune_removes_exactly_what_cannot_be_balanced():
+    from rvlp_hpc.growth.certify import prune_to_admissible
+    # the groove stays whole; a disk on one offset support goes (and only it)
+    keep, rounds = prune_to_admissible(groove(0.6), 10.0, 1.0)
+    assert keep.all() and rounds == 0
+    p = np.vstack([groove(0.6), [[8.0, 0.5], [8.3, 0.5 + math.sqrt(1 - 0.09)]]])
+    keep, rounds = prune_to_admissible(p, 10.0, 1.0)
+    assert keep.tolist() == [True, True, True, True, False] and rounds == 1
+    # below the groove's mu_min = tan(theta/2) its top disk cannot be balanced
+    keep, _ = prune_to_admissible(groove(0.6), 10.0, 0.9 * math.tan(math.asin(0.6) / 2))
+    assert keep.tolist() == [True, True, False]
+
+
+def test_admissible_growth_keeps_bridges_whole_and_is_admissible():
+    from rvlp_hpc.growth import GrowthParams, grow
+    from rvlp_hpc.growth.kernels import KIND_ALPHA, KIND_BETA
+    raw = grow(GrowthParams(n=150, width=10, p_bridge=0.5, seed=1))
+    assert not admissible(contact_network(raw.positions, 10.0), 10.0).feasible
+    pack = grow(GrowthParams(n=150, width=10, p_bridge=0.5, seed=1, admissible_mu=10.0))
+    assert 0 < pack.stats["pruned_disks"] == 150 - pack.n
+    assert admissible(contact_network(pack.positions, 10.0), 10.0).feasible
+    a = np.flatnonzero(pack.kind == KIND_ALPHA)
+    assert np.all(pack.kind[a + 1] == KIND_BETA) and np.all(pack.supports[a, 1] == a + 1)
+    # the kept disks are the raw pack's, in order; supports renumbered
+    kept = np.flatnonzero((raw.positions[:, None, :] == pack.positions[None]).all(axis=2).any(axis=1))
+    assert np.array_equal(raw.positions[kept], pack.positions)
+    for col in (0, 1):          # every kept support still touches its disk
+        s = pack.supports[:, col]
+        ok = s >= 0
+        d = pack.positions[ok] - pack.positions[s[ok]]
+        d[:, 0] -= 10.0 * np.round(d[:, 0] / 10.0)
+        assert np.allclose(np.hypot(d[:, 0], d[:, 1]), 1.0, atol=1e-9)
+
+
+def test_preloaded_relaxation_of_an_admissible_pack_stays_put():
+    """A small admissible pack relaxed from its compatible admissible forces: settled, with only
+    elastic motion; from unloaded contacts the same pack moves more."""
+    from rvlp_hpc.dem import SettleParams
+    from rvlp_hpc.growth import Band, GrowthParams, band_limits, grow
+    from rvlp_hpc.growth.relax import relax
+    pack = grow(GrowthParams(n=200, width=10, p_bridge=0.2, seed=2, admissible_mu=10.0))
+    band = band_limits(pack.positions, 10.0, Band(floor_margin=2, top_margin=2))
+    pre = relax(pack.positions, 10.0, 10.0, band, params=SettleParams(max_steps=20000), kind=pack.kind,
+                preload=True)
+    assert pre.preload_mu == 10.0 and pre.status == "settled"
+    assert pre.mean_displacement < 2e-3 and abs(pre.delta_phi) < 1e-3

@@ -1,0 +1,70 @@
+"""Packs that stay put (issue 14): grown and made admissible at a friction below the DEM's, then
+relaxed from that admissible force network.
+
+    NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/bench_stay_put.py --mu 10 --margin 0.5 \
+        [--p-bridge 0.5] [--n 10000] [--width 100] [--seed 1] [--rest-window 2] [--unloaded] [--out PACK.h5]
+
+Per run: growth with mu_max = admissible_mu = margin * mu (the disks the admissibility programme
+cannot balance removed, certify.prune_to_admissible), the static certificate at mu, and the DEM
+relaxation at mu from the compatible force network admissible at margin * mu (relax(preload=True));
+--unloaded also relaxes from unloaded contacts (the standard start).  "settled" is the DEM's rest
+criterion held for --rest-window tau (default 2 tau, four times the DEM default: a slowly growing
+instability cannot pass it).  Stays put: settled, |dphi| <= 0.005, mean displacement <= 0.02 D.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+from rvlp_hpc.dem import SettleParams
+from rvlp_hpc.growth import Band, GrowthParams, band_limits, band_phi, grow
+from rvlp_hpc.growth.certify import STAY_PUT_DISP, STAY_PUT_DPHI, certify_statics
+from rvlp_hpc.growth.relax import relax
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mu", type=float, required=True)
+    ap.add_argument("--margin", type=float, default=0.5)
+    ap.add_argument("--p-bridge", type=float, default=0.5)
+    ap.add_argument("--n", type=int, default=10000)
+    ap.add_argument("--width", type=float, default=100.0)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--rest-window", type=float, default=2.0)
+    ap.add_argument("--max-steps", type=int, default=100000)
+    ap.add_argument("--unloaded", action="store_true")
+    ap.add_argument("--out", default=None, help="also write the pack file (rvlp grow format)")
+    a = ap.parse_args()
+    mu_g = a.margin * a.mu
+    t0, c0 = time.perf_counter(), time.process_time()
+    pk = grow(GrowthParams(n=a.n, width=a.width, seed=a.seed, p_bridge=a.p_bridge, mu_max=mu_g, admissible_mu=mu_g))
+    tg, cg = time.perf_counter() - t0, time.process_time() - c0
+    band = band_limits(pk.positions, a.width, Band())
+    phi = band_phi(pk.positions, a.width, *band)
+    print(f"load {os.getloadavg()[0]:.1f}; N {a.n} W {a.width:g} seed {a.seed} p_bridge {a.p_bridge:g}, grown at mu {mu_g:g}: "
+          f"{pk.n} disks after pruning {pk.stats['pruned_disks']} in {pk.stats['prune_rounds']} rounds, "
+          f"bridge fraction {pk.bridge_fraction:.3f}, phi {phi:.4f} in [{band[0]:.1f}, {band[1]:.1f}] D; "
+          f"growth + pruning {tg:.1f} s wall, {cg:.1f} s CPU", flush=True)
+    if a.out:
+        from rvlp_hpc.growth.store import write_pack
+        write_pack(a.out, pk, band[0], band[1], phi, band=Band(), overwrite=True)
+    t0, c0 = time.perf_counter(), time.process_time()
+    cert = certify_statics(pk.positions, a.width, a.mu)[0]
+    print(f"certificate at mu {a.mu:g}: admissible {cert.admissible}, margin {cert.normal_margin:.3g} mg, "
+          f"mu_min {cert.mu_min:.4g}; {time.perf_counter() - t0:.1f} s wall, {time.process_time() - c0:.1f} s CPU; "
+          f"load {os.getloadavg()[0]:.1f}", flush=True)
+    params = SettleParams(max_steps=a.max_steps, rest_window=a.rest_window)
+    for preload in (True, False) if a.unloaded else (True,):
+        t0 = time.perf_counter()
+        r = relax(pk.positions, a.width, a.mu, band, params=params, kind=pk.kind, preload=preload,
+                  preload_mu=mu_g)
+        put = r.status == "settled" and abs(r.delta_phi) <= STAY_PUT_DPHI and r.mean_displacement <= STAY_PUT_DISP
+        print(f"| {a.mu:g} | {a.margin:g} | {a.p_bridge:g} | {pk.n} | {pk.stats['pruned_disks']} | {pk.bridge_fraction:.3f} | "
+              f"{'preloaded' if preload else 'unloaded'} | {r.phi_before:.4f} | {r.phi_after:.4f} | {r.delta_phi:+.5f} | "
+              f"{r.mean_displacement:.2g} | {r.max_displacement:.2g} | {100 * r.moved_fraction:.1f} % | {r.status} "
+              f"({r.sim_time:.1f} τ) | {r.mu_min:.3g} | {'yes' if put else 'no'} | {time.perf_counter() - t0:.0f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
