@@ -5,8 +5,9 @@ bisection), wall time against N on one core; the DEM verdict is not included (se
         [--p-bridge P] [--mu MU] [N ...]
     NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/bench_certify.py --series PNG
 
---series: small packs (N 200-800) at several bridge mixes, each certified at mu = 10 (statics and
-a DEM relaxation of 10^5 steps): phi and mu_min against N and against the bridge fraction.
+--series: packs grown and made admissible at mu = 5, certified at mu = 10 (statics and the DEM
+relaxation from the preloaded network): phi and mu_min against N (300 to 10^4, p_bridge 0.5) and
+against the bridge fraction (N = 1000).
 """
 from __future__ import annotations
 
@@ -19,7 +20,11 @@ from rvlp_hpc.growth import GrowthParams, grow
 from rvlp_hpc.growth.certify import certify_statics
 
 
-def series(png):
+def series(png, mu=10.0, margin=0.5):
+    """Packs grown and made admissible at margin * mu (the stay-put procedure of docs/growth.md),
+    certified at mu: statics, and the DEM relaxation at mu from the preloaded admissible network
+    (rest criterion held for 2 tau).  phi and mu_min against N (p_bridge 0.5) and against the
+    bridge fraction (N = 1000)."""
     import numpy as np
 
     from rvlp_hpc.dem import SettleParams
@@ -27,44 +32,51 @@ def series(png):
     from rvlp_hpc.growth.certify import STAY_PUT_DISP, STAY_PUT_DPHI
     from rvlp_hpc.growth.relax import relax
 
+    mu_g = margin * mu
     rows = []
-    print("| N | width | p_bridge | bridge fraction | phi | admissible (mu 10) | mu_min | DEM delta phi | mean disp. (D) | stays put |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    runs = [(400, 16, p) for p in (0.0, 0.05, 0.1, 0.2, 0.5)] + [(n, max(10, round(n / 25)), 0.05) for n in (200, 800)]
+    print(f"grown and pruned at mu = {mu_g:g}, certified and relaxed (preloaded) at mu = {mu:g}\n")
+    print("| N grown | N kept | width | p_bridge | bridge fraction | phi | admissible (mu) | mu_min | DEM | delta phi | mean disp. (D) | certified |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    runs = [(n, round(math.sqrt(n)), 0.5) for n in (300, 1000, 3000, 10000)] + \
+        [(1000, 32, p) for p in (0.0, 0.1, 0.2, 0.35, 0.75, 1.0)]
     for n, w, p in runs:
-        pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=p))
+        pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=p, mu_max=mu_g, admissible_mu=mu_g))
         lo, hi = band_limits(pk.positions, w, Band())
         phi = band_phi(pk.positions, w, lo, hi)
-        c = certify_statics(pk.positions, w, 10.0, with_margins=False)[0]
-        r = relax(pk.positions, w, 10.0, (lo, hi), params=SettleParams(max_steps=100000), kind=pk.kind)
-        put = abs(r.delta_phi) <= STAY_PUT_DPHI and r.mean_displacement <= STAY_PUT_DISP
-        rows.append((n, pk.bridge_fraction, phi, c.mu_min, c.admissible, put))
-        print(f"| {n} | {w} | {p} | {pk.bridge_fraction:.3f} | {phi:.4f} | {c.admissible} | {c.mu_min:.3g} | "
-              f"{r.delta_phi:+.4f} | {r.mean_displacement:.3g} | {put} ({r.status}) |", flush=True)
+        c = certify_statics(pk.positions, w, mu, with_margins=False)[0]
+        r = relax(pk.positions, w, mu, (lo, hi), params=SettleParams(max_steps=100000, rest_window=2.0),
+                  kind=pk.kind, preload=True, preload_mu=mu_g)
+        put = r.status == "settled" and abs(r.delta_phi) <= STAY_PUT_DPHI and r.mean_displacement <= STAY_PUT_DISP
+        rows.append((pk.n, pk.bridge_fraction, phi, c.mu_min, c.admissible and put, p))
+        print(f"| {n} | {pk.n} | {w} | {p} | {pk.bridge_fraction:.3f} | {phi:.4f} | {c.admissible} | {c.mu_min:.3g} | "
+              f"{r.status} ({r.sim_time:.1f} τ) | {r.delta_phi:+.5f} | {r.mean_displacement:.2g} | "
+              f"{'yes' if c.admissible and put else 'no'} |", flush=True)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    a = np.array([(n, f, ph, mu if math.isfinite(mu) else np.nan, ok, put) for n, f, ph, mu, ok, put in rows], float)
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
-    for k, (col, lab) in enumerate(((2, "φ in the band"), (3, "μ_min (statics LP)"))):
-        mix = a[:5]
-        for put in (True, False):
-            m = mix[:, 5] == put
-            ax[k].plot(mix[m, 1], mix[m, col], "o" if put else "x", ms=8, color="tab:green" if put else "tab:red",
-                       label="stays put at μ = 10 (|Δφ| ≤ 0.005, mean disp. ≤ 0.02 D)" if put
-                       else "moves in the DEM at μ = 10")
-        ax[k].set_xlabel("bridge fraction (N = 400, all admissible at μ = 10)")
-        ax[k].set_ylabel(lab)
-        ax[k].legend(fontsize=7)
-    sz = a[[5, 1, 6]]                      # p_bridge 0.05 at N = 200, 400, 800
-    ax[2].plot(sz[:, 0], sz[:, 2], "o-", label="φ")
-    ax2 = ax[2].twinx()
-    ax2.plot(sz[:, 0], sz[:, 3], "s--", color="tab:orange", label="μ_min")
-    ax[2].set_xscale("log")
-    ax[2].set_xlabel("N (p_bridge 0.05)")
-    ax[2].set_ylabel("φ")
-    ax2.set_ylabel("μ_min")
-    ax[2].set_title("p_bridge 0.05 packs against N", fontsize=9)
+    a = np.array([(n, f, ph, mu_ if math.isfinite(mu_) else np.nan, ok, p) for n, f, ph, mu_, ok, p in rows], float)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    by_n, by_f = a[:4], np.vstack([a[4:], a[1:2]])
+    by_f = by_f[np.argsort(by_f[:, 1])]
+    for axis, data, xcol, xlab, xlog in ((ax[0], by_n, 0, "N (p_bridge 0.5, W = √N)", True),
+                                         (ax[1], by_f, 1, "bridge fraction (N = 1000, W = 32)", False)):
+        ok = data[:, 4] == 1
+        axis.plot(data[:, xcol], data[:, 2], "-", color="tab:blue", lw=0.8)
+        axis.plot(data[ok, xcol], data[ok, 2], "o", color="tab:blue", label="φ (certified)")
+        axis.plot(data[~ok, xcol], data[~ok, 2], "x", color="tab:red", ms=9, label="φ (not certified)")
+        axis.set_ylabel("φ in the band", color="tab:blue")
+        axis.set_xlabel(xlab)
+        if xlog:
+            axis.set_xscale("log")
+        twin = axis.twinx()
+        twin.plot(data[:, xcol], data[:, 3], "s--", color="tab:orange", label="μ_min (statics)")
+        twin.set_ylabel("μ_min (least friction for admissibility)", color="tab:orange")
+        twin.set_ylim(0, max(1.0, np.nanmax(data[:, 3]) * 1.15))
+        h1, l1 = axis.get_legend_handles_labels()
+        h2, l2 = twin.get_legend_handles_labels()
+        axis.legend(h1 + h2, l1 + l2, fontsize=7, loc="best")
+    fig.suptitle(f"packs grown and made admissible at μ = {mu_g:g}, certified at μ = {mu:g} "
+                 f"(admissible + preloaded DEM relaxation stays put)", fontsize=9)
     fig.tight_layout()
     fig.savefig(png, dpi=120)
     print(f"wrote {png}")

@@ -34,7 +34,14 @@ def main():
     ap.add_argument("--rest-window", type=float, default=2.0)
     ap.add_argument("--max-steps", type=int, default=100000)
     ap.add_argument("--unloaded", action="store_true")
+    ap.add_argument("--no-certificate", action="store_true",
+                    help="skip the static certificate at mu (the pack is admissible at margin * mu by construction)")
+    ap.add_argument("--kick", type=float, default=0.0,
+                    help="also relax the preloaded start with random initial velocities of this rms (sqrt(gD))")
     ap.add_argument("--out", default=None, help="also write the pack file (rvlp grow format)")
+    ap.add_argument("--figures", default=None, metavar="PREFIX",
+                    help="write PREFIX_forces.png (the certified pack's force network) and PREFIX_overlay_<run>.png")
+    ap.add_argument("--view-height", type=float, default=None, help="figures: show y <= this (D)")
     a = ap.parse_args()
     mu_g = a.margin * a.mu
     t0, c0 = time.perf_counter(), time.process_time()
@@ -50,20 +57,40 @@ def main():
         from rvlp_hpc.growth.store import write_pack
         write_pack(a.out, pk, band[0], band[1], phi, band=Band(), overwrite=True)
     t0, c0 = time.perf_counter(), time.process_time()
-    cert = certify_statics(pk.positions, a.width, a.mu)[0]
-    print(f"certificate at mu {a.mu:g}: admissible {cert.admissible}, margin {cert.normal_margin:.3g} mg, "
+    if not a.no_certificate:
+        cert, net, fn = certify_statics(pk.positions, a.width, a.mu)
+        print(f"certificate at mu {a.mu:g}: admissible {cert.admissible}, margin {cert.normal_margin:.3g} mg, "
           f"mu_min {cert.mu_min:.4g}; {time.perf_counter() - t0:.1f} s wall, {time.process_time() - c0:.1f} s CPU; "
           f"load {os.getloadavg()[0]:.1f}", flush=True)
+    if a.figures and not a.no_certificate:
+        from rvlp_hpc.growth.plot import plot_force_network
+        plot_force_network(f"{a.figures}_forces.png", net, fn, pk.kind,
+                           f"N = {pk.n}, W = {a.width:g}: admissible at μ = {a.mu:g} ({'yes' if cert.admissible else 'NO'}), "
+                           f"μ_min = {cert.mu_min:.3g}, φ = {phi:.4f}; least-load forces, line width ∝ normal force",
+                           unbalanced=cert.unbalanced, max_height=a.view_height)
     params = SettleParams(max_steps=a.max_steps, rest_window=a.rest_window)
-    for preload in (True, False) if a.unloaded else (True,):
+    import numpy as np
+    runs = [("preloaded", True, None)]
+    if a.kick > 0:
+        v = np.random.default_rng(np.random.SeedSequence(a.seed, spawn_key=(3,))).normal(0.0, a.kick, (pk.n, 2))
+        runs.append((f"preloaded + kick {a.kick:g}", True, v))
+    if a.unloaded:
+        runs.append(("unloaded", False, None))
+    for label, preload, v in runs:
         t0 = time.perf_counter()
         r = relax(pk.positions, a.width, a.mu, band, params=params, kind=pk.kind, preload=preload,
-                  preload_mu=mu_g)
+                  preload_mu=mu_g, velocities=v)
         put = r.status == "settled" and abs(r.delta_phi) <= STAY_PUT_DPHI and r.mean_displacement <= STAY_PUT_DISP
         print(f"| {a.mu:g} | {a.margin:g} | {a.p_bridge:g} | {pk.n} | {pk.stats['pruned_disks']} | {pk.bridge_fraction:.3f} | "
-              f"{'preloaded' if preload else 'unloaded'} | {r.phi_before:.4f} | {r.phi_after:.4f} | {r.delta_phi:+.5f} | "
+              f"{label} | {r.phi_before:.4f} | {r.phi_after:.4f} | {r.delta_phi:+.5f} | "
               f"{r.mean_displacement:.2g} | {r.max_displacement:.2g} | {100 * r.moved_fraction:.1f} % | {r.status} "
               f"({r.sim_time:.1f} τ) | {r.mu_min:.3g} | {'yes' if put else 'no'} | {time.perf_counter() - t0:.0f} |", flush=True)
+        if a.figures:
+            from rvlp_hpc.growth.plot import plot_overlay
+            tag = label.split()[0] + ("_kick" if v is not None else "")
+            plot_overlay(f"{a.figures}_overlay_{tag}.png", pk.positions, r.positions, a.width,
+                         f"grown (outlines) vs relaxed at μ = {a.mu:g}, {label} ({r.status}): Δφ = {r.delta_phi:+.4f}, "
+                         f"mean displacement {r.mean_displacement:.2g} D", max_height=a.view_height)
 
 
 if __name__ == "__main__":

@@ -350,11 +350,15 @@ def prune_to_admissible(positions, width: float, mu: float, *, partner=None, max
     for rounds in range(max_rounds):
         idx = np.flatnonzero(keep)
         net = contact_network(p[idx], width)
-        adm = admissible(net, mu, solver=solver)
-        if adm.feasible:
+        g, b = cone_matrix(net, mu)
+        slack = _residual_programme(net, mu, g, b, solver)[2]     # one programme decides and locates
+        if slack.sum() <= RESIDUAL_TOL:
             return keep, rounds
-        bad = np.zeros(len(idx), bool)
-        bad[adm.unbalanced] = True
+        bad = slack > RESIDUAL_TOL
+        if not bad.any():       # a residual spread thin (interior point): the feasibility programme decides
+            if is_admissible(net, mu, solver=solver):
+                return keep, rounds
+            bad = slack >= 0.5 * slack.max()
         link = (net.j >= 0) & bad[net.i] & bad[np.maximum(net.j, 0)]
         graph = sp.csr_matrix((np.ones(int(link.sum())), (net.i[link], net.j[link])), shape=(len(idx),) * 2)
         _, label = connected_components(graph, directed=False)

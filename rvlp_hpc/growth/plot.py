@@ -120,3 +120,38 @@ def plot_force_network(path, net, fn, kind, title, unbalanced=(), max_height=Non
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_overlay(path, before, after, width, title, max_height=None):
+    """Grown and relaxed pack on one picture: the relaxed disks filled, coloured by their
+    displacement (log scale, 1e-4 to 1 D), the grown disks drawn over them as thin outlines, so a
+    disk that stayed put sits exactly in its outline."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PatchCollection
+    from matplotlib.colors import LogNorm
+
+    d = after - before
+    d[:, 0] -= width * np.round(d[:, 0] / width)
+    disp = np.clip(np.hypot(d[:, 0], d[:, 1]), 1e-4, 1.0)
+    h = float(max(before[:, 1].max(), after[:, 1].max())) + 1 if max_height is None else max_height
+    fig_w = 9.0
+    fig, ax = plt.subplots(figsize=(fig_w, min(max(3.0, fig_w * h / width * 0.85 + 1.0), 14.0)))
+    show = (after[:, 1] < h + 1) | (before[:, 1] < h + 1)
+    filled = PatchCollection([plt.Circle((x % width, y), 0.5) for x, y in after[show]], cmap="viridis",
+                             norm=LogNorm(1e-4, 1.0), linewidths=0.0)
+    filled.set_array(disp[show])
+    ax.add_collection(filled)
+    ax.add_collection(PatchCollection([plt.Circle((x % width, y), 0.5) for x, y in before[show]],
+                                      facecolors="none", edgecolors="k", linewidths=0.35))
+    fig.colorbar(filled, ax=ax, fraction=0.03, pad=0.01, label="displacement (D), relaxed vs grown")
+    ax.set_xlim(0, width)
+    ax.set_ylim(0, h)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x / D")
+    ax.set_ylabel("y / D")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -98,13 +98,14 @@ def preloaded(positions, width: float, model, mu=None):
 
 
 def relax(positions, width: float, mu: float, band: tuple, *, model=None, params=None,
-          kind=None, top_margin: float = 3.0, preload: bool = False, preload_mu=None) -> RelaxResult:
+          kind=None, top_margin: float = 3.0, preload: bool = False, preload_mu=None,
+          velocities=None) -> RelaxResult:
     """Settle ``positions`` with the DEM at friction ``mu``; phi before/after in the grown pack's
     ``band`` (lo, hi), lowered if the relaxed pack's surface sank below it (:func:`common_band`).
     ``kind`` (the grown pack's move kinds) enables the count of surviving bridge contacts.
     ``preload``: start from the pack's compatible admissible force network (:func:`preloaded`)
     instead of unloaded contacts, with forces admissible at ``preload_mu`` (default mu); displacements
-    are still measured from ``positions``."""
+    are still measured from ``positions``.  ``velocities`` (N, 2): an initial kick (perturbation test)."""
     from rvlp_hpc.dem import ContactModel, SettleParams, settle
 
     if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu <= 0:
@@ -118,7 +119,7 @@ def relax(positions, width: float, mu: float, band: tuple, *, model=None, params
     start, springs = positions, None
     if preload:
         start, springs, _ = preloaded(positions, width, model, preload_mu)
-    res = settle(start, model, width=float(width), params=params, springs=springs)
+    res = settle(start, model, width=float(width), params=params, springs=springs, velocities=velocities)
     disp = periodic_displacement(positions, res.positions, width)
     ok = np.all(np.isfinite(res.positions))
     c = res.contacts
