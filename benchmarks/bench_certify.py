@@ -5,9 +5,10 @@ bisection), wall time against N on one core; the DEM verdict is not included (se
         [--p-bridge P] [--mu MU] [N ...]
     NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/bench_certify.py --series PNG
 
+--one-programme N ...: CPU time of one residual programme per size (the unit cost).
 --series: packs grown and made admissible at mu = 5, certified at mu = 10 (statics and the DEM
-relaxation from the preloaded network): phi and mu_min against N (300 to 10^4, p_bridge 0.5) and
-against the bridge fraction (N = 1000).
+relaxation from the preloaded network): phi and mu_min against N (300 to 3000, p_bridge 0.5) and
+against the bridge fraction (N = 1000); 3·10⁴ DEM steps.
 """
 from __future__ import annotations
 
@@ -37,14 +38,19 @@ def series(png, mu=10.0, margin=0.5):
     print(f"grown and pruned at mu = {mu_g:g}, certified and relaxed (preloaded) at mu = {mu:g}\n")
     print("| N grown | N kept | width | p_bridge | bridge fraction | phi | admissible (mu) | mu_min | DEM | delta phi | mean disp. (D) | certified |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    runs = [(n, round(math.sqrt(n)), 0.5) for n in (300, 1000, 3000, 10000)] + \
-        [(1000, 32, p) for p in (0.0, 0.1, 0.2, 0.35, 0.75, 1.0)]
+    from rvlp_hpc.errors import UserError
+    sizes = (300, 1000, 3000)
+    runs = [(n, round(math.sqrt(n)), 0.5) for n in sizes] + [(1000, 32, p) for p in (0.0, 0.1, 0.2, 0.35, 0.75)]
     for n, w, p in runs:
         pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=p, mu_max=mu_g, admissible_mu=mu_g))
-        lo, hi = band_limits(pk.positions, w, Band())
+        try:
+            lo, hi = band_limits(pk.positions, w, Band())
+        except UserError:       # the pruning cascaded: too few disks left for a band
+            print(f"| {n} | {pk.n} | {w} | {p} | {pk.bridge_fraction:.3f} | – (no band left) | – | – | – | – | – | no |")
+            continue
         phi = band_phi(pk.positions, w, lo, hi)
         c = certify_statics(pk.positions, w, mu, with_margins=False)[0]
-        r = relax(pk.positions, w, mu, (lo, hi), params=SettleParams(max_steps=100000, rest_window=2.0),
+        r = relax(pk.positions, w, mu, (lo, hi), params=SettleParams(max_steps=30000, rest_window=2.0),
                   kind=pk.kind, preload=True, preload_mu=mu_g)
         put = r.status == "settled" and abs(r.delta_phi) <= STAY_PUT_DPHI and r.mean_displacement <= STAY_PUT_DISP
         rows.append((pk.n, pk.bridge_fraction, phi, c.mu_min, c.admissible and put, p))
@@ -56,7 +62,8 @@ def series(png, mu=10.0, margin=0.5):
     import matplotlib.pyplot as plt
     a = np.array([(n, f, ph, mu_ if math.isfinite(mu_) else np.nan, ok, p) for n, f, ph, mu_, ok, p in rows], float)
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-    by_n, by_f = a[:4], np.vstack([a[4:], a[1:2]])
+    k = len(sizes)
+    by_n, by_f = a[:k], np.vstack([a[k:], a[1:2]])
     by_f = by_f[np.argsort(by_f[:, 1])]
     for axis, data, xcol, xlab, xlog in ((ax[0], by_n, 0, "N (p_bridge 0.5, W = √N)", True),
                                          (ax[1], by_f, 1, "bridge fraction (N = 1000, W = 32)", False)):
@@ -82,11 +89,40 @@ def series(png, mu=10.0, margin=0.5):
     print(f"wrote {png}")
 
 
+def one_programme(sizes, method="qdldl"):
+    """CPU time and iterations of one residual programme (the always-feasible L1 programme) on the
+    raw p_bridge 0.5 pack of N disks, W = sqrt(N), mu = 10: the unit cost of the certificate."""
+    import clarabel
+    import numpy as np
+    import scipy.sparse as sp
+
+    from rvlp_hpc.growth import certify as C
+    for n in sizes:
+        w = round(math.sqrt(n))
+        pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=0.5))
+        net = C.contact_network(pk.positions, w)
+        g, b = C.cone_matrix(net, 10.0)
+        c, m = len(net), 3 * net.n
+        a = sp.vstack([sp.hstack([g, sp.identity(m), -sp.identity(m)]), -sp.identity(2 * c + 2 * m)]).tocsc()
+        nv = 2 * c + 2 * m
+        st = clarabel.DefaultSettings()
+        st.verbose = False
+        st.direct_solve_method = method
+        t = time.process_time()
+        sol = clarabel.DefaultSolver(sp.csc_matrix((nv, nv)), np.concatenate([np.full(2 * c, 1e-7), np.ones(2 * m)]),
+                                     a, np.concatenate([b, np.zeros(nv)]),
+                                     [clarabel.ZeroConeT(m), clarabel.NonnegativeConeT(nv)], st).solve()
+        print(f"N {n}: {sol.status}, {sol.iterations} iterations, {time.process_time() - t:.1f} s CPU ({method})", flush=True)
+
+
 def main():
     import os
     args = sys.argv[1:]
     if args[:1] == ["--series"]:
         series(args[1])
+        return
+    if args[:1] == ["--one-programme"]:
+        one_programme([int(float(a)) for a in args[1:]])
         return
     opts = {"--p-bridge": 0.5, "--mu": 10.0, "--solver": "clarabel"}
     while args[:1] and args[0] in opts:
