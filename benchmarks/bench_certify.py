@@ -7,8 +7,8 @@ bisection), wall time against N on one core; the DEM verdict is not included (se
 
 --one-programme N ...: CPU time of one residual programme per size (the unit cost).
 --series: packs grown and made admissible at mu = 5, certified at mu = 10 (statics and the DEM
-relaxation from the preloaded network): phi and mu_min against N (300 to 3000, p_bridge 0.5) and
-against the bridge fraction (N = 1000); 3·10⁴ DEM steps.
+relaxation from the preloaded network): phi and mu_min against N (300, 400, 1000, p_bridge 0.5) and
+against the bridge fraction (N = 400); 3·10⁴ DEM steps.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ def series(png, mu=10.0, margin=0.5):
     """Packs grown and made admissible at margin * mu (the stay-put procedure of docs/growth.md),
     certified at mu: statics, and the DEM relaxation at mu from the preloaded admissible network
     (rest criterion held for 2 tau).  phi and mu_min against N (p_bridge 0.5) and against the
-    bridge fraction (N = 1000)."""
+    bridge fraction (N = 400)."""
     import numpy as np
 
     from rvlp_hpc.dem import SettleParams
@@ -39,8 +39,8 @@ def series(png, mu=10.0, margin=0.5):
     print("| N grown | N kept | width | p_bridge | bridge fraction | phi | admissible (mu) | mu_min | DEM | delta phi | mean disp. (D) | certified |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     from rvlp_hpc.errors import UserError
-    sizes = (300, 1000, 3000)
-    runs = [(n, round(math.sqrt(n)), 0.5) for n in sizes] + [(1000, 32, p) for p in (0.0, 0.1, 0.2, 0.35, 0.75)]
+    sizes = (300, 400, 1000)
+    runs = [(n, round(math.sqrt(n)), 0.5) for n in sizes] + [(400, 20, p) for p in (0.0, 0.2, 0.35)]
     for n, w, p in runs:
         pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=p, mu_max=mu_g, admissible_mu=mu_g))
         try:
@@ -63,10 +63,10 @@ def series(png, mu=10.0, margin=0.5):
     a = np.array([(n, f, ph, mu_ if math.isfinite(mu_) else np.nan, ok, p) for n, f, ph, mu_, ok, p in rows], float)
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     k = len(sizes)
-    by_n, by_f = a[:k], np.vstack([a[k:], a[1:2]])
+    by_n, by_f = a[:k], np.vstack([a[k:], a[1:2]])     # a[1]: N = 400, p_bridge 0.5
     by_f = by_f[np.argsort(by_f[:, 1])]
     for axis, data, xcol, xlab, xlog in ((ax[0], by_n, 0, "N (p_bridge 0.5, W = √N)", True),
-                                         (ax[1], by_f, 1, "bridge fraction (N = 1000, W = 32)", False)):
+                                         (ax[1], by_f, 1, "bridge fraction (N = 400, W = 20)", False)):
         ok = data[:, 4] == 1
         axis.plot(data[:, xcol], data[:, 2], "-", color="tab:blue", lw=0.8)
         axis.plot(data[ok, xcol], data[ok, 2], "o", color="tab:blue", label="φ (certified)")

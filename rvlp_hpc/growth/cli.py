@@ -83,7 +83,7 @@ def run_grow(args) -> int:
     if args.out is None:
         raise UserError("--out is required (the pack file to write)")
     mu_max = args.mu_max if args.mu_max is not None else (
-        args.admissible_mu if isinstance(args.admissible_mu, float) and math.isfinite(args.admissible_mu) else math.inf)
+        args.admissible_mu if math.isfinite(args.admissible_mu) and args.admissible_mu > 0 else math.inf)
     params = GrowthParams(n=args.n, width=args.width, p_bridge=args.p_bridge, mu_max=mu_max,
                           max_tries=args.max_tries, seed=args.seed,
                           bridge_rule=args.bridge_rule, n_min=args.n_min, admissible_mu=args.admissible_mu)
