@@ -1,11 +1,14 @@
 """Growth plus static certificate (admissibility LP at mu, max-min normal force, mu_min by
 bisection), wall time against N on one core; the DEM verdict is not included (see docs/growth.md).
 
-    NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/bench_certify.py [--p-bridge P] [N ...]
+    NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/bench_certify.py [--solver highs|clarabel]
+        [--p-bridge P] [--mu MU] [N ...]
     NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/bench_certify.py --series PNG
 
---series: small packs (N 200-800) at several bridge mixes, each certified at mu = 10 (statics and
-a DEM relaxation of 10^5 steps): phi and mu_min against N and against the bridge fraction.
+--one-programme N ...: CPU time of one residual programme per size (the unit cost).
+--series: packs grown and made admissible at mu = 5, certified at mu = 10 (statics and the DEM
+relaxation from the preloaded network): phi and mu_min against N (300, 400, 1000, p_bridge 0.5) and
+against the bridge fraction (N = 400); 3·10⁴ DEM steps.
 """
 from __future__ import annotations
 
@@ -18,7 +21,11 @@ from rvlp_hpc.growth import GrowthParams, grow
 from rvlp_hpc.growth.certify import certify_statics
 
 
-def series(png):
+def series(png, mu=10.0, margin=0.5):
+    """Packs grown and made admissible at margin * mu (the stay-put procedure of docs/growth.md),
+    certified at mu: statics, and the DEM relaxation at mu from the preloaded admissible network
+    (rest criterion held for 2 tau).  phi and mu_min against N (p_bridge 0.5) and against the
+    bridge fraction (N = 400)."""
     import numpy as np
 
     from rvlp_hpc.dem import SettleParams
@@ -26,72 +33,117 @@ def series(png):
     from rvlp_hpc.growth.certify import STAY_PUT_DISP, STAY_PUT_DPHI
     from rvlp_hpc.growth.relax import relax
 
+    mu_g = margin * mu
     rows = []
-    print("| N | width | p_bridge | bridge fraction | phi | admissible (mu 10) | mu_min | DEM delta phi | mean disp. (D) | stays put |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    runs = [(400, 16, p) for p in (0.0, 0.05, 0.1, 0.2, 0.5)] + [(n, max(10, round(n / 25)), 0.05) for n in (200, 800)]
+    print(f"grown and pruned at mu = {mu_g:g}, certified and relaxed (preloaded) at mu = {mu:g}\n")
+    print("| N grown | N kept | width | p_bridge | bridge fraction | phi | admissible (mu) | mu_min | DEM | delta phi | mean disp. (D) | certified |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    from rvlp_hpc.errors import UserError
+    sizes = (300, 400, 1000)
+    runs = [(n, round(math.sqrt(n)), 0.5) for n in sizes] + [(400, 20, p) for p in (0.0, 0.2, 0.35)]
     for n, w, p in runs:
-        pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=p))
-        lo, hi = band_limits(pk.positions, w, Band())
+        pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=p, mu_max=mu_g, admissible_mu=mu_g))
+        try:
+            lo, hi = band_limits(pk.positions, w, Band())
+        except UserError:       # the pruning cascaded: too few disks left for a band
+            print(f"| {n} | {pk.n} | {w} | {p} | {pk.bridge_fraction:.3f} | – (no band left) | – | – | – | – | – | no |")
+            continue
         phi = band_phi(pk.positions, w, lo, hi)
-        c = certify_statics(pk.positions, w, 10.0, with_margins=False)[0]
-        r = relax(pk.positions, w, 10.0, (lo, hi), params=SettleParams(max_steps=100000), kind=pk.kind)
-        put = abs(r.delta_phi) <= STAY_PUT_DPHI and r.mean_displacement <= STAY_PUT_DISP
-        rows.append((n, pk.bridge_fraction, phi, c.mu_min, c.admissible, put))
-        print(f"| {n} | {w} | {p} | {pk.bridge_fraction:.3f} | {phi:.4f} | {c.admissible} | {c.mu_min:.3g} | "
-              f"{r.delta_phi:+.4f} | {r.mean_displacement:.3g} | {put} ({r.status}) |", flush=True)
+        c = certify_statics(pk.positions, w, mu, with_margins=False)[0]
+        r = relax(pk.positions, w, mu, (lo, hi), params=SettleParams(max_steps=30000, rest_window=2.0),
+                  kind=pk.kind, preload=True, preload_mu=mu_g)
+        put = r.status == "settled" and abs(r.delta_phi) <= STAY_PUT_DPHI and r.mean_displacement <= STAY_PUT_DISP
+        rows.append((pk.n, pk.bridge_fraction, phi, c.mu_min, c.admissible and put, p))
+        print(f"| {n} | {pk.n} | {w} | {p} | {pk.bridge_fraction:.3f} | {phi:.4f} | {c.admissible} | {c.mu_min:.3g} | "
+              f"{r.status} ({r.sim_time:.1f} τ) | {r.delta_phi:+.5f} | {r.mean_displacement:.2g} | "
+              f"{'yes' if c.admissible and put else 'no'} |", flush=True)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    a = np.array([(n, f, ph, mu if math.isfinite(mu) else np.nan, ok, put) for n, f, ph, mu, ok, put in rows], float)
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
-    for k, (col, lab) in enumerate(((2, "φ in the band"), (3, "μ_min (statics LP)"))):
-        mix = a[:5]
-        for put in (True, False):
-            m = mix[:, 5] == put
-            ax[k].plot(mix[m, 1], mix[m, col], "o" if put else "x", ms=8, color="tab:green" if put else "tab:red",
-                       label="stays put at μ = 10 (|Δφ| ≤ 0.005, mean disp. ≤ 0.02 D)" if put
-                       else "moves in the DEM at μ = 10")
-        ax[k].set_xlabel("bridge fraction (N = 400, all admissible at μ = 10)")
-        ax[k].set_ylabel(lab)
-        ax[k].legend(fontsize=7)
-    sz = a[[5, 1, 6]]                      # p_bridge 0.05 at N = 200, 400, 800
-    ax[2].plot(sz[:, 0], sz[:, 2], "o-", label="φ")
-    ax2 = ax[2].twinx()
-    ax2.plot(sz[:, 0], sz[:, 3], "s--", color="tab:orange", label="μ_min")
-    ax[2].set_xscale("log")
-    ax[2].set_xlabel("N (p_bridge 0.05)")
-    ax[2].set_ylabel("φ")
-    ax2.set_ylabel("μ_min")
-    ax[2].set_title("p_bridge 0.05 packs against N", fontsize=9)
+    a = np.array([(n, f, ph, mu_ if math.isfinite(mu_) else np.nan, ok, p) for n, f, ph, mu_, ok, p in rows], float)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    k = len(sizes)
+    by_n, by_f = a[:k], np.vstack([a[k:], a[1:2]])     # a[1]: N = 400, p_bridge 0.5
+    by_f = by_f[np.argsort(by_f[:, 1])]
+    for axis, data, xcol, xlab, xlog in ((ax[0], by_n, 0, "N (p_bridge 0.5, W = √N)", True),
+                                         (ax[1], by_f, 1, "bridge fraction (N = 400, W = 20)", False)):
+        ok = data[:, 4] == 1
+        axis.plot(data[:, xcol], data[:, 2], "-", color="tab:blue", lw=0.8)
+        axis.plot(data[ok, xcol], data[ok, 2], "o", color="tab:blue", label="φ (certified)")
+        axis.plot(data[~ok, xcol], data[~ok, 2], "x", color="tab:red", ms=9, label="φ (not certified)")
+        axis.set_ylabel("φ in the band", color="tab:blue")
+        axis.set_xlabel(xlab)
+        if xlog:
+            axis.set_xscale("log")
+        twin = axis.twinx()
+        twin.plot(data[:, xcol], data[:, 3], "s--", color="tab:orange", label="μ_min (statics)")
+        twin.set_ylabel("μ_min (least friction for admissibility)", color="tab:orange")
+        twin.set_ylim(0, max(1.0, np.nanmax(data[:, 3]) * 1.15))
+        h1, l1 = axis.get_legend_handles_labels()
+        h2, l2 = twin.get_legend_handles_labels()
+        axis.legend(h1 + h2, l1 + l2, fontsize=7, loc="best")
+    fig.suptitle(f"packs grown and made admissible at μ = {mu_g:g}, certified at μ = {mu:g} "
+                 f"(admissible + preloaded DEM relaxation stays put)", fontsize=9)
     fig.tight_layout()
     fig.savefig(png, dpi=120)
     print(f"wrote {png}")
 
 
+def one_programme(sizes, method="qdldl"):
+    """CPU time and iterations of one residual programme (the always-feasible L1 programme) on the
+    raw p_bridge 0.5 pack of N disks, W = sqrt(N), mu = 10: the unit cost of the certificate."""
+    import clarabel
+    import numpy as np
+    import scipy.sparse as sp
+
+    from rvlp_hpc.growth import certify as C
+    for n in sizes:
+        w = round(math.sqrt(n))
+        pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=0.5))
+        net = C.contact_network(pk.positions, w)
+        g, b = C.cone_matrix(net, 10.0)
+        c, m = len(net), 3 * net.n
+        a = sp.vstack([sp.hstack([g, sp.identity(m), -sp.identity(m)]), -sp.identity(2 * c + 2 * m)]).tocsc()
+        nv = 2 * c + 2 * m
+        st = clarabel.DefaultSettings()
+        st.verbose = False
+        st.direct_solve_method = method
+        t = time.process_time()
+        sol = clarabel.DefaultSolver(sp.csc_matrix((nv, nv)), np.concatenate([np.full(2 * c, 1e-7), np.ones(2 * m)]),
+                                     a, np.concatenate([b, np.zeros(nv)]),
+                                     [clarabel.ZeroConeT(m), clarabel.NonnegativeConeT(nv)], st).solve()
+        print(f"N {n}: {sol.status}, {sol.iterations} iterations, {time.process_time() - t:.1f} s CPU ({method})", flush=True)
+
+
 def main():
+    import os
     args = sys.argv[1:]
     if args[:1] == ["--series"]:
         series(args[1])
         return
-    p_bridge = 0.5
-    if args[:1] == ["--p-bridge"]:
-        p_bridge, args = float(args[1]), args[2:]
+    if args[:1] == ["--one-programme"]:
+        one_programme([int(float(a)) for a in args[1:]])
+        return
+    opts = {"--p-bridge": 0.5, "--mu": 10.0, "--solver": "clarabel"}
+    while args[:1] and args[0] in opts:
+        opts[args[0]], args = type(opts[args[0]])(args[1]), args[2:]
+    p_bridge, mu, solver = opts["--p-bridge"], opts["--mu"], opts["--solver"]
     sizes = [int(float(a)) for a in args] or [1000, 3000, 10000]
     grow(GrowthParams(n=50, width=5, seed=0))
-    print(f"machine: {platform.node()} {platform.processor() or platform.machine()}\n")
-    print(f"p_bridge {p_bridge:g}\n")
-    print("| N | width | growth (s) | certificate (s) | admissible at mu = 10 | unbalanced disks | mu_min |")
-    print("|---|---|---|---|---|---|---|")
+    print(f"machine: {platform.node()} {platform.processor() or platform.machine()}; load {os.getloadavg()[0]:.1f}\n")
+    print(f"p_bridge {p_bridge:g}, mu {mu:g}, LP solver {solver}\n")
+    print("| N | width | contacts | growth (s) | certificate wall (s) | certificate CPU (s) | admissible | "
+          "unbalanced disks | margin (mg) | mu_min | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         w = max(20, round(math.sqrt(n)))
         t0 = time.perf_counter()
         pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge))
-        t1 = time.perf_counter()
-        c = certify_statics(pk.positions, w, 10.0)[0]
-        t2 = time.perf_counter()
-        print(f"| {n} | {w} | {t1 - t0:.2f} | {t2 - t1:.1f} | {c.admissible} | {len(c.unbalanced)} | {c.mu_min:.4g} |",
-              flush=True)
+        t1, c1 = time.perf_counter(), time.process_time()
+        c = certify_statics(pk.positions, w, mu, solver=solver)[0]
+        t2, c2 = time.perf_counter(), time.process_time()
+        print(f"| {n} | {w} | {c.contacts} | {t1 - t0:.2f} | {t2 - t1:.1f} | {c2 - c1:.1f} | {c.admissible} | "
+              f"{len(c.unbalanced)} | {c.normal_margin:.3g} | {c.mu_min:.4g} | {os.getloadavg()[0]:.1f} |", flush=True)
 
 
 if __name__ == "__main__":
