@@ -3,7 +3,8 @@ and the working tree) measured in one run, interleaved A B A B ... so that both 
 
     git archive c7772f0 rvlp_hpc | tar -x -C benchmarks/out/old_c7772f0
     NUMBA_NUM_THREADS=1 nice -n 5 .venv/bin/python benchmarks/bench_dem_ab.py \\
-        --tree old=benchmarks/out/old_c7772f0 --tree new=. [--tree lammps=lammps] [--repeats 5] [--starts-file F --count 20]
+        --tree old=benchmarks/out/old_c7772f0 --tree new=. [--tree lammps=lammps] [--repeats 5] [--starts-file F --count 20] \\
+        [--mu 0.05 1.0] [--traj-mu 0.0 0.5]
 
 Each measurement is a fresh subprocess with PYTHONPATH set to the tree (Numba caches warmed by one
 untimed run first); times are CPU seconds of that process (time.process_time). Two workloads:
@@ -79,7 +80,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--starts-file", default=os.path.join(HERE, "out", "lattice_starts.h5"))
     ap.add_argument("--count", type=int, default=20)
-    ap.add_argument("--mu", type=float, nargs="+", default=[0.05, 1.0])
+    ap.add_argument("--mu", type=float, nargs="+", default=[0.05, 1.0], help="mu of the settle workload")
+    ap.add_argument("--traj-mu", type=float, nargs="+", default=[0.0, 0.5], help="mu of the trajectory workload")
     ap.add_argument("--params", default="{}", help="JSON SettleParams overrides for every tree")
     ap.add_argument("--parts", default="trajectory,settle")
     args = ap.parse_args(argv)
@@ -89,7 +91,7 @@ def main(argv=None):
     trees = [t.split("=", 1) for t in args.tree]
     specs = []
     if "trajectory" in args.parts:
-        specs += [dict(kind="trajectory", mu=mu, steps=100_000, params=json.loads(args.params)) for mu in (0.0, 0.5)]
+        specs += [dict(kind="trajectory", mu=mu, steps=100_000, params=json.loads(args.params)) for mu in args.traj_mu]
     if "settle" in args.parts:
         specs += [dict(kind="settle", mu=mu, starts_file=args.starts_file, count=args.count,
                        params=json.loads(args.params)) for mu in args.mu]

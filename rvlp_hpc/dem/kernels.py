@@ -301,21 +301,29 @@ def build_list(x, y, width, skin, use_cells):
 
 
 # ---------------------------------------------------------------------------------------- forces
-@njit(cache=True, error_model="numpy")
-def compute_forces(d, pl, fx, fy, tq, width, c, dt, update):
-    """Net forces (gravity included) and torques; updates the histories. Returns the max overlap."""
+@njit(cache=True, inline="always", error_model="numpy")
+def force_pass(d, pl, fx, fy, tq, width, c, dt, update, check, free):
+    """Net forces (gravity included) and torques; updates the histories.  Returns (max overlap, e).
+
+    With ``check`` (a constant in each of the two functions below, so the compiler drops the extra
+    work from the plain one) the same pass also clears ``free`` for every disk with a disk contact
+    and sums the spring energy of the updated state (e, what ``elastic_energy`` gives): the rest
+    and energy tests then need no pass of their own over the pair list."""
     x, y, vx, vy, om, fh = d.x, d.y, d.vx, d.vy, d.om, d.fh
     pi, pj, hx, hy = pl.pi, pl.pj, pl.hx, pl.hy
     n = x.shape[0]
     hw = 0.5 * width
     maxdel = 0.0
+    e = 0.0
     for i in range(n):
         fx[i] = 0.0
         fy[i] = -1.0
         tq[i] = 0.0
+        if check:
+            free[i] = True
     for p in range(pi.shape[0]):
-        i = pi[p]
-        j = pj[p]
+        i = np.uint64(pi[p])    # unsigned: no negative-index wraparound per array access
+        j = np.uint64(pj[p])
         dx = min_image(x[i] - x[j], width, hw)
         dy = y[i] - y[j]
         r2 = dx * dx + dy * dy
@@ -334,6 +342,10 @@ def compute_forces(d, pl, fx, fy, tq, width, c, dt, update):
             tq[j] -= 0.5 * tor
         if delta > maxdel:
             maxdel = delta
+        if check:
+            free[i] = False
+            free[j] = False
+            e += spring_energy(delta, hx[p] ** 2 + hy[p] ** 2, c)
     for i in range(n):
         if y[i] >= 0.5:
             fh[i] = 0.0
@@ -344,7 +356,22 @@ def compute_forces(d, pl, fx, fy, tq, width, c, dt, update):
         tq[i] += ctq
         if delta > maxdel:
             maxdel = delta
-    return maxdel
+        if check:
+            e += spring_energy(delta, fh[i] ** 2, c)
+    return maxdel, e
+
+
+@njit(cache=True, error_model="numpy")
+def compute_forces(d, pl, fx, fy, tq, width, c, dt, update):
+    """Net forces (gravity included) and torques; updates the histories. Returns the max overlap."""
+    return force_pass(d, pl, fx, fy, tq, width, c, dt, update, False, fx)[0]   # (fx: unused flags)
+
+
+@njit(cache=True, error_model="numpy")
+def compute_forces_and_contacts(d, pl, fx, fy, tq, width, c, dt, free):
+    """compute_forces (histories updated) on a check step: also the disk-contact flags ``free``
+    (False: the disk touches another) and the spring energy.  Returns (max overlap, energy)."""
+    return force_pass(d, pl, fx, fy, tq, width, c, dt, True, True, free)
 
 
 @njit(cache=True, error_model="numpy")
@@ -368,11 +395,16 @@ def elastic_energy(d, pl, width, c):
 
 
 @njit(cache=True, error_model="numpy")
-def total_energy(d, pl, width, c):
-    e = elastic_energy(d, pl, width, c)
+def add_kinetic_and_potential(d, e):
+    """e plus the kinetic (translation and rotation) and potential energy of the disks (mgD)."""
     for i in range(d.x.shape[0]):
         e += 0.5 * (d.vx[i] * d.vx[i] + d.vy[i] * d.vy[i]) + HALF_I * d.om[i] * d.om[i] + d.y[i]
     return e
+
+
+@njit(cache=True, error_model="numpy")
+def total_energy(d, pl, width, c):
+    return add_kinetic_and_potential(d, elastic_energy(d, pl, width, c))
 
 
 @njit(cache=True, error_model="numpy")
@@ -442,9 +474,8 @@ def run(d, pl, width, c, ctl, rec):
     quiet window (when settled; rattlers' horizontal force and torque excluded).
     """
     x, y, th, vx, vy, om = d.x, d.y, d.th, d.vx, d.vy, d.om
-    pi, pj, hx, hy = pl.pi, pl.pj, pl.hx, pl.hy
-    # the records' fields as locals, and the pair list as plain arrays in the loop (rebuilt as a
-    # PairList at each call): the loop then looks to the compiler as it did with loose arguments
+    # the records' fields as locals; ``pl`` is rebuilt only when the list is (a record built per
+    # step costs atomic reference counts of its arrays: 5 % of a frictionless step, measured)
     dt, max_steps, check_interval, rest_ke = ctl.dt, ctl.max_steps, ctl.check_interval, ctl.rest_ke
     rest_force, window_checks, max_overlap = ctl.rest_force, ctl.window_checks, ctl.max_overlap
     skin, use_cells, rec_every = ctl.skin, ctl.use_cells, ctl.rec_every
@@ -471,6 +502,7 @@ def run(d, pl, width, c, ctl, rec):
     sfy = np.zeros(n)
     stq = np.zeros(n)
     rest_disp2 = ctl.rest_disp * ctl.rest_disp
+    elastic = 0.0
     step = 0
     status = STATUS_STEP_LIMIT
     reason = REASON_NONE
@@ -497,13 +529,16 @@ def run(d, pl, width, c, ctl, rec):
                 break
             wrap_x(x, width)   # wrapped by whole widths: the minimum image keeps xw, x0 valid
             npi, npj = build_list(x, y, width, skin, use_cells)
-            hx, hy = carry_history(n, pi, pj, hx, hy, npi, npj)
-            pi = npi
-            pj = npj
+            hx, hy = carry_history(n, pl.pi, pl.pj, pl.hx, pl.hy, npi, npj)
+            pl = PairList(npi, npj, hx, hy)
             x0[:] = x
             y0[:] = y
             rebuilds += 1
-        dmax = compute_forces(d, PairList(pi, pj, hx, hy), fx, fy, tq, width, c, dt, True)
+        check = step % check_interval == 0
+        if check:      # the rest test's contact flags and the spring energy come with the forces
+            dmax, elastic = compute_forces_and_contacts(d, pl, fx, fy, tq, width, c, dt, free)
+        else:
+            dmax = compute_forces(d, pl, fx, fy, tq, width, c, dt, True)
         if dmax > maxdel:
             maxdel = dmax
         for i in range(n):
@@ -522,21 +557,15 @@ def run(d, pl, width, c, ctl, rec):
                     rec[r, i, 3] = vy[i]
                     rec[r, i, 4] = om[i]
                     rec[r, i, 5] = th[i]
-        if step % check_interval == 0:
+        if check:
             if maxdel > max_overlap:
                 status = STATUS_UNSTABLE
                 reason = REASON_OVERLAP
                 break
             maxdel = 0.0
-            # floor rattlers: a disk whose only contact is the floor rolls along a neutral direction
-            # without dissipation (the model has no rolling resistance); it is exempt from the rest test
-            free[:] = True
-            for p in range(pi.shape[0]):
-                dx = min_image(x[pi[p]] - x[pj[p]], width, hw)
-                dy = y[pi[p]] - y[pj[p]]
-                if dx * dx + dy * dy < 1.0:
-                    free[pi[p]] = False
-                    free[pj[p]] = False
+            # floor rattlers (free[i] and on the floor; force_pass flagged the disk contacts): a disk
+            # whose only contact is the floor rolls along a neutral direction without dissipation
+            # (the model has no rolling resistance); it is exempt from the rest test
             # the box is periodic in x and the floor is flat: a uniform horizontal drift of the whole
             # pile (the floor row rolling, rows above turning like gears) is a neutral mode; the
             # rest test is done in the frame moving with the mean horizontal velocity u (and the
@@ -576,7 +605,7 @@ def run(d, pl, width, c, ctl, rec):
                 status = STATUS_UNSTABLE
                 reason = REASON_NAN
                 break
-            if total_energy(d, PairList(pi, pj, hx, hy), width, c) > emax:
+            if add_kinetic_and_potential(d, elastic) > emax:
                 status = STATUS_UNSTABLE
                 reason = REASON_ENERGY
                 break
@@ -620,4 +649,4 @@ def run(d, pl, width, c, ctl, rec):
         sfx[:] = np.nan
         sfy[:] = np.nan
         stq[:] = np.nan
-    return RunOutcome(status, reason, step, PairList(pi, pj, hx, hy), fx, fy, tq, rebuilds, sfx, sfy, stq)
+    return RunOutcome(status, reason, step, pl, fx, fy, tq, rebuilds, sfx, sfy, stq)

@@ -151,6 +151,48 @@ def test_time_step_above_stability_limit_is_unstable_never_a_minimum():
     assert out.steps < 100000
 
 
+def test_check_step_force_pass_gives_spring_energy_and_contact_flags():
+    """The rest and energy tests take the disk-contact flags and the spring energy from the force
+    pass of a check step: equal to elastic_energy() of the updated state (bitwise) and to the
+    touching pairs found in numpy."""
+    model = ContactModel(mu=0.5)
+    res = settle(STARTS[0], model)
+    n = 20
+    x, y = res.positions[:, 0].copy(), res.positions[:, 1].copy()
+    rng = np.random.default_rng(1)
+    pi, pj = K.build_list(x, y, 4.0, 0.15, False)
+    disks = K.Disks(x, y, np.zeros(n), rng.normal(0, 1e-3, n), rng.normal(0, 1e-3, n), rng.normal(0, 1e-3, n),
+                    rng.normal(0, 1e-6, n))
+    pairs = K.PairList(pi, pj, rng.normal(0, 1e-6, len(pi)), rng.normal(0, 1e-6, len(pi)))
+    f = [np.zeros(n) for _ in range(3)]
+    free = np.zeros(n, np.bool_)
+    maxdel, e = K.force_pass(disks, pairs, *f, 4.0, model.coefficients(), 3e-4, True, True, free)
+    assert e == K.elastic_energy(disks, pairs, 4.0, model.coefficients()) and e > 0
+    assert maxdel == K.compute_forces(disks, pairs, *f, 4.0, model.coefficients(), 3e-4, False)
+    dx = x[pi] - x[pj]
+    dx -= 4.0 * np.round(dx / 4.0)
+    touching = np.hypot(dx, y[pi] - y[pj]) < 1.0
+    expect = np.ones(n, bool)
+    expect[pi[touching]] = False
+    expect[pj[touching]] = False
+    assert touching.sum() > 20 and np.array_equal(free, expect)
+
+
+def test_energy_growth_is_detected_at_the_first_check():
+    """The energy test (spring energy from the check step's force pass) fires: a bound below the
+    start's energy stops the run at the first check with reason 'energy growth' (three disks in
+    free fall conserve the energy to round-off)."""
+    model = ContactModel(mu=0.5)
+    x, y = np.array([0.5, 1.5, 2.5]), np.array([5.0, 7.0, 9.0])
+    n = 3
+    pi, pj = K.build_list(x, y, 4.0, 0.15, False)
+    disks = K.Disks(x, y, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
+    pairs = K.PairList(pi, pj, np.zeros(len(pi)), np.zeros(len(pi)))
+    ctl = K.Control(1e-4, 100000, 25, 1e-6, 1e-2, 1e-3, 10, 0.05, -1e-9, 0.15, False, 1)
+    out = K.run(disks, pairs, 4.0, model.coefficients(), ctl, np.zeros((0, n, 6)))
+    assert (out.status, out.reason, out.steps) == (K.STATUS_UNSTABLE, K.REASON_ENERGY, 25)
+
+
 def test_unstable_run_from_bad_physics_detected_with_stable_dt():
     """A Hertz model with a huge overlap bound and dt at the Hooke limit: instability is caught."""
     model = ContactModel(mu=0.0, law="hertz", kn=2e7)
