@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from rvlp_hpc.errors import UserError
+
 CONTACT_TOL = 1e-6       # D: a gap up to this counts as a contact (grown disks touch to round-off)
 MU_CEILING = 1e3         # mu_min above this is reported as inf (the pack needs tension somewhere)
 
@@ -132,7 +134,19 @@ class Admissibility:
 
 
 SOLVERS = ("clarabel", "highs")
-DEFAULT_SOLVER = "clarabel"
+
+
+def _default_solver() -> str:
+    """Clarabel when installed (the optional extra `rvlp-hpc[lp]`: the design card's packages stay
+    the core dependencies), else scipy's HiGHS (exact agreement tested; ~10x slower at 10^4 disks)."""
+    try:
+        import clarabel  # noqa: F401
+    except ImportError:
+        return "highs"
+    return "clarabel"
+
+
+DEFAULT_SOLVER = _default_solver()
 _VERBOSE = False
 RESIDUAL_TOL = 1e-6      # mg: a least total residual below this counts as balanced (interior-point accuracy)
 
@@ -167,7 +181,11 @@ def _solve_clarabel(cost, a_eq, b_eq, a_ub, b_ub, lower, upper, tie_break):
     balance rows couple only touching disks, so the factor stays sparse (docs/benchmarks.md).
     Rows: a_eq x = b_eq (zero cone), then a_ub x <= b_ub, -x <= -lower and x <= upper (non-negative
     cone)."""
-    import clarabel
+    try:
+        import clarabel
+    except ImportError:
+        raise UserError("the clarabel LP solver is not installed (pip install 'rvlp-hpc[lp]'); "
+                        "or use the highs solver") from None
 
     n = a_eq.shape[1]
     blocks, rhs = [sp.csr_matrix(a_eq)], [np.asarray(b_eq, float)]
