@@ -7,7 +7,7 @@ campaign's own sampling design.
 RUN_DIR is a census campaign (every lattice-stable configuration sedimented, e.g. N = 6:
 jobs/census_n6.toml): its deduplicated minima give the exact number of distinct states per phi bin
 and the exact basin size of every state. Subsamples are drawn exactly as a campaign draws its
-starts: the strata are those `rvlp_hpc.campaign.campaign.make_strata` builds from the census's
+starts: the strata are those `rvlp_hpc.lattice.sampling.make_strata` builds from the census's
 lattice histogram with `--strata` (the paper's campaign: 40), every stratum gets the same number
 of starts (`--starts`, capped at its population), drawn uniformly without replacement. Each
 subsample is analysed by `rvlp_analysis.omega.estimate_omega` (deduplication included) and every
@@ -35,7 +35,7 @@ from runtools import machine_line, parse_and_open
 
 def campaign_design(store, n_strata):
     """(Design with the campaign's strata, stratum of every census start)."""
-    from rvlp_hpc.campaign.campaign import make_strata
+    from rvlp_hpc.lattice.sampling import make_strata
     lat = store.lattice
     strata = make_strata(lat.height_sum, lat.count_exact, n_strata)
     lo = np.array([a for a, _, _ in strata])
