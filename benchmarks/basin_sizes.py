@@ -19,6 +19,7 @@ dedup the estimators use); the walk needs the lattice and the DEM (rvlp_hpc).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -37,6 +38,7 @@ from rvlp_hpc.basins import (DemBasin, LookupBasin, WalkParams, basin_components
                              estimate_basin, same_minimum, transport_distance)
 from rvlp_hpc.basins.walk import estimate_basin_soft  # noqa: E402
 from rvlp_hpc.campaign.jobfile import load_job  # noqa: E402
+from rvlp_hpc.dem.model import SettleParams  # noqa: E402
 from rvlp_hpc.lattice import LatticeModel, Sampler  # noqa: E402
 from rvlp_hpc.storeformat import phi_h2y  # noqa: E402
 
@@ -78,6 +80,36 @@ class Census:
         return comp
 
 
+def components_figure(path, c, comp):
+    """Minima per φ bin (the truth), components per bin (what Σ w/ĉ of the walk counts), and the
+    ratio, for one census."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    pairs = np.unique(np.stack([c.label, comp], 1), axis=0)
+    nb = len(c.full.centers)
+    ncomp = np.zeros(nb)
+    np.add.at(ncomp, c.state_bin[pairs[:, 0]], 1)
+    truth = np.bincount(c.state_bin, minlength=nb).astype(float)
+    ok = truth > 0
+    phi = c.full.centers
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(6.5, 6), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    ax.semilogy(phi[ok], truth[ok], "ko-", label="minima per bin (census truth D)")
+    ax.semilogy(phi[ok], ncomp[ok], "s--", color="C3", label="single-disk-move components per bin\n(what Σ w/ĉ of the walk estimates)")
+    ax.set_ylabel("count per bin of width 0.01")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    ax2.semilogy(phi[ok], ncomp[ok] / truth[ok], "^", color="C3")
+    ax2.set_ylabel("components / minima")
+    ax2.set_xlabel("φ of the minimum (h2y)")
+    ax2.grid(alpha=0.3, which="both")
+    ax.set_title(f"N = {c.model.n}, μ = {c.mu:g}: the basins fall apart under single-disk moves "
+                 f"(×{ncomp.sum() / truth.sum():.1f} overall)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def cmd_components(a):
     c = Census(a.run_dir, a.mu)
     print(f"{machine_line()}; census {a.run_dir}, mu = {a.mu:g}: {c.sampler.total:,} configurations, "
@@ -92,6 +124,9 @@ def cmd_components(a):
         frac_own = own / c.size[c.label]        # the share of its basin a walk from x can see
         multi = ncomp > 1
         print(f"### {kind} single-disk moves (rvlp_hpc.basins.Moves)\n")
+        if a.figure and kind == a.moves[0]:
+            components_figure(a.figure, c, comp)
+            print(f"(figure: {a.figure})\n")
         print(f"* basins connected: {np.mean(~multi):.1%} of {len(c.size)} minima "
               f"({np.mean(~multi[c.size > 1]):.1%} of the {int((c.size > 1).sum())} with c > 1); "
               f"configurations in a connected basin: {np.mean(~multi[c.label]):.1%}")
@@ -300,21 +335,30 @@ def cmd_dem(a):
         starts = [(sid, census.sites[census.rank_of_start[sid]]) for sid in a.start_ids]
     lat = job.lattice
     sampler = Sampler(lat) if census is None else census.sampler
-    contact = job.contact_for(a.mu)
+    contact, settle_params = job.contact_for(a.mu), job.settle
+    if census is not None:   # the parameters the census ran with (its /dem attributes), not today's defaults
+        with h5py.File(census.store.path, "r", locking=False) as f:
+            dem = dict(f["dem"].attrs)
+        settle_params = SettleParams(**{k.name: type(getattr(settle_params, k.name))(dem[k.name])
+                                        for k in dataclasses.fields(SettleParams)})
+        contact = dataclasses.replace(contact, **{k.name: type(getattr(contact, k.name))(dem[k.name])
+                                                  for k in dataclasses.fields(contact) if k.name != "mu"})
     p = params_of(a)
-    print(f"{machine_line()}; {a.run_dir} (N = {lat.n}), mu = {a.mu:g}; {p}; dt = {job.settle.dt:g}, "
-          f"rest_window = {job.settle.rest_window:g}\n")
-    print("| start | phi of its minimum | c (census: greedy label / within delta of the reference) | ĉ | "
+    print(f"{machine_line()}; {a.run_dir} (N = {lat.n}), mu = {a.mu:g}; {p}; dt = {settle_params.dt:g}, "
+          f"rest_window = {settle_params.rest_window:g}\n")
+    print("| start | phi of its minimum | c (census: greedy label / within delta of the reference; component) | ĉ | "
           "95 % interval | levels | sedimentations | CPU s DEM | CPU s total | CPU s per sedimentation |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for sid, sites in starts:
-        oracle = DemBasin.from_start(lat, contact, job.settle, sites)
+        oracle = DemBasin.from_start(lat, contact, settle_params, sites)
         ref_phi = phi_h2y(oracle.reference, float(lat.width))
         truth = "—"
         if census is not None:
             pos = census.store.results[float(a.mu)].positions
             near = sum(same_minimum(q, oracle.reference, float(lat.width)) for q in pos)
-            truth = f"{census.size[census.label[census.rank_of_start[sid]]]} / {near}"
+            comp = census.components(p.moves)
+            r = census.rank_of_start[sid]
+            truth = f"{census.size[census.label[r]]} / {near}; its component {np.bincount(comp)[comp[r]]}"
         est = estimate_basin(sites, sampler, oracle, p, np.random.default_rng([a.seed, sid]))
         lo, hi = est.interval
         print(f"| {sid} | {ref_phi:.3f} | {truth} | {est.size:.1f} | [{lo:.1f}, {hi:.1f}] | "
@@ -347,6 +391,7 @@ def main(argv=None):
         s.add_argument("--start-ids", type=int, nargs="+", default=[0])
         s.add_argument("--sample", type=int, default=3, help="dem with a job file: fresh lattice starts")
         s.add_argument("--verbose", action="store_true")
+        s.add_argument("--figure", help="components: PNG of minima and components per phi bin")
     a = ap.parse_args(argv)
     {"components": cmd_components, "walk": cmd_walk, "soft": cmd_soft, "omega": cmd_omega,
      "dem": cmd_dem}[a.cmd](a)
