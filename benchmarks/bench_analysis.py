@@ -21,8 +21,10 @@ minima with phi_f >= 0.87, in index order) against the complete edge search (edg
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import math
 import os
+import resource
 import sys
 import time
 
@@ -47,33 +49,64 @@ def _translated(base, frac, rng):
     return out
 
 
-def bench_dedup(sizes, seed=0, translates=0.0, edges=False, linkage="single"):
+def _synthetic_minima(n, seed, translates, chunk=1_000_000):
+    """The benchmark's minima (module docstring), jittered in chunks (bounded temporaries at 10^7)."""
+    rng = np.random.default_rng(seed)
+    base = _translated(synthetic.ballistic_packings(n // 2, rng=rng), translates, rng)
+    idx = rng.integers(0, len(base), n)
+    pos = np.empty((n,) + base.shape[1:])
+    for s in range(0, n, chunk):
+        pos[s:s + chunk] = synthetic.jitter(base[idx[s:s + chunk]], 0.45 * dedup.DELTA, 4.0, rng)
+    return pos, idx, rng
+
+
+def _peak_rss_gib():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20     # Linux: KiB
+
+
+def _module_from(path):
+    """A deduplication module from a file (e.g. `git show main:analysis/rvlp_analysis/dedup.py`),
+    imported inside the package so that its relative imports resolve."""
+    spec = importlib.util.spec_from_file_location("rvlp_analysis._compared_dedup", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod          # dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def bench_dedup(sizes, seed=0, translates=0.0, edges=False, linkage="single", compare=None, check=1500):
     search = "complete edge search (edges=True)" if edges else "edge-free search"
     print(f"### Deduplication (delta = D/5, periodic x; x-translate families: {translates:.0%} of packings; "
           f"{search}, {linkage} linkage)\n")
-    print("| minima | true states | found states | pairs exactly tested | verified edges | time (s) | CPU time (s) | minima/s | brute-force check (subset) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    other = _module_from(compare) if compare else None
+    print("| minima | true states | found states | pairs exactly tested | verified edges | time (s) | CPU time (s) "
+          "| peak RSS (GiB) | brute-force check (subset) |" + (" compared module: CPU (s), same labels |" if other else ""))
+    print("|---|---|---|---|---|---|---|---|---|" + ("---|" if other else ""))
     for n in sizes:
-        rng = np.random.default_rng(seed)
-        base = _translated(synthetic.ballistic_packings(n // 2, rng=rng), translates, rng)
-        idx = rng.integers(0, len(base), n)
-        pos = synthetic.jitter(base[idx], 0.45 * dedup.DELTA, 4.0, rng)
-        del base
+        pos, idx, rng = _synthetic_minima(n, seed, translates)
         t0, c0 = time.perf_counter(), time.process_time()
         res = dedup.deduplicate(pos, 4.0, edges=edges, linkage=linkage)
         dt, cpu = time.perf_counter() - t0, time.process_time() - c0   # CPU: the load-independent one
+        rss = _peak_rss_gib()
         true = len(np.unique(idx))
         if translates:      # whole families of the first 300 packings, then random draws
-            sub = np.nonzero(idx < 300)[0][:750]
-            sub = np.unique(np.concatenate([sub, rng.choice(n, size=min(n, 1500) - len(sub), replace=False)]))
+            sub = np.nonzero(idx < 300)[0][:check // 2]
+            sub = np.unique(np.concatenate([sub, rng.choice(n, size=min(n, check) - len(sub), replace=False)]))
         else:
-            sub = rng.choice(n, size=min(n, 1500), replace=False)
+            sub = rng.choice(n, size=min(n, check), replace=False)
         bf = dedup.brute_force(pos[sub], 4.0, linkage=linkage)
         fast_sub = dedup.deduplicate(pos[sub], 4.0, edges=edges, linkage=linkage)
         same = np.array_equal(bf.labels, fast_sub.labels)
-        print(f"| {n:,} | {true:,} | {res.n_states:,} | {res.n_candidates:,} | {'-' if res.edges is None else f'{len(res.edges):,}'} | "
-              f"{dt:.2f} | {cpu:.2f} | {n / dt:,.0f} | {'identical' if same else 'DIFFERENT'} (1,500) |")
+        row = (f"| {n:,} | {true:,} | {res.n_states:,} | {res.n_candidates:,} | "
+               f"{'-' if res.edges is None else f'{len(res.edges):,}'} | {dt:.2f} | {cpu:.2f} | {rss:.1f} | "
+               f"{'identical' if same else 'DIFFERENT'} ({len(sub):,}) |")
+        if other:
+            c0 = time.process_time()
+            ores = other.deduplicate(pos, 4.0, edges=edges, linkage=linkage)
+            row += f" {time.process_time() - c0:.2f}, {'yes' if np.array_equal(ores.labels, res.labels) else 'NO'} |"
+        print(row)
         sys.stdout.flush()
+        del pos
     print()
 
 
@@ -166,6 +199,10 @@ def main():
                     help="synthetic dedup: time the complete edge search instead of the edge-free one")
     ap.add_argument("--linkage", choices=["single", "greedy"], default="single",
                     help="synthetic dedup: the linkage timed (single linkage includes the greedy search)")
+    ap.add_argument("--compare", default=None, metavar="DEDUP_PY",
+                    help="synthetic dedup: also time this dedup.py (e.g. main's) on the same minima")
+    ap.add_argument("--check", type=int, default=1500,
+                    help="synthetic dedup: size of the subset checked against brute force")
     ap.add_argument("--store", default=None,
                     help="a campaign store.h5: time the deduplication of its minima (both linkages)")
     ap.add_argument("--check-size", type=int, default=3000,
@@ -176,7 +213,8 @@ def main():
     if args.store:
         bench_store(args.store, args.check_size)
     if "dedup" not in args.skip and not args.store:
-        bench_dedup(args.sizes, translates=args.translates, edges=args.edges, linkage=args.linkage)
+        bench_dedup(args.sizes, translates=args.translates, edges=args.edges, linkage=args.linkage,
+                    compare=args.compare, check=args.check)
     if "quad" not in args.skip:
         bench_quadrature()
     if "estimator" not in args.skip:

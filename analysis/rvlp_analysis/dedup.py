@@ -24,9 +24,10 @@ Two definitions of *distinct states* (both defined by the edge set {(i, j): A_i 
 
 `deduplicate` finds both without the complete edge set (on a real campaign store the crystal
 alone gives ~3e7 edges), with labels identical to the complete edge search (`edges=True`). The
-algorithms (edge-free greedy `_leader`, edge-free single linkage `_single_fast`, the complete
-search: sorted-height signatures, x-anchor groups, cell bitsets, exact matching), why each is
-exact, and their measured costs are in docs/analysis.md, "Deduplication".
+algorithms (edge-free greedy `_leader`, edge-free single linkage `_single_fast`, both over the
+grid hash of sorted heights and x-anchor cells in `heightgrid`; the complete search: sorted-height
+signatures, x-anchor groups, k-d trees, cell bitsets, exact matching), why each is exact, and their
+measured costs are in docs/analysis.md, "Deduplication".
 """
 from __future__ import annotations
 
@@ -35,8 +36,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.sparse import coo_matrix
+from numba import njit
 from scipy.sparse.csgraph import connected_components
 
+from . import heightgrid
 from .errors import AnalysisError
 
 DELTA = 0.2  # D/5, the paper's tolerance
@@ -67,8 +70,9 @@ def _check(positions, width, delta):
         raise AnalysisError(f"width must be positive, got {width}")
     if not (np.isfinite(delta) and 0 < delta < width / 2):
         raise AnalysisError(f"delta must be in (0, width/2), got {delta}")
-    p = p.copy()
-    p[..., 0] = np.mod(p[..., 0], width)
+    if p.size and (p[..., 0].min() < 0 or p[..., 0].max() >= width):   # else: no copy (read only)
+        p = p.copy()
+        p[..., 0] = np.mod(p[..., 0], width)
     return p
 
 
@@ -163,19 +167,21 @@ def brute_force(positions, width: float = 4.0, delta: float = DELTA, chunk=4096,
     return DedupResult(labels, k, edges, len(i), n, linkage)
 
 
-def min_pair_distance(p, width, chunk=1024):
-    """Smallest periodic disk-disk distance inside each configuration, (n,).
-
-    Over the N(N-1)/2 pairs i < j only, in small chunks (cache-sized temporaries)."""
-    n, m, _ = p.shape
+@njit(cache=True)
+def min_pair_distance(p, width):
+    """Smallest periodic disk-disk distance inside each configuration, (n,) (inf for < 2 disks),
+    over the N(N-1)/2 pairs i < j, with the arithmetic of `_pdist2`."""
+    n, m = p.shape[0], p.shape[1]
     out = np.full(n, np.inf)
-    if m < 2:
-        return out
-    a, b = np.triu_indices(m, k=1)
-    for s in range(0, n, chunk):
-        q = p[s:s + chunk]
-        d2 = _pdist2(q[:, a, 0] - q[:, b, 0], q[:, a, 1] - q[:, b, 1], width)
-        out[s:s + chunk] = np.sqrt(d2.min(axis=1))
+    for c in range(n):
+        best = np.inf
+        for k in range(m):
+            for l in range(k + 1, m):
+                dx = abs(p[c, k, 0] - p[c, l, 0])
+                dx = min(dx, width - dx)
+                dy = p[c, k, 1] - p[c, l, 1]
+                best = min(best, dx * dx + dy * dy)
+        out[c] = np.sqrt(best)
     return out
 
 
@@ -327,17 +333,88 @@ class CellBitsets:
 # Labels without the complete edge set (the default of `deduplicate`)
 # ---------------------------------------------------------------------------------------------
 
-def _hausdorff2(p, i, j, width, chunk=4096):
+@njit(cache=True)
+def _within(p, a, b, width, r2):
+    """H(A_a, A_b)^2 < r2: every disk of each has one of the other at squared periodic distance
+    < r2, with the arithmetic of `_pdist2` (so the same decisions as `match_pairs`)."""
+    m = p.shape[1]
+    for s in range(2):
+        u, v = (a, b) if s == 0 else (b, a)
+        for k in range(m):
+            found = False
+            for l in range(m):
+                dx = abs(p[u, k, 0] - p[v, l, 0])
+                dx = min(dx, width - dx)
+                dy = p[u, k, 1] - p[v, l, 1]
+                if dx * dx + dy * dy < r2:
+                    found = True
+                    break
+            if not found:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _hd2(p, a, b, width):
+    """Squared periodic Hausdorff distance of configurations a and b (max over disks of the min
+    over partners of `_pdist2`'s squared distances)."""
+    m = p.shape[1]
+    h = 0.0
+    for s in range(2):
+        u, v = (a, b) if s == 0 else (b, a)
+        for k in range(m):
+            best = np.inf
+            for l in range(m):
+                dx = abs(p[u, k, 0] - p[v, l, 0])
+                dx = min(dx, width - dx)
+                dy = p[u, k, 1] - p[v, l, 1]
+                best = min(best, dx * dx + dy * dy)
+            h = max(h, best)
+    return h
+
+
+@njit(cache=True)
+def _verify_kernel(p, sig, regular, i, j, r, r2, width, use_sig, want_h2):
+    """Exact test H < r of the pairs (i, j), after the sorted-height filter (< r in every
+    component) for pairs of regular configurations when `use_sig`. Returns (ok, h2, n_tested)."""
+    n, m = len(i), sig.shape[1]
+    ok = np.zeros(n, np.bool_)
+    h2 = np.full(n if want_h2 else 0, np.inf)
+    tested = 0
+    for k in range(n):
+        a, b = i[k], j[k]
+        if use_sig and regular[a] and regular[b]:
+            far = False
+            for d in range(m):
+                if abs(sig[a, d] - sig[b, d]) >= r:
+                    far = True
+                    break
+            if far:
+                continue
+        tested += 1
+        if want_h2:
+            h = _hd2(p, a, b, width)
+            if h < r2:
+                ok[k] = True
+                h2[k] = h
+        else:
+            ok[k] = _within(p, a, b, width, r2)
+    return ok, h2, tested
+
+
+def _hausdorff2(p, i, j, width):
     """Squared periodic Hausdorff distance H(A_i, A_j)^2 for arrays of pairs.
 
     H^2 < t^2 is exactly `match_pairs(..., t)` (max over disks of the min over partners of the same
     squared distances, compared with the same number), so A ~ B  <=>  H(A, B)^2 < delta^2."""
+    return _hd2_many(p, np.asarray(i, np.int64), np.asarray(j, np.int64), width)
+
+
+@njit(cache=True)
+def _hd2_many(p, i, j, width):
     out = np.empty(len(i))
-    for s in range(0, len(i), chunk):
-        a = p[i[s:s + chunk]]
-        b = p[j[s:s + chunk]]
-        d2 = _pdist2(a[:, :, None, 0] - b[:, None, :, 0], a[:, :, None, 1] - b[:, None, :, 1], width)
-        out[s:s + chunk] = np.maximum(d2.min(axis=2).max(axis=1), d2.min(axis=1).max(axis=1))
+    for k in range(len(i)):
+        out[k] = _hd2(p, i[k], j[k], width)
     return out
 
 
@@ -348,138 +425,49 @@ def _unique(x):
 
 
 class _Search:
-    """Everything the edge-free searches share: wrapped positions, regularity, signatures, the
-    cell bitsets at tolerance delta (and lazily at 2 and 3 delta), and the k-d candidate search.
+    """Everything the edge-free searches share: wrapped positions, regularity, the sorted heights
+    (in the check order of `heightgrid.check_order`), the x-anchor cells, and the candidate search
+    (`pairs`: a grid hash, `heightgrid.HeightGrid`) with the exact test (`verify`).
 
-    The k-d trees of the edge-free searches are over ALL N sorted heights by default (hash_dims=None;
-    the complete search hashes 6): a query then returns few false candidates (on synthetic sets ~1 per
-    member instead of ~25 on 6 heights), which is what makes the bounded k-nearest query of
-    `near` complete for almost every member."""
+    hash_dims: sorted heights hashed into the grid (3: 27 probes per query and x grid); `grouped`
+    (default) adds the x-anchor cells to the keys of the radius-delta searches."""
 
-    def __init__(self, p, width, delta, hash_dims=None, knn=16, min_grouped=2048):
+    def __init__(self, p, width, delta, hash_dims=3, grouped=True):
         self.p, self.width, self.delta = p, width, delta
         self.regular = min_pair_distance(p, width) >= 2 * delta
-        self.sig = signature(p)
-        # the sorted heights in the k-d trees (a superset of the candidates whatever the choice)
-        self.dims = _hash_dims(self.sig, self.sig.shape[1] if hash_dims is None else hash_dims)
-        self.knn = knn
-        self.min_grouped = min_grouped      # smaller trees: one query, not one per group
-        self.cells = {1: CellBitsets(p, width, delta)}
+        self.ranks = heightgrid.check_order(p.shape[1])
+        self.sig = np.ascontiguousarray(signature(p)[:, self.ranks])
+        self.hash_dims = hash_dims
         self.n_candidates = 0
-        # x-anchor groups of each regular configuration (_anchor_groups, one anchor), as CSR:
-        # the groups of configuration c are gkey[gptr[c]:gptr[c + 1]]; none for irregular ones
         ncx = int(np.floor(width / (2 * delta * (1 + 1e-9))))
-        self.grouped = ncx >= 2
+        self.grouped = grouped and ncx >= 2
         if self.grouped:
-            reg = np.nonzero(self.regular)[0]
-            groups = _anchor_groups(p[reg], self.sig[reg], width, delta, 1, singletons=True)
-            cfg = reg[np.concatenate(groups)]
-            key = np.repeat(np.arange(len(groups)), [len(g) for g in groups])
-            o = np.argsort(cfg, kind="stable")
-            self.gkey = key[o]
-            self.gptr = np.concatenate([[0], np.cumsum(np.bincount(cfg, minlength=len(p)))])
-
-    def bitsets(self, k):
-        """Cell bitsets valid for the test H < k delta (cells of size >= k delta)."""
-        if k not in self.cells:
-            self.cells[k] = CellBitsets(self.p, self.width, k * self.delta)
-        return self.cells[k]
-
-    def tree(self, idx):
-        return cKDTree(self.sig[idx][:, self.dims], leafsize=32, balanced_tree=False, compact_nodes=False)
-
-    def near(self, tree, tidx, q, radius, chunk=1 << 14):
-        """Every pair (a in q, b in tidx) whose sorted heights all differ by < radius (a superset:
-        Chebyshev distance <= radius (1 + 1e-9) on self.dims); `tree` = self.tree(tidx). Each a's
-        list is complete (so each pair is returned once).
-
-        A k-nearest query bounded by the radius returns ALL of a's neighbours within it when it
-        finds fewer than k: one cheap query per member (k = self.knn; ~15 us at 10^5 minima),
-        where a range query on 20 dimensions costs ~10x more when it finds few pairs. Members
-        with k neighbours within the radius (the crystal's x-translates share their sorted
-        heights) are asked again with 8k, and those still full get the range query (dual tree),
-        which is efficient when it returns many pairs."""
-        r = radius * (1 + 1e-9)
-        ci, cj = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-        for kk in (self.knn, 8 * self.knn):
-            kk = min(kk, len(tidx))
-            if kk == 0 or len(q) == 0:
-                break
-            full = [np.zeros(0, np.int64)]
-            for s in range(0, len(q), chunk):
-                qq = q[s:s + chunk]
-                d, nb = tree.query(self.sig[qq][:, self.dims], k=kk, p=np.inf, distance_upper_bound=r)
-                d, nb = d.reshape(len(qq), kk), nb.reshape(len(qq), kk)
-                hit = np.isfinite(d)
-                more = hit[:, -1] if kk < len(tidx) else np.zeros(len(qq), bool)  # maybe > kk
-                rows, cols = np.nonzero(hit & ~more[:, None])
-                ci.append(qq[rows])
-                cj.append(tidx[nb[rows, cols]])
-                full.append(qq[more])
-            q = np.concatenate(full)
-        for s in range(0, len(q), 4096):
-            ff = q[s:s + 4096]
-            sd = self.tree(ff).sparse_distance_matrix(tree, r, p=np.inf, output_type="ndarray")
-            ci.append(ff[sd["i"]])
-            cj.append(tidx[sd["j"]])
-        return np.concatenate(ci).astype(np.int64), np.concatenate(cj).astype(np.int64)
-
-    def _groups_of(self, idx):
-        cnt = self.gptr[idx + 1] - self.gptr[idx]
-        pos = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(self.gptr[idx], cnt)
-        key, cfg = self.gkey[pos], np.repeat(idx, cnt)
-        o = np.argsort(key, kind="stable")
-        key, cfg = key[o], cfg[o]
-        cut = np.flatnonzero(np.diff(key)) + 1
-        return dict(zip(key[np.concatenate([[0], cut])].tolist(), np.split(cfg, cut))) if len(key) else {}
-
-    def range_pairs(self, tidx, q, radius, hash_dims=6):
-        """Range query (dual tree) on `hash_dims` sorted heights: where most members have many
-        neighbours (radius 2 delta among the crystal's translates) it beats `near` on all N."""
-        d = _hash_dims(self.sig, hash_dims)
-        tree = lambda i: cKDTree(self.sig[i][:, d], leafsize=32, balanced_tree=False, compact_nodes=False)
-        sd = tree(q).sparse_distance_matrix(tree(tidx), radius, p=np.inf, output_type="ndarray")
-        return q[sd["i"]].astype(np.int64), tidx[sd["j"]].astype(np.int64)
+            self.probe, self.gptr, self.gkey = heightgrid.anchor_cells(p, width, delta)
 
     def pairs(self, tidx, q, radius):
-        """`near` for regular configurations tidx, q: every pair within radius on the sorted heights.
-
-        For radius delta (the test A ~ B) and a large tidx, per x-anchor group (every pair A ~ B
-        shares one, `_anchor_groups`): a query costs about in proportion to the tree size (the
-        sorted heights are too many dimensions for a k-d tree to be logarithmic), and each
-        configuration is in ~2.5 of ~18 groups, so ~3x less work. A pair sharing several groups
-        is returned once."""
-        if radius > self.delta:         # 2 delta (single linkage, step 3b): many neighbours
-            return self.range_pairs(tidx, q, radius)
-        if not self.grouped or len(tidx) < self.min_grouped:
-            return self.near(self.tree(tidx), tidx, q, radius)
-        gt, gq = self._groups_of(tidx), self._groups_of(q)
-        ci, cj = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-        for g, qg in gq.items():
-            tg = gt.get(g)
-            if tg is not None:
-                a, b = self.near(self.tree(tg), tg, qg, radius)
-                ci.append(a)
-                cj.append(b)
-        n = len(self.p)
-        pk = _unique(np.concatenate(ci) * n + np.concatenate(cj))
-        return pk // n, pk % n
+        """Every pair (a in q, b in tidx) of regular configurations whose sorted heights all differ
+        by < radius; for radius delta (the test A ~ B) only those that share an x-anchor cell, which
+        every pair A ~ B does. Each pair once (a pair of a set with itself included)."""
+        tidx, q = np.asarray(tidx, np.int64), np.asarray(q, np.int64)
+        if len(tidx) == 0 or len(q) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        if self.grouped and radius <= self.delta:
+            grid = heightgrid.HeightGrid(self.sig, tidx, radius, self.hash_dims, True, self.gptr, self.gkey)
+            return grid.query(q, self.probe)
+        return heightgrid.HeightGrid(self.sig, tidx, radius, self.hash_dims).query(q)
 
     def verify(self, i, j, k=1, reg_sig=True):
         """The pairs (i, j) with H(A_i, A_j) < k delta (for k > 1 also their H^2). The sorted-height
         filter (< k delta) is applied to the pairs of regular configurations only when `reg_sig`
         says it is valid for them (for k > 1 the caller's argument: see _single_fast)."""
-        if reg_sig:
-            rr = self.regular[i] & self.regular[j]
-            si, sj = _filter_signature(self.sig, i[rr], j[rr], k * self.delta)
-            i, j = np.concatenate([si, i[~rr]]), np.concatenate([sj, j[~rr]])
-        i, j = self.bitsets(k).filter(i, j)
-        self.n_candidates += len(i)
+        i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+        r = k * self.delta
+        r2 = self.delta * self.delta if k == 1 else r ** 2
+        ok, h2, tested = _verify_kernel(self.p, self.sig, self.regular, i, j, r, r2, self.width,
+                                        reg_sig, k != 1)
+        self.n_candidates += tested
         if k == 1:
-            ok = match_pairs(self.p, i, j, self.width, self.delta)
             return i[ok], j[ok]
-        h2 = _hausdorff2(self.p, i, j, self.width)
-        ok = h2 < (k * self.delta) ** 2
         return i[ok], j[ok], h2[ok]
 
 
@@ -660,6 +648,8 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *, hash_dim
     Exact: identical labels to `brute_force(..., linkage=linkage)`. With edges=False (default) the
     labels are found without the complete edge set and `edges` of the result is None; edges=True
     runs the complete edge search (`x_anchors` applies to it only) and returns every verified pair.
+    hash_dims: sorted heights hashed (edge-free: grid cells, default 3, at most 6; complete
+    search: k-d tree dimensions, default 6); a speed parameter, the labels do not depend on it.
     See the module docstring for both algorithms.
     """
     if linkage not in ("single", "greedy"):
@@ -670,7 +660,7 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *, hash_dim
         return DedupResult(np.zeros(0, np.int64), 0, np.zeros((0, 2), np.int64) if edges else None,
                            0, 0, linkage)
     if not edges:
-        s = _Search(p, width, delta, hash_dims)
+        s = _Search(p, width, delta, 3 if hash_dims is None else hash_dims)
         labels, k, reps = _greedy_fast(s)
         if linkage == "single":
             labels, k = _single_fast(s, labels, k, reps)

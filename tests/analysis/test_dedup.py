@@ -327,7 +327,7 @@ def _far_apart_pair_config(rng, gap):
 
 def test_edge_free_with_irregular_links_between_regular_minima():
     """Irregular minima (two disks < 2 delta apart) that are the only link between regular ones:
-    R1 ~ I ~ R2 with R1 !~ R2, I irregular (the kd-tree cannot see it: the bijection argument
+    R1 ~ I ~ R2 with R1 !~ R2, I irregular (the height grid cannot see it: the bijection argument
     fails), plus random overlapping junk; single linkage must join R1 and R2 through I."""
     rng = np.random.default_rng(13)
     out = []
@@ -421,7 +421,7 @@ def test_hausdorff_is_the_tolerance_test():
 def test_single_linkage_joins_clusters_only_through_their_non_representatives(copies):
     """r1, r2, a, b: the top disk raised by 0, 2.7, 0.9, 1.8 delta. Greedy: {r1, a}, {r2, b};
     the only edge between them is a ~ b, neither end a rep, with H(a, r2) = 1.8 delta in the
-    sorted heights too (the k-d query of step 3 needs its radius 2 delta, not delta). With 40
+    sorted heights too (the grid query of step 3 needs its radius 2 delta, not delta). With 40
     copies of r2 (jitter < 0.05 delta) r2's cluster is big and r1's small (step 3b, both queries)."""
     rng = np.random.default_rng(17)
     base = synthetic.ballistic_packings(1, rng=rng)[0]
@@ -438,8 +438,8 @@ def test_single_linkage_joins_clusters_only_through_their_non_representatives(co
     assert s.labels[:4].tolist() == [0, 0, 0, 0]
 
 
-# ---- the k-d candidate search of the edge-free searches: bounded k-nearest query, its range-query
-# fallback, x-anchor groups, and blocks that keep doubling (no cap) ----
+# ---- the candidate search of the edge-free searches: the grid hash of sorted heights and x-anchor
+# cells (heightgrid), and blocks that keep doubling (no cap) ----
 
 def _search(pos, **kw):
     return dedup._Search(dedup._check(pos, W, D), W, D, **kw)
@@ -463,31 +463,56 @@ def _ties_set(rng):
     return pos[rng.permutation(len(pos))]
 
 
-@pytest.mark.parametrize("knn", [1, 2, 16])
-@pytest.mark.parametrize("hash_dims", [None, 6])
-def test_near_returns_every_pair_within_the_radius(knn, hash_dims):
-    """Against a brute-force Chebyshev scan: complete for every query whether its k-nearest
-    query found fewer than k (complete), exactly k (asked again with 8k) or more than 8k
-    neighbours (range query). With knn=1 most crystal members have > 8 neighbours."""
+@pytest.mark.parametrize("hash_dims", [0, 1, 3, 6])
+def test_grid_returns_every_pair_within_the_radius(hash_dims):
+    """The grid hash without x-anchor cells returns exactly the pairs whose sorted heights all
+    differ by < radius (a brute-force Chebyshev scan), each once, at radius delta and 2 delta, for
+    0 hashed heights (one bucket: every key collides), 1, 3 and 6; with crystal translates
+    (many identical heights in one bucket) and planted pairs at delta -/+ eps."""
     rng = np.random.default_rng(18)
     pos = _ties_set(rng)
-    s = _search(pos, hash_dims=hash_dims, knn=knn)
+    s = _search(pos, hash_dims=hash_dims, grouped=False)
     n = len(pos)
     tidx, q = np.arange(0, n, 2), np.arange(n)
-    feats = s.sig[:, s.dims]
     for radius in (D, 2 * D):
-        ci, cj = s.near(s.tree(tidx), tidx, q, radius)
-        got = np.unique(ci * n + cj)
-        assert len(got) == len(ci)                          # every pair once
-        cheb = np.abs(feats[q][:, None, :] - feats[tidx][None, :, :]).max(axis=2)
+        ci, cj = s.pairs(tidx, q, radius)
+        got = ci * n + cj
+        assert len(np.unique(got)) == len(got)                 # every pair once
+        cheb = np.abs(s.sig[q][:, None, :] - s.sig[tidx][None, :, :]).max(axis=2)
         a, b = np.nonzero(cheb < radius)
-        want = np.unique(q[a] * n + tidx[b])
-        assert np.all(np.isin(want, got))                   # complete (< radius)
-        extra = got[~np.isin(got, want)]
-        assert np.all(np.abs(feats[extra // n] - feats[extra % n]).max(axis=1) <= radius * (1 + 1e-9))
-        counts = np.bincount(ci, minlength=n)
-        if knn == 1:                                        # the fallbacks were exercised
-            assert np.any(counts > 1) and np.any(counts > 8)
+        assert np.array_equal(np.sort(got), np.sort(q[a] * n + tidx[b]))
+        assert np.bincount(ci, minlength=n).max() > 20          # the crystal: many per query
+
+
+def test_min_pair_distance_against_the_definition():
+    rng = np.random.default_rng(23)
+    for width in (4.0, 4.1):
+        p = dedup._check(np.stack([rng.uniform(0, width, (30, 7)), rng.uniform(0, 3, (30, 7))], -1), width, D)
+        want = [min(np.hypot(min(abs(u[0] - v[0]), width - abs(u[0] - v[0])), u[1] - v[1])
+                    for k, u in enumerate(c) for v in c[k + 1:]) for c in p]
+        assert np.allclose(dedup.min_pair_distance(p, width), want, rtol=1e-14, atol=0)
+    assert np.isinf(dedup.min_pair_distance(np.zeros((2, 1, 2)), 4.0)).all()
+
+
+def test_grid_on_odd_geometry_is_exact():
+    """Heights far from the origin (negative, 1e9: cells near the clip), a width that is not a
+    multiple of delta, and a box too narrow for x-anchor cells (ncx < 2): labels = brute force."""
+    rng = np.random.default_rng(22)
+    for width, shift in ((4.1, -37.3), (4.0, 1e9), (0.7, 3.0)):
+        n_disks = 20 if width > 1 else 3
+        if width > 1:
+            base = synthetic.ballistic_packings(60, rng=rng, width=width)
+        else:
+            base = np.stack([rng.uniform(0, width, (60, 3)), np.cumsum(rng.uniform(0.45, 0.9, (60, 3)), axis=1)], -1)
+        pos = synthetic.jitter(base[rng.integers(0, 60, 200)], 0.45 * D, width, rng)
+        pos[..., 1] += shift
+        assert pos.shape[1] == n_disks
+        s = dedup._Search(dedup._check(pos, width, D), width, D)
+        assert s.grouped == (width > 1)
+        for link in ("greedy", "single"):
+            ref = dedup.brute_force(pos, width, linkage=link)
+            got = dedup.deduplicate(pos, width, linkage=link)
+            assert np.array_equal(got.labels, ref.labels), (width, link)
 
 
 def test_anchor_grouped_pairs_keep_every_edge():
@@ -496,7 +521,7 @@ def test_anchor_grouped_pairs_keep_every_edge():
     rng = np.random.default_rng(19)
     pos = _ties_set(rng)
     n = len(pos)
-    s = _search(pos, knn=2, min_grouped=0)
+    s = _search(pos)
     reg = np.nonzero(s.regular)[0]
     tidx, q = reg[::2], reg
     ci, cj = s.pairs(tidx, q, D)
@@ -506,29 +531,29 @@ def test_anchor_grouped_pairs_keep_every_edge():
     e = e[np.isin(e[:, 0], q) & np.isin(e[:, 1], tidx)]
     assert len(e) > 100
     assert np.all(np.isin(e[:, 0] * n + e[:, 1], ci * n + cj))
-    ui, _ = s.near(s.tree(tidx), tidx, q, D)
+    ui, _ = _search(pos, grouped=False).pairs(tidx, q, D)
     assert len(ci) < len(ui)
 
 
-@pytest.mark.parametrize("knn,min_grouped,first_block", [(1, 0, 64), (2, 0, 4), (16, 2048, 8), (1, 10 ** 9, 2)])
-def test_edge_free_exact_with_forced_fallbacks_groups_and_deep_blocks(knn, min_grouped, first_block):
-    """Both linkages = brute force with every candidate path forced: k-nearest fallbacks (knn 1,
-    2), grouped queries for every tree (min_grouped 0), and tiny first blocks (2, 4, 8: blocks
-    double without a cap, so the unmatched members of a block recurse many levels deep)."""
+@pytest.mark.parametrize("hash_dims,grouped,first_block", [(3, True, 64), (1, True, 4), (0, False, 8), (6, False, 2)])
+def test_edge_free_exact_with_every_grid_and_deep_blocks(hash_dims, grouped, first_block):
+    """Both linkages = brute force with 0 to 6 hashed heights, with and without x-anchor cells,
+    and tiny first blocks (2, 4, 8: blocks double without a cap, so the unmatched members of a
+    block recurse many levels deep)."""
     rng = np.random.default_rng(20)
     pos = _ties_set(rng)
     ref = _reference(pos)
-    got = _edge_free(_search(pos, knn=knn, min_grouped=min_grouped), first_block)
+    got = _edge_free(_search(pos, hash_dims=hash_dims, grouped=grouped), first_block)
     for link in ("greedy", "single"):
         assert got[link][1] == ref[link][1], link
         assert np.array_equal(got[link][0], ref[link][0]), link
 
 
-@pytest.mark.parametrize("knn,min_grouped", [(1, 0), (1, 10 ** 9), (16, 0)])
-def test_lowest_index_rep_when_the_nearest_heights_are_a_later_rep(knn, min_grouped):
+@pytest.mark.parametrize("hash_dims,grouped", [(3, True), (1, False), (6, True)])
+def test_lowest_index_rep_when_the_nearest_heights_are_a_later_rep(hash_dims, grouped):
     """x (index 1990, and 700) is ~ ra (index 5) and rb (index 300), and its sorted heights are
-    nearer rb's (a disk raised by 0.7 delta; rb: by 1.2 delta). With knn=1 the k-nearest query
-    returns rb only and is full: x must still join ra (the lowest index), not the nearest."""
+    nearer rb's (a disk raised by 0.7 delta; rb: by 1.2 delta): x must join ra (the lowest
+    index), not the nearest, whichever bucket each is found in."""
     rng = np.random.default_rng(21)
     pos, _ = _spread(rng, 900, 2100)
     a = synthetic.ballistic_packings(1, rng=rng)[0]
@@ -536,7 +561,7 @@ def test_lowest_index_rep_when_the_nearest_heights_are_a_later_rep(knn, min_grou
     ra, rb, x = a, _move(a, top, (0.0, 1.2 * D)), _move(a, top, (0.0, 0.7 * D))
     assert dedup.same_state(x, ra) and dedup.same_state(x, rb) and not dedup.same_state(ra, rb)
     pos[5], pos[300], pos[1990], pos[700] = ra, rb, x, x
-    s = _search(pos, knn=knn, min_grouped=min_grouped)
+    s = _search(pos, hash_dims=hash_dims, grouped=grouped)
     assert np.abs(s.sig[1990] - s.sig[300]).max() < np.abs(s.sig[1990] - s.sig[5]).max()
     got = _edge_free(s)
     ref = _reference(pos)
