@@ -128,8 +128,10 @@ def test_bad_input_one_line_exit_2(run_dir, tmp_path, kind):
 
 
 def test_never_imports_the_simulation():
+    # numba is a dependency of the analysis since issue 12 (the deduplication's grid hash); the
+    # simulation and MPI never are
     code = ("import sys, rvlp_analysis.cli, rvlp_analysis.report, rvlp_analysis.synthetic;"
-            "bad = [m for m in sys.modules if m.split('.')[0] in ('rvlp_hpc', 'numba', 'mpi4py')];"
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('rvlp_hpc', 'mpi4py')];"
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([PY, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
