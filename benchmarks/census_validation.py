@@ -7,7 +7,7 @@ campaign's own sampling design.
 RUN_DIR is a census campaign (every lattice-stable configuration sedimented, e.g. N = 6:
 jobs/census_n6.toml): its deduplicated minima give the exact number of distinct states per phi bin
 and the exact basin size of every state. Subsamples are drawn exactly as a campaign draws its
-starts: the strata are those `rvlp_hpc.campaign.campaign.make_strata` builds from the census's
+starts: the strata are those `rvlp_hpc.lattice.sampling.make_strata` builds from the census's
 lattice histogram with `--strata` (the paper's campaign: 40), every stratum gets the same number
 of starts (`--starts`, capped at its population), drawn uniformly without replacement. Each
 subsample is analysed by `rvlp_analysis.omega.estimate_omega` (deduplication included) and every
@@ -27,6 +27,7 @@ import numpy as np
 
 from rvlp_analysis import entropy as ent
 from rvlp_analysis import heterogeneity as het
+from rvlp_analysis import peak_systematic as psys
 from rvlp_analysis.dedup import deduplicate
 from rvlp_analysis.omega import estimate_omega
 from rvlp_analysis.store import Design
@@ -35,7 +36,7 @@ from runtools import machine_line, parse_and_open
 
 def campaign_design(store, n_strata):
     """(Design with the campaign's strata, stratum of every census start)."""
-    from rvlp_hpc.campaign.campaign import make_strata
+    from rvlp_hpc.lattice.sampling import make_strata
     lat = store.lattice
     strata = make_strata(lat.height_sum, lat.count_exact, n_strata)
     lo = np.array([a for a, _, _ in strata])
@@ -75,6 +76,36 @@ def peak(phi, val, lo=None, hi=None):
         e = np.ones_like(s) if lo is None else (hi - lo) / (2 * 1.96 * np.where(val > 0, val, np.nan))
     e = np.where(np.isfinite(e) & (e > 0), e, np.nan)
     return ent.peak_location(phi, s, e)
+
+
+def true_maximum(phi, truth):
+    """The census's maximum of S (the truth every locator is scored against, fixed since issue 11
+    was filed): the pre-issue-11 locator `top_bin_peak` on the exact log D, unit weights."""
+    with np.errstate(divide="ignore"):
+        s = np.where(truth > 0, np.log(np.where(truth > 0, truth, 1.0)), np.nan)
+    return ent.top_bin_peak(phi, s, np.ones_like(s))
+
+
+LOCATORS = {"new": ent.peak_location, "old": ent.top_bin_peak}
+
+
+def locator_rows(m, runs, hits, errors, covered, widths):
+    """Markdown rows (one per locator) and the calibration entry of one allocation."""
+    rows, entry = [], {"starts_per_stratum": m, "runs": runs, "hits_per_minimum_median": round(hits, 4)}
+    for name in LOCATORS:
+        err = np.asarray(errors[name], float)
+        fin = err[np.isfinite(err)]
+        stats = {"replicates": len(err), "within_0.01": float(np.mean(np.abs(err) <= 0.01 + 1e-9)),
+                 "median_error": float(np.median(fin)) if len(fin) else None,
+                 "error_q025": float(np.percentile(fin, 2.5)) if len(fin) else None,
+                 "error_q975": float(np.percentile(fin, 97.5)) if len(fin) else None,
+                 "ci_coverage": float(np.mean(covered[name])),
+                 "ci_width_median": float(np.nanmedian(widths[name]))}
+        entry[name] = {k: (round(v, 5) if isinstance(v, float) else v) for k, v in stats.items()}
+        rows.append(f"| {m} | {name} | {100 * stats['within_0.01']:.0f} % | {stats['median_error']:+.4f} | "
+                    f"[{stats['error_q025']:+.3f}, {stats['error_q975']:+.3f}] | "
+                    f"{100 * stats['ci_coverage']:.0f} % | {stats['ci_width_median']:.3f} |")
+    return rows, entry
 
 
 def intervals(est, name, cv_band=None):
@@ -169,6 +200,9 @@ def main(argv=None):
     ap.add_argument("--figure-starts", type=int, default=40, help="starts per stratum shown in --figure")
     ap.add_argument("--subset-mu", type=float, default=1.0, help="mu of the subset (default 1)")
     ap.add_argument("--cv-json", help="write the census CV(phi) table (json) here")
+    ap.add_argument("--peak-json", help="add this census's argmax-error calibration (the default "
+                    "estimator, new and old locator) to this json table (analysis/rvlp_analysis/"
+                    "phi_rlp_systematic.json)")
     a, store = parse_and_open(ap, argv)
     design, start_stratum = campaign_design(store, a.strata)
     print(f"{machine_line()}; "
@@ -187,9 +221,9 @@ def main(argv=None):
         nb = len(phi)
         cvb = het.basin_cv(size, sb, nb)
         hill = het.hill2(size, sb, nb)
-        true_peak = peak(phi, truth)
+        true_peak = true_maximum(phi, truth)
         print(f"## mu = {mu:g}: {full.n_settled:,} settled runs, {full.n_distinct:,} distinct minima; "
-              f"truth: max of S at phi = {true_peak:.3f} (Hill-2 number: {peak(phi, hill):.3f})\n")
+              f"truth: max of S at phi = {true_peak:.3f} (Hill-2 number: {true_maximum(phi, hill):.3f})\n")
         print("| phi bin | states D | configurations | mean basin | CV of basin size | Hill-2 = D/(1+CV²) |")
         print("|---|---|---|---|---|---|")
         for j in range(nb):
@@ -200,7 +234,7 @@ def main(argv=None):
         slope, slope_err, used = het.cv_trend(phi, truth, cvb)
         print(f"\nCV pooled over bins with >= 10 states (states-weighted): {pooled:.2f}; trend dCV/dφ = "
               f"{slope:.1f} ± {slope_err:.1f} over {used} bins; argmax of the Hill-2 number − argmax of D = "
-              f"{peak(phi, hill) - true_peak:+.3f}\n")
+              f"{true_maximum(phi, hill) - true_peak:+.3f}\n")
         if a.cv_json:
             het.write_cv_table(a.cv_json, store.lattice.n, mu, phi, truth, cvb)
         if a.subset and mu == a.subset_mu:
@@ -228,13 +262,24 @@ def main(argv=None):
         rng = np.random.default_rng(a.seed)
         pair_rows = []
         fig_vals = {}
+        loc_rows, loc_entries = [], []
         for m in a.starts:
             rows = {k: {"lr": [], "peak": [], "cov": [], "n": []} for k in ESTIMATORS}
             pairs = []
+            loc_err = {k: [] for k in LOCATORS}
+            loc_cov = {k: [] for k in LOCATORS}
+            loc_width = {k: [] for k in LOCATORS}
             for _ in range(a.repeats):
                 sub = subsample(store, mu, design, start_stratum, m, rng)
                 est = estimate_omega(sub, mu, edges=edges, n_boot=a.n_boot)
                 pairs.extend(est.n_pairs[est.n_runs > 0])
+                # phi_rlp exactly as the report computes it from the default estimate
+                s, e, boot, bad = ent.estimate_series(est, "design")
+                for name, locate in LOCATORS.items():
+                    pk, (lo, hi) = ent.peak_interval(phi, s, e, boot, bad, locator=locate)
+                    loc_err[name].append(pk - true_peak)
+                    loc_cov[name].append(bool(lo - 1e-9 <= true_peak <= hi + 1e-9))
+                    loc_width[name].append(hi - lo)
                 if m == a.figure_starts:
                     for k in ("design", "occ"):
                         fig_vals.setdefault(k, []).append(np.where(np.isfinite(getattr(est, k)) & (getattr(est, k) > 0),
@@ -248,6 +293,12 @@ def main(argv=None):
                     rows[k]["cov"].extend(((lo <= truth) & (truth <= hi))[occupied])
                     rows[k]["n"].append((int(use.sum()), int(occupied.sum())))
             pair_rows.append(f"| {m} | {np.median(pairs):.0f} | {np.percentile(pairs, 75):.0f} |")
+            f = np.minimum(m, design.population) / design.population
+            hits = float(np.median(np.bincount(lab, weights=f[rs])))
+            r_, entry = locator_rows(m, int(np.minimum(m, design.population).sum()), hits,
+                                     loc_err, loc_cov, loc_width)
+            loc_rows.extend(r_)
+            loc_entries.append(entry)
             for k in ESTIMATORS:
                 r = rows[k]
                 lr = np.asarray(r["lr"])
@@ -263,9 +314,19 @@ def main(argv=None):
                       f"{100 * np.mean(r['cov']):.0f} % |", flush=True)
         print("\n| starts/stratum | coincident pairs per occupied bin: median | 75 % |\n|---|---|---|")
         print("\n".join(pair_rows))
+        print(f"\nφ_rlp of the default (design) estimate, located as the report does: `new` = "
+              f"entropy.peak_location (weighted parabola on ±0.02 around the bin of the largest S − 1.5σ_S), `old` = top_bin_peak "
+              f"(parabola on ±0.035 around the largest S); error = located − true maximum ({true_peak:.3f}); "
+              f"interval = 95 % percentile over the {a.n_boot} parametric bootstrap replicates\n")
+        print("| starts/stratum | locator | \\|error\\| ≤ 0.01 | median error | 2.5–97.5 % of error | "
+              "95 % interval covers the true maximum | median interval width |")
+        print("|---|---|---|---|---|---|---|")
+        print("\n".join(loc_rows))
+        if a.peak_json:
+            psys.write_calibration(a.peak_json, store.lattice.n, mu, true_peak, true_maximum(phi, hill), loc_entries)
         if a.figure and fig_vals:
             path = a.figure.replace(".png", f"_mu{mu:g}.png")
-            figure(path, phi, truth, hill, cvb, fig_vals, true_peak, peak(phi, hill),
+            figure(path, phi, truth, hill, cvb, fig_vals, true_peak, true_maximum(phi, hill),
                    f"N = {store.lattice.n}, μ = {mu:g}, {a.figure_starts} starts per stratum, {a.repeats} replicates")
             print(f"(figure: {path})")
         print(f"\n(mu = {mu:g}: {time.process_time() - t0:.0f} CPU s)\n")

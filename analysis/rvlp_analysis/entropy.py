@@ -297,10 +297,11 @@ def fit_entropy_auto(est, *, n=20, width=4.0) -> EntropyFit:
     raise AnalysisError("no estimate can be fitted (" + "; ".join(errors) + ")")
 
 
-def peak_location(phi, s, s_err, half_width=0.035):
-    """phi of the maximum of a measured S: vertex of a weighted parabola through the bins within
-    `half_width` of the largest S (at least 3 bins); the bin centre if the parabola opens upwards
-    or its vertex leaves the window."""
+def top_bin_peak(phi, s, s_err, half_width=0.035):
+    """The locator before issue 11 (kept to define the census truth and for comparison): vertex of
+    a weighted parabola through the bins within `half_width` of the single largest S (at least 3
+    bins); the bin centre if the parabola opens upwards or its vertex leaves the window. On a noisy
+    S the largest bin is often the one with the fewest coincidences, so the window sits on noise."""
     phi, s, s_err = (np.asarray(v, float) for v in (phi, s, s_err))
     good = np.isfinite(s)
     if good.sum() < 1:
@@ -316,6 +317,34 @@ def peak_location(phi, s, s_err, half_width=0.035):
         return float(phi[j])
     x = -c[1] / (2 * c[0])
     return float(phi[j] + x) if abs(x) <= half_width else float(phi[j])
+
+
+PEAK_Z = 1.5              # the window is centred on the bin of the largest S - 1.5 sigma_S
+PEAK_HALF_WIDTH = 0.02    # the parabola uses the bins within +-0.02 of that centre (5 bins of 0.01)
+PEAK_SIGMA_FLOOR = 0.05   # sigma_S below this is not believed (a bin's error from few coincidences)
+
+
+def peak_location(phi, s, s_err, z=PEAK_Z, half_width=PEAK_HALF_WIDTH, floor=PEAK_SIGMA_FLOOR):
+    """phi of the maximum of a measured S, every bin weighted by its error sigma_S (floored at
+    `floor`; bins without an error are not used): the window is centred on the bin with the largest
+    lower confidence bound S - z sigma_S (not on the largest S, which on a noisy S is often a bin
+    with few coincidences and a huge error bar), and the maximum is the vertex of the parabola
+    fitted to the bins within `half_width` of it with weights 1/sigma_S^2, clipped to the window;
+    the centre itself if fewer than 3 bins or the parabola opens upwards. z, half_width chosen on
+    the census validation (docs/analysis.md); nan without a usable bin."""
+    phi, s, s_err = (np.asarray(v, float) for v in (phi, s, s_err))
+    good = np.isfinite(phi) & np.isfinite(s) & np.isfinite(s_err)
+    if not good.any():
+        return float("nan")
+    sig = np.maximum(np.where(good, s_err, np.inf), floor)
+    j = int(np.argmax(np.where(good, s - z * sig, -np.inf)))
+    win = good & (np.abs(phi - phi[j]) <= half_width + 1e-12)
+    if win.sum() < 3:
+        return float(phi[j])
+    c = np.polyfit(phi[win] - phi[j], s[win], 2, w=1.0 / sig[win])    # polyfit's w multiplies residuals
+    if c[0] >= 0:
+        return float(phi[j])
+    return float(phi[j] + np.clip(-c[1] / (2 * c[0]), -half_width, half_width))
 
 
 def _log_positive(x):
@@ -358,6 +387,27 @@ def estimate_series(est, estimator="design"):
     return s, e, boot, bad
 
 
+def peak_interval(phi, s, s_err, boot=None, bad=None, locator=None):
+    """(phi of the maximum of S, its 95 % percentile interval over the bootstrap replicates `boot`
+    of Omega (B, bins), each located the same way, bandwidth re-chosen, with the per-bin sigma_S of
+    the estimate; (nan, nan) with fewer than 20 replicates located). `locator` defaults to
+    `peak_location`; `bad` bins are left out of every replicate."""
+    locator = peak_location if locator is None else locator
+    peak = locator(phi, s, s_err)
+    peaks = []
+    for ob in ([] if boot is None else boot):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sb = np.where(ob > 0, np.log(np.where(ob > 0, ob, 1.0)), np.nan)
+        if bad is not None:
+            sb = np.where(bad, np.nan, sb)
+        peaks.append(locator(phi, sb, s_err))
+    peaks = np.asarray(peaks, float)
+    peaks = peaks[np.isfinite(peaks)]
+    ci = (float(np.percentile(peaks, 2.5)), float(np.percentile(peaks, 97.5))) if len(peaks) >= 20 \
+        else (float("nan"), float("nan"))
+    return peak, ci
+
+
 def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, estimator="design") -> EntropyFit:
     """Fit S = log Omega of one estimator of `est` (omega.OmegaEstimate); phi_rlp CI from refits
     of its bootstrap replicates, or by the delta method where the estimator has none (first, chao:
@@ -388,16 +438,7 @@ def fit_entropy(est, *, n=20, width=4.0, n_boot_fit=100, estimator="design") -> 
         if not np.isfinite(sd):
             sd = float("nan")
         ci = (model.phi_max - 1.96 * sd, model.phi_max + 1.96 * sd)
-    peak = peak_location(phi, s, e)
-    peaks = []
-    for b in range(len(boot) if boot is not None else 0):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sb = np.where((boot[b] > 0) & ~bad, np.log(np.where(boot[b] > 0, boot[b], 1.0)), np.nan)
-        peaks.append(peak_location(phi, sb, e))
-    peaks = np.asarray(peaks, float)
-    peaks = peaks[np.isfinite(peaks)]
-    peak_ci = (float(np.percentile(peaks, 2.5)), float(np.percentile(peaks, 97.5))) if len(peaks) >= 20 \
-        else (float("nan"), float("nan"))
+    peak, peak_ci = peak_interval(phi, s, e, boot, bad)
     return EntropyFit(model, err, chi2, nb, float(model.phi_max), ci, raw_argmax(phi, s),
                       estimator=estimator, phi_peak=peak, phi_peak_ci=peak_ci)
 

@@ -48,18 +48,27 @@ def pooled_cv(size, state_bin, nb, states, min_states=10):
     return float(np.sqrt(np.average(cv[use] ** 2, weights=np.asarray(states)[use])))
 
 
-def write_cv_table(path, n, mu, phi, states, cv):
-    """Add (or replace) one census's CV(phi) in the json calibration table at `path`."""
+def update_table(path, key, entry):
+    """Add (or replace) `key` of the json calibration table at `path` (created if missing)."""
     table = {}
     if os.path.exists(path):
         with open(path) as fh:
             table = json.load(fh)
-    key = f"N={int(n)},mu={float(mu):g}"
-    table[key] = {"n": int(n), "mu": float(mu), "phi": [round(float(x), 6) for x in phi],
-                  "states": [int(x) for x in states],
-                  "cv": [None if not np.isfinite(x) else round(float(x), 4) for x in cv]}
+    table[key] = entry
     with open(path, "w") as fh:
         json.dump(dict(sorted(table.items())), fh, indent=1)
+
+
+def census_key(n, mu):
+    return f"N={int(n)},mu={float(mu):g}"
+
+
+def write_cv_table(path, n, mu, phi, states, cv):
+    """Add (or replace) one census's CV(phi) in the json calibration table at `path`."""
+    update_table(path, census_key(n, mu),
+                 {"n": int(n), "mu": float(mu), "phi": [round(float(x), 6) for x in phi],
+                  "states": [int(x) for x in states],
+                  "cv": [None if not np.isfinite(x) else round(float(x), 4) for x in cv]})
 
 
 def cv_band(path=CALIBRATION, min_states=10, tail=0.0):

@@ -13,6 +13,7 @@ from . import entropy as ent
 from . import figures
 from . import tapping as tap
 from . import heterogeneity as het
+from . import peak_systematic as psys
 from .errors import AnalysisError, AnalysisNote, AnalysisWarning
 from .omega import default_edges, estimate_omega, lattice_density
 from .phi_convention import with_convention
@@ -233,6 +234,12 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
         band = None
         notes.append(f"no basin-size calibration ({exc.__class__.__name__}): no heterogeneity correction")
 
+    try:
+        peak_table = psys.load()
+    except (OSError, ValueError) as exc:
+        peak_table = None
+        notes.append(f"no phi_rlp systematic calibration ({exc.__class__.__name__}): phi_rlp_systematic null")
+
     # ---- summary
     def fnum(x):
         return None if x is None or not math.isfinite(float(x)) else float(x)
@@ -263,6 +270,8 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
                 "hi95": [fnum(x) for x in hi]}
 
     peaks = {m: peak_or_null(m) for m in mus_done}
+    syst = {m: psys.systematic(peaks[m][0], m, fits[m].estimator if m in fits else None, phi_convention,
+                               peak_table) for m in mus_done}
     summary = {
         "campaign_id": store.campaign_id,
         "complete": store.complete,
@@ -272,6 +281,10 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
         "phi_rlp": [peaks[m][0] for m in mus_done],
         "phi_rlp_ci": [peaks[m][1] for m in mus_done],
         "phi_rlp_reason": [peaks[m][2] for m in mus_done],
+        "phi_rlp_systematic": [syst[m][0] for m in mus_done],
+        "phi_rlp_systematic_components": [syst[m][1] for m in mus_done],
+        "phi_rlp_systematic_reason": [syst[m][2] for m in mus_done],
+        "phi_rlp_systematic_source": psys.source(peak_table),
         "estimator": [fits[m].estimator if m in fits else None for m in mus_done],
         "phi_peak_by_estimator": {repr(m): {k: (None if v is None else {"peak": fnum(v[0]), "ci": list(map(fnum, v[1]))})
                                             for k, v in robust[m].items()} for m in mus_done},
@@ -396,9 +409,32 @@ def _report_md(store, estimates, fits, summary, robust, loose):
                  f"{100 * lz['crystal_fraction']:.1f} % | {lz['min']:.3f}, {lz['q001']:.3f}, {lz['q01']:.3f}, {lz['median']:.3f} |")
     L.append("")
     L.append("## φ_rlp(μ): where the measured entropy is maximal\n")
-    L.append("φ_peak = vertex of a weighted parabola through the bins within ±0.035 of the largest S = log Ω̂ "
-             "(95 % interval from a parametric bootstrap of the per-bin estimates); the same for the other "
-             "estimators. The paper's value at high friction is 0.772.\n")
+    L.append("φ_rlp = the maximum of S = log Ω̂ of the default estimate: vertex of the parabola fitted "
+             f"(weights 1/σ_S²) to the bins within ±{ent.PEAK_HALF_WIDTH} of the bin with the largest "
+             f"S − {ent.PEAK_Z}σ_S, so that a bin with few coincidences and a huge error bar cannot "
+             "capture it. Statistical: 95 % interval over the parametric bootstrap replicates of the "
+             "per-bin estimates. Systematic: offsets calibrated on the exact censuses under the "
+             "campaign design (unequal basins: from the coverage-dependent bias of the located "
+             "maximum to the maximum of the Hill-2 number) plus the spread of the φ conventions; "
+             "the true maximum may lie anywhere in φ_rlp + [lo, hi] (docs/analysis.md). The paper's "
+             "value at high friction is 0.772.\n")
+    L.append("| μ | φ_rlp | statistical 95 % | systematic [lo, hi] | of which heterogeneity | of which φ convention | φ_rlp + systematic |")
+    L.append("|---|---|---|---|---|---|---|")
+    for i, m in enumerate(summary["mu"]):
+        v, ci = summary["phi_rlp"][i], summary["phi_rlp_ci"][i]
+        band, comp = summary["phi_rlp_systematic"][i], summary["phi_rlp_systematic_components"][i]
+        stat = "—" if ci is None or None in ci else _ci(ci)
+        if band is None:
+            why = summary["phi_rlp_systematic_reason"][i] or summary["phi_rlp_reason"][i]
+            L.append(f"| {m:g} | {_f(v, 3)} | {stat} | — ({why}) | | | |")
+            continue
+        off = lambda b: f"[{b[0]:+.3f}, {b[1]:+.3f}]"
+        L.append(f"| {m:g} | {_f(v, 3)} | {stat} | {off(band)} | {off(comp['heterogeneity'])} "
+                 f"({', '.join(comp['censuses'])}) | "
+                 f"{off(comp['convention'])} | [{v + band[0]:.3f}, {v + band[1]:.3f}] |")
+    if summary["phi_rlp_systematic_source"]:
+        L.append(f"\nSystematic band: {summary['phi_rlp_systematic_source']}.")
+    L.append("\nThe same locator on every estimator (95 % bootstrap interval where it has replicates):\n")
     names = list(ent.ESTIMATORS)
     L.append("| μ | " + " | ".join(ent.ESTIMATORS[k] for k in names) + " |")
     L.append("|---|" + "---|" * len(names))
@@ -433,7 +469,10 @@ def _report_md(store, estimates, fits, summary, robust, loose):
     L.append("|---|---|---|---|")
     if hi is not None:
         f = fits[hi]
-        L.append(f"| φ_rlp(μ → large) | {P['phi_rlp_high_mu']} | {_f(f.phi_peak, 3)} {_ci(f.phi_peak_ci)} (μ = {hi:g}) | max of the measured S |")
+        k = summary["mu"].index(hi)
+        band = summary["phi_rlp_systematic"][k]
+        sy = "" if band is None else f", systematic [{band[0]:+.3f}, {band[1]:+.3f}]"
+        L.append(f"| φ_rlp(μ → large) | {P['phi_rlp_high_mu']} | {_f(f.phi_peak, 3)} {_ci(f.phi_peak_ci)}{sy} (μ = {hi:g}) | max of the measured S (statistical 95 %, systematic offsets) |")
         rv = summary["phi_rvlp"]
         rvs = f"fit: {rv:.3f}" if rv is not None else f"not determined ({summary['phi_rvlp_reason']})"
         L.append(f"| φ_rvlp | {P['phi_rvlp']} | {rvs}; loosest 0.1 % of packs: {loose[hi]['q001']:.3f} | lower zero of the fitted S; see the notes |")

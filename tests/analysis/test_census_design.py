@@ -20,11 +20,14 @@ DATA = os.path.join(os.path.dirname(__file__), "data", "census_n6_mu1.npz")
 
 
 def _peak(phi, val, err=None):
-    """The report's phi_rlp estimator: peak_location of log(val), weighted by sigma_S = err/val."""
+    """The report's phi_rlp estimator: peak_location of log(val), weighted by sigma_S = err/val;
+    without errors (the census truth) the pre-issue-11 definition top_bin_peak, unit weights, as
+    benchmarks/census_validation.py scores it."""
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(np.isfinite(val) & (val > 0), np.log(np.where(val > 0, val, 1.0)), np.nan)
-        e = np.ones_like(s) if err is None else err / val
-    return ent.peak_location(phi, s, e)
+        if err is None:
+            return ent.top_bin_peak(phi, s, np.ones_like(s))
+        return ent.peak_location(phi, s, err / val)
 
 
 def _replicates(m, repeats, seed=11):
@@ -62,5 +65,5 @@ def test_design_estimator_finds_the_maximum_and_covers_under_equal_allocation():
         cover.extend(((lo <= truth) & (truth <= hi))[occupied])
     errs = np.asarray(errs)
     assert true_peak == np.float64(true_peak) and abs(true_peak - 0.637) < 0.002
-    assert np.mean(errs <= 0.01) >= 0.85          # measured 0.92
+    assert np.mean(errs <= 0.01) >= 0.90          # measured 0.98 (0.92 with the pre-issue-11 top_bin_peak)
     assert np.mean(cover) >= 0.88                 # measured 0.95 (95 % intervals with the systematic band)

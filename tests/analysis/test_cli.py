@@ -43,11 +43,23 @@ def test_report_writes_figures_summary_and_markdown(run_dir, capsys):
         assert f["phi_rvlp"]["value"] < p < f["phi_rcp"]["value"]
         assert (pl["phi_max"] is None) == (pl["reason"] is not None)     # null exactly with a reason
     assert (s["phi_rvlp"] is None) == (s["phi_rvlp_reason"] is not None)
+    # every phi_rlp with a systematic band (offsets lo <= 0 <= hi) or null with the reason
+    assert isinstance(s["phi_rlp_systematic_source"], str) and "census" in s["phi_rlp_systematic_source"]
+    for p, est, band, comp, why in zip(s["phi_rlp"], s["estimator"], s["phi_rlp_systematic"],
+                                       s["phi_rlp_systematic_components"], s["phi_rlp_systematic_reason"]):
+        assert (band is None) == (why is not None)
+        if est == "design":
+            assert band[0] <= 0 <= band[1] and band[1] > band[0]
+            assert band == pytest.approx([comp["heterogeneity"][0] + comp["convention"][0],
+                                          comp["heterogeneity"][1] + comp["convention"][1]])
+        else:
+            assert "calibrated for the 'design'" in why
     assert all(n <= st for n, st in zip(s["n_settled"], s["n_starts"]))
     for name in s["figures"].values():
         assert (out / name).stat().st_size > 10_000
     md = (out / "report.md").read_text()
     assert "0.772" in md and "0.675" in md and "Ours against the paper" in md
+    assert "systematic [lo, hi]" in md
 
 
 def test_report_refuses_store_of_another_campaign(run_dir, tmp_path):
