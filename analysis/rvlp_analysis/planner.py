@@ -79,7 +79,8 @@ def target_bins(mp_centers, n_runs, phi_peak, target):
         return occupied
     if target == "peak":
         return occupied & (np.abs(mp_centers - phi_peak) <= PEAK_HALF_WIDTH + 1e-12)
-    return occupied & (mp_centers < phi_peak)
+    # the loose end starts below the peak's window (a flat top must not count as "loose")
+    return occupied & (mp_centers < phi_peak - PEAK_HALF_WIDTH - 1e-12)
 
 
 def planning_states(centers, design, basin, first, n_runs, n_obs):
