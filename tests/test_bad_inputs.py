@@ -243,6 +243,7 @@ JOB_BAD = {
     "run.checkpoint_interval": [0, -1, "x", NAN, INF, True],
     "run.progress_interval": [0, -1.0, "x", NAN],
     "run.batch_size": [0, -1, 1.5, "x", True],
+    "run.dispatcher_share": [-0.01, 0.5, 2, NAN, INF, "x", True],
     "run.prefix_depth": [-1, 1.5, 100, "x"],                  # issue: prefix_depth = 100
     "run.directory": ["", 1, "afile", "afile/sub", "loop1", "loop1/sub", "dangling", "dangling/sub",
                       "run", "/proc/rvlp-run"],                # issue: symlink loop, under one, dangling

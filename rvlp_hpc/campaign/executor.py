@@ -5,12 +5,14 @@
             ...                                    # on other ranks: yields nothing
 
 Rank 0 owns the queue. It hands each worker `prefetch` units up front and one more per result,
-so a worker always holds its next unit. Rank 0's own core computes too, through `local` (a
+so a worker always holds its next unit. The units come from a list, or from a unit source that
+decides each unit when it is handed out (the sedimentation stage sizes its units there from the
+wall time each result reports: unitsize.py). Rank 0's own core computes too, through `local` (a
 child process, see helper.py), while the MPI process only dispatches: it answers within a few
 milliseconds however long a unit takes. Nobody busy-waits: a process with nothing to do polls
-with a growing sleep (MPICH's blocking receive spins a core, which on a machine with more ranks
-than cores would steal it from a computing rank). Without `local` (one rank, or by choice) rank 0
-computes units itself between non-blocking checks.
+with a growing sleep, up to the unit source's `patience()` (MPICH's blocking receive spins a
+core, which on a machine with more ranks than cores would steal it from a computing rank).
+Without `local` (one rank, or by choice) rank 0 computes units itself between non-blocking checks.
 
 `fn` must be deterministic in its unit; results therefore do not depend on which rank ran it.
 """
@@ -19,13 +21,17 @@ from __future__ import annotations
 import time
 from collections import deque
 
+from rvlp_hpc.campaign.unitsize import FixedUnits
+
 TASK, RESULT = 11, 12
 _STOP = ("__stop__",)
 
 
 def sleepy_wait(test, *, max_sleep=0.005):
-    """Call `test()` until it returns a true value, sleeping 50 µs … max_sleep between calls."""
-    delay = 5e-5
+    """Call `test()` until it returns a true value, sleeping max_sleep/100 … max_sleep between
+    calls (50 µs … 5 ms by default). A sleep costs ~20 µs of CPU (measured under load), so the
+    shortest sleep grows with the longest: fewer wake-ups where a late answer does no harm."""
+    delay = max_sleep / 100
     while True:
         out = test()
         if out:
@@ -76,28 +82,32 @@ class WorkQueue:
         return False
 
     def map(self, fn, units):
-        """Run fn(unit) for every unit of `units` (only rank 0's argument is used).
+        """Run fn(unit) for every unit of `units` (only rank 0's argument is used): an iterable,
+        or a unit source (take(), bool(), report(unit, seconds); see unitsize.py) that decides
+        each unit when a process needs one.
 
         On rank 0 yields (unit, result) in completion order; on the other ranks yields nothing
         (they return once rank 0 stops them). Results travel to rank 0 by pickle, so keep them small.
         """
         if self.rank == 0:
-            yield from self._serve(fn, list(units))
+            yield from self._serve(fn, units if hasattr(units, "take") else FixedUnits(units))
         else:
             self._work(fn)
 
     # -- rank 0 ------------------------------------------------------------------------------------
     def _serve(self, fn, units):
         from mpi4py import MPI
-        queue = deque(units)
+        queue = units
         in_flight = {r: deque() for r in range(1, self.size)}
         local_in_flight = deque()
         stopped = set()
+        out = [0]                   # units handed to worker ranks and not yet back
 
         def hand_out(worker):
             if queue:
-                unit = queue.popleft()
+                unit = queue.take()
                 in_flight[worker].append(unit)
+                out[0] += 1
                 self.comm.send(unit, dest=worker, tag=TASK)
             elif worker not in stopped:
                 self.comm.send(_STOP, dest=worker, tag=TASK)
@@ -105,7 +115,7 @@ class WorkQueue:
 
         def feed_local():
             while self.local is not None and queue and len(local_in_flight) < self.prefetch:
-                unit = queue.popleft()
+                unit = queue.take()
                 local_in_flight.append(unit)
                 self.local.submit(unit)
 
@@ -113,12 +123,17 @@ class WorkQueue:
             status, got = MPI.Status(), []
             while self.comm.Iprobe(source=MPI.ANY_SOURCE, tag=RESULT, status=status):
                 worker = status.Get_source()
-                result = self.comm.recv(source=worker, tag=RESULT)
-                got.append((in_flight[worker].popleft(), result))
+                result, seconds = self.comm.recv(source=worker, tag=RESULT)
+                unit = in_flight[worker].popleft()
+                out[0] -= 1
+                queue.report(unit, seconds)
+                got.append((unit, result))
                 hand_out(worker)
             if self.local is not None:
-                for result in self.local.results():
-                    got.append((local_in_flight.popleft(), result))
+                for result, seconds in self.local.results():
+                    unit = local_in_flight.popleft()
+                    queue.report(unit, seconds)
+                    got.append((unit, result))
                 feed_local()
             return got
 
@@ -135,14 +150,18 @@ class WorkQueue:
                     self.poll()
                 if not queue:
                     break
-                unit = queue.popleft()
-                yield unit, fn(unit)
+                unit = queue.take()
+                t0 = time.perf_counter()
+                result = fn(unit)
+                queue.report(unit, time.perf_counter() - t0)
+                yield unit, result
 
-        def busy():
-            return queue or local_in_flight or any(in_flight.values()) or len(stopped) < self.size - 1
+        def busy():     # O(1): the dispatcher asks this at every wake-up
+            return queue or local_in_flight or out[0] or len(stopped) < self.size - 1
 
         while busy():
-            got = sleepy_wait(lambda: drain() or (self.poll is not None and self._poll_due()) or not busy())
+            got = sleepy_wait(lambda: drain() or (self.poll is not None and self._poll_due()) or not busy(),
+                              max_sleep=queue.patience())
             if isinstance(got, list):
                 yield from got
             if self.poll:
@@ -167,5 +186,7 @@ class WorkQueue:
             unit = pending.popleft()
             if unit == _STOP:
                 return
+            t0 = time.perf_counter()
             result = fn(unit)
-            self.comm.send(result, dest=0, tag=RESULT)
+            # the unit's wall time lets rank 0 size the next units (campaign/unitsize.py)
+            self.comm.send((result, time.perf_counter() - t0), dest=0, tag=RESULT)

@@ -15,7 +15,9 @@ from __future__ import annotations
 import ctypes
 import multiprocessing as mp
 import os
+import select
 import signal
+import time
 import traceback
 
 from rvlp_hpc.errors import UserError
@@ -45,7 +47,9 @@ def _main(conn, job_text, job_source, parent_pid):
             msg = conn.recv()
             kind = msg[0]
             if kind == "unit":
-                conn.send(("result", fn(msg[1])))
+                t0 = time.perf_counter()
+                result = fn(msg[1])
+                conn.send(("result", result, time.perf_counter() - t0))
             elif kind == "stage":
                 stage, args = msg[1], msg[2]
                 if stage == "sediment":
@@ -70,7 +74,8 @@ def _main(conn, job_text, job_source, parent_pid):
 
 
 class LocalWorker:
-    """Rank 0's side: submit units, collect results (in submission order), without blocking."""
+    """Rank 0's side: submit units, collect (result, wall-s) pairs in submission order, without
+    blocking."""
 
     def __init__(self, job):
         ctx = mp.get_context("spawn")
@@ -79,6 +84,10 @@ class LocalWorker:
                                 name="rvlp-rank0-worker", daemon=True)
         self.proc.start()
         child.close()
+        # one poll object for the dispatcher's every wake-up: Connection.poll() builds a selector
+        # per call, 73 µs of CPU (measured), the bulk of an idle wake-up
+        self._ready = select.poll()
+        self._ready.register(self.conn.fileno(), select.POLLIN)
 
     def _recv(self):
         try:
@@ -104,8 +113,8 @@ class LocalWorker:
 
     def results(self):
         out = []
-        while self.conn.poll():
-            out.append(self._recv()[1])
+        while self._ready.poll(0):      # readable, or the worker died (EOF: _recv raises)
+            out.append(self._recv()[1:])
         return out
 
     def stop(self):

@@ -3,7 +3,7 @@
 A job file has four tables (every key optional except where noted; defaults below)::
 
     [run]      directory (required), backend, checkpoint_interval, progress_interval,
-               batch_size, prefix_depth
+               batch_size, dispatcher_share, prefix_depth
     [lattice]  the fields of rvlp_hpc.lattice.LatticeModel (n, resolution, tau, width, floor_rows)
     [design]   seed, strata, starts_per_stratum
     [dem]      mu (list, required) + the fields of rvlp_hpc.dem.ContactModel except mu
@@ -33,7 +33,8 @@ BACKENDS = ("auto", "shards", "mpio")
 # without making the count faster. (The number of starts is bounded by lattice.sampling.MAX_STARTS.)
 MAX_PREFIX_DEPTH = 8
 # Keys that may change between sessions of one campaign without changing its results.
-OPERATIONAL_KEYS = ("run.checkpoint_interval", "run.progress_interval", "run.batch_size", "run.backend")
+OPERATIONAL_KEYS = ("run.checkpoint_interval", "run.progress_interval", "run.batch_size", "run.backend",
+                    "run.dispatcher_share")
 # (run.backend may be restated, e.g. "auto" -> "shards", but the stored backend must be kept.)
 
 
@@ -102,7 +103,9 @@ class RunConfig:
     backend: str = "auto"                # "auto" (mpio if h5py has MPI, else shards) | "shards" | "mpio"
     checkpoint_interval: float = 30.0    # s between checkpoints (lattice sums, master store.h5)
     progress_interval: float = 10.0      # s between progress lines on rank 0
-    batch_size: int = 4                  # starts per sedimentation work unit
+    batch_size: int = 4                  # starts per sedimentation work unit (the smallest, if adaptive)
+    dispatcher_share: float = 0.02       # share of a core rank 0's dispatcher may use: units grow to
+                                         # keep it there (campaign/unitsize.py); 0 = fixed batch_size
     prefix_depth: int = 3                # lattice rows fixed per stage-1 work unit (subtree prefix)
 
     def __post_init__(self):
@@ -115,6 +118,11 @@ class RunConfig:
         object.__setattr__(self, "progress_interval",
                            _want_float("run.progress_interval", self.progress_interval, positive=True))
         _want_int("run.batch_size", self.batch_size, minimum=1)
+        share = _want_float("run.dispatcher_share", self.dispatcher_share, nonnegative=True)
+        if share >= 0.5:
+            raise UserError(f"run.dispatcher_share must be < 0.5 (a share of one core; 0 = fixed units), "
+                            f"got {share!r}")
+        object.__setattr__(self, "dispatcher_share", share)
         _want_int("run.prefix_depth", self.prefix_depth, minimum=0, maximum=MAX_PREFIX_DEPTH,
                   why="N = 20: 1,860 units at depth 3, 28,220 at depth 8; deeper only adds scheduling")
 

@@ -8,8 +8,8 @@ checkpoints) and returns what the next stage needs on rank 0.
 2. ``starts``   — units are strata of S; each draws its starts uniformly without replacement from
    its own stream (rvlp_hpc.lattice.sampling.stratum_draws), so the draws do not depend on ranks
    and a larger ``starts_per_stratum`` only appends draws (an extension keeps the old starts).
-3. ``sediment`` — units are (μ, batch of start ids); the rank that runs the DEM writes each result
-   to the store itself and reports the commit to rank 0.
+3. ``sediment`` — units are (μ, batch of start ids), sized when handed out (unitsize.py); the
+   rank that runs the DEM writes each result to the store itself and reports the commit to rank 0.
 """
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ from rvlp_hpc import storeformat as fmt
 from rvlp_hpc.campaign import faults
 from rvlp_hpc.campaign.executor import WorkQueue, sleepy_barrier, sleepy_bcast
 from rvlp_hpc.campaign.store import make_backend
+from rvlp_hpc.campaign.unitsize import SedimentUnits, UnitSizer
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.lattice.sampling import make_strata, start_order
 
@@ -151,16 +152,15 @@ def write_static(c, hist, strata, n_starts, done):
 
 
 # -- stage 3: sedimentation -------------------------------------------------------------------------
-def _plan_units(job, planned, done):
-    """(μ, batch of start ids) of every sedimentation not yet committed, the μ interleaved so that
-    a partial store covers every μ evenly."""
-    b = job.run.batch_size
+def _plan_units(c, planned, done):
+    """The unit source of every sedimentation not yet committed: (μ, batch of start ids), the μ
+    interleaved so that a partial store covers every μ evenly, each unit sized when it is handed
+    out (campaign/unitsize.py)."""
+    job = c.job
     todo = {mu: [s for s in range(planned) if s not in done.get(mu, set())] for mu in job.mus}
-    batches = {mu: [tuple(t[i:i + b]) for i in range(0, len(t), b)] for mu, t in todo.items()}
-    units = []
-    for i in range(max((len(v) for v in batches.values()), default=0)):
-        units += [(mu, batches[mu][i]) for mu in job.mus if i < len(batches[mu])]
-    return units
+    processes = max(1, c.size - 1 + (c.local is not None))     # the processes that settle starts
+    sizer = UnitSizer(min_size=job.run.batch_size, share=job.run.dispatcher_share if c.size > 1 else 0.0)
+    return SedimentUnits(todo, job.mus, sizer, processes)
 
 
 def sediment(c):
@@ -176,10 +176,12 @@ def sediment(c):
         except UserError as exc:
             err = str(exc)
         else:
-            units = _plan_units(job, planned, done)
+            units = _plan_units(c, planned, done)
             c.progress.begin("sediment", planned * len(job.mus), sum(len(done.get(mu, ())) for mu in job.mus))
-            c.log(f"[sediment] {len(units)} work units of <= {job.run.batch_size} starts, {planned} starts x "
-                  f"{len(job.mus)} mu")
+            share = units.sizer.share
+            c.log(f"[sediment] {planned} starts x {len(job.mus)} mu in work units of "
+                  + (f">= {job.run.batch_size} starts, sized for a dispatcher share <= {share:g} of a core"
+                     if share else f"{job.run.batch_size} starts"))
     err = sleepy_bcast(c.comm, err)
     if err:
         c.coordinated = True
@@ -216,6 +218,7 @@ def sediment(c):
     if c.rank == 0:
         backend.publish(complete=True)
         c.progress.end()
+        c.log(f"[sediment] {units.summary()}")
         if c.local is not None:   # evidence that dispatching does not burn rank 0's core
             c.log(f"[sediment] rank 0 dispatcher: {cpu:.2f} CPU-s in {wall:.1f} s "
                   f"({100 * cpu / max(wall, 1e-9):.1f}% of a core); its core ran the local worker")

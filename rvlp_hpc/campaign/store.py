@@ -265,15 +265,29 @@ class ShardsBackend(StoreBackend):
                     if total == 0:
                         g.create_dataset(fname, shape=(0, *shape), dtype=dtype)
                         continue
-                    layout = h5py.VirtualLayout(shape=(total, *shape), dtype=dtype)
-                    off = 0
-                    for shard, rows in parts:
-                        src = h5py.VirtualSource(f"shards/{shard}", f"results/{fmt.mu_group(mu)}/{fname}",
-                                                 shape=(rows, *shape), dtype=dtype)
-                        layout[off:off + rows] = src[0:rows]
-                        off += rows
-                    g.create_virtual_dataset(fname, layout)
+                    _virtual_dataset(g, fname, dtype, shape, total,
+                                     [(f"shards/{shard}", f"results/{fmt.mu_group(mu)}/{fname}", rows)
+                                      for shard, rows in parts])
         os.replace(tmp, self.store_path)
+
+
+def _virtual_dataset(group, name, dtype, shape, total, sources):
+    """`group[name]`: a virtual dataset of `total` rows stitching, in order, the first `rows` rows
+    of each source (file path relative to the store, dataset path, rows).
+
+    What h5py.VirtualLayout does, through the low-level API: its VirtualSource slicing deep-copies
+    the source each time, 0.4 ms of CPU, which at 1024 shards x 13 fields x 4 mu made one publish
+    take ~30 s (benchmarks/bench_store_shards.py)."""
+    from h5py import h5d, h5p, h5s, h5t
+    dcpl = h5p.create(h5p.DATASET_CREATE)
+    vspace = h5s.create_simple((total, *shape))
+    zeros, off = (0,) * len(shape), 0
+    for path, dataset, rows in sources:
+        vspace.select_hyperslab((off, *zeros), (rows, *shape))
+        dcpl.set_virtual(vspace, path.encode(), dataset.encode(), h5s.create_simple((rows, *shape)))
+        off += rows
+    vspace.select_all()
+    h5d.create(group.id, name.encode(), h5t.py_create(np.dtype(dtype), logical=True), vspace, dcpl=dcpl).close()
 
 
 # -- mpio ----------------------------------------------------------------------------------------

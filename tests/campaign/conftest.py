@@ -40,7 +40,7 @@ batch_size = {batch_size}
 prefix_depth = 2
 checkpoint_interval = {checkpoint_interval}
 progress_interval = 0.5
-
+{run_extra}
 [lattice]
 n = {n}
 resolution = 3
@@ -61,8 +61,10 @@ max_steps = {max_steps}
 
 
 def write_job(path: Path, directory, *, n=6, seed=7, strata=3, starts=3, mu=(0.2, 1.0), batch_size=2,
-              checkpoint_interval=1e-6, max_steps=40000, backend=None, extra="") -> Path:
-    text = TINY.format(directory=directory, n=n, seed=seed, strata=strata, starts=starts,
+              checkpoint_interval=1e-6, max_steps=40000, backend=None, extra="",
+              dispatcher_share=None) -> Path:
+    run_extra = "" if dispatcher_share is None else f"dispatcher_share = {dispatcher_share!r}\n"
+    text = TINY.format(directory=directory, n=n, seed=seed, strata=strata, starts=starts, run_extra=run_extra,
                        mu="[" + ", ".join(repr(float(m)) for m in mu) + "]", batch_size=batch_size,
                        checkpoint_interval=checkpoint_interval, max_steps=max_steps,
                        backend=backend or BACKEND)

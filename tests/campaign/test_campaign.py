@@ -259,3 +259,42 @@ def test_shards_and_mpio_stores_read_the_same(tmp_path, reference):
     r = rvlp_run(job, 2, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert_same_store(reference, tmp_path / "run" / "store.h5")
+
+
+# -- adaptive work units ------------------------------------------------------------------------
+def unit_sizes(run_dir) -> list[tuple[int, int]]:
+    """(smallest, largest) unit size of each session, from the log's summary lines."""
+    out = []
+    for line in (run_dir / "log.txt").read_text().splitlines():
+        if "[sediment]" in line and " units of " in line and " starts (median" in line:
+            lo, hi = line.split(" units of ")[1].split(" starts")[0].split("..")
+            out.append((int(lo), int(hi)))
+    return out
+
+
+@pytest.mark.parametrize("ranks,batch_size,share", [(2, 1, 1e-6), (3, 1, 1e-6), (1, 3, 0.0), (2, 1, 0.0)])
+def test_store_does_not_depend_on_the_unit_sizes(tmp_path, reference, ranks, batch_size, share):
+    """Units as large as the tail rule allows (share 1e-6: the dispatcher is 'expensive'), fixed
+    units of 1 or 3, on 1, 2, 3 ranks: every column but wall_time equals the reference."""
+    job = write_job(tmp_path / "job.toml", "run", batch_size=batch_size, dispatcher_share=share)
+    r = rvlp_run(job, ranks, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert_same_store(reference, tmp_path / "run" / "store.h5")
+    (lo, hi), = unit_sizes(tmp_path / "run")
+    if share == 0:
+        assert (lo, hi) == (batch_size, batch_size)
+    elif ranks == 2:            # (3 ranks: 18 starts leave no room above 1 for 2 x 3 processes)
+        assert lo == 1 < hi     # the first units (nothing measured yet) and the grown ones
+
+
+def test_kill_with_adaptive_units_and_resume_with_fixed_ones(tmp_path, reference):
+    job = write_job(tmp_path / "job.toml", "run", batch_size=1, dispatcher_share=1e-6)
+    rvlp_run_killed_all(job, 2, cwd=tmp_path, fault="sediment.committed:3:1")
+    assert unit_sizes(tmp_path / "run") == []            # killed before the stage's end
+    job = write_job(tmp_path / "job.toml", "run", batch_size=2, dispatcher_share=0.0)
+    r = rvlp_run(job, 3, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr + r.stdout
+    assert "resuming campaign" in r.stdout
+    done = int(r.stdout.split("(one start at one mu): 18 units, ")[1].split()[0])
+    assert done >= 3        # three units of rank 1 were committed before the kill
+    assert_same_store(reference, tmp_path / "run" / "store.h5")

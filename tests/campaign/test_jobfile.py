@@ -152,7 +152,18 @@ def test_campaign_id_ignores_extensions_and_operational_keys():
     b = parse_job(edit(GOOD.replace("[0.2, 1.0]", "[0.2, 1.0, 2.0]"), "design", "starts_per_stratum = 50"))
     c = parse_job(edit(GOOD, "run", "batch_size = 9"))
     d = parse_job(edit(GOOD, "dem", "gamma_n = 10.0"))
-    assert a.campaign_id() == b.campaign_id() == c.campaign_id() != d.campaign_id()
+    e = parse_job(edit(GOOD, "run", "dispatcher_share = 0.0"))
+    assert a.campaign_id() == b.campaign_id() == c.campaign_id() == e.campaign_id() != d.campaign_id()
+    assert compare(a.content(), e.content()) == ([], False)
+
+
+def test_campaign_id_of_the_paper_job_is_unchanged():
+    """runs/paper was started (checkpoint/job.json) before run.dispatcher_share existed: a new
+    operational key must neither change the id nor make the old content differ."""
+    paper = load_job(Path(__file__).resolve().parents[2] / "jobs" / "paper.toml")
+    assert paper.campaign_id() == "37e9cd22264ed734"
+    old = {k: v for k, v in paper.content().items() if k != "run.dispatcher_share"}
+    assert compare(old, paper.content()) == ([], False)
 
 
 def test_good_job_values(tmp_path):
