@@ -22,8 +22,7 @@ from scipy import stats
 
 from rvlp_analysis import store as st
 from rvlp_analysis.dedup import DELTA, same_state
-
-CRYSTAL = 0.87          # φ_f of the triangular crystal of 20 disks and above (h2y)
+from rvlp_analysis.report import CRYSTAL_PHI as CRYSTAL
 
 
 def ranks(path):

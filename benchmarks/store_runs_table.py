@@ -11,11 +11,11 @@ import sys
 import numpy as np
 
 from rvlp_analysis import store as st
+from rvlp_analysis.report import CRYSTAL_PHI
+from rvlp_hpc.storeformat import STATUS_CODE as STATUS
 
-STATUS = {"settled": st.STATUS_SETTLED, "step_limit": 1, "unstable": 2}   # docs/store-format.md
 
-
-def table(path, crystal=0.87):
+def table(path, crystal=CRYSTAL_PHI):
     store = st.open_store(path)
     lines = ["| μ | runs | settled | step_limit | unstable | mean φ_f ± s.d. | φ_f ≥ %.2f (crystal) | mean steps "
              "| median steps | mean wall s/sed | mean μ_min | mean z |" % crystal,
@@ -36,7 +36,7 @@ def table(path, crystal=0.87):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("store")
-    p.add_argument("--crystal", type=float, default=0.87)
+    p.add_argument("--crystal", type=float, default=CRYSTAL_PHI)
     a = p.parse_args(argv)
     print(table(a.store, a.crystal))
     return 0

@@ -29,6 +29,8 @@ PAPER_NUMBERS = {
 }
 
 
+CRYSTAL_PHI = 0.87      # h2y phi_f of the triangular crystal of 20 disks and above
+
 def _check_run_dir(run_dir, store, out, force):
     job = os.path.join(run_dir, "job.toml")
     if os.path.exists(job) and store.job_toml:
@@ -221,8 +223,8 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
     for e in estimates:
         r = store.results[e.mu]
         phi = r.phi[r.settled]
-        # crystalline = h2y phi >= 0.87 (the triangular crystal), whatever convention is reported
-        crystal = raw.results[e.mu].phi[r.settled] >= 0.87
+        # crystalline = h2y phi >= CRYSTAL_PHI, whatever convention is reported
+        crystal = raw.results[e.mu].phi[r.settled] >= CRYSTAL_PHI
         loose[e.mu] = {"q001": float(np.quantile(phi, 0.001)), "q01": float(np.quantile(phi, 0.01)),
                        "q05": float(np.quantile(phi, 0.05)), "median": float(np.median(phi)),
                        "min": float(phi.min()), "crystal_fraction": float(np.mean(crystal)),
@@ -397,7 +399,7 @@ def _report_md(store, estimates, fits, summary, robust, loose):
              "(chains merged) in brackets. Σ over bins: T = first term (lattice configurations, an upper "
              "bound on the number of states), Ω̂ = design-aware equal-basin estimate (bins where a "
              "state was hit twice), Ω_lb = max(Eq. (1), Hill-2 bound) (equal to T in bins without a "
-             "coincidence, which dominate its sum). Crystal: φ_f ≥ 0.87.\n")
+             f"coincidence, which dominate its sum). Crystal: φ_f ≥ {CRYSTAL_PHI}.\n")
     L.append("| μ | planned | settled | unsettled | distinct (single) | coincident pairs | Σ T | Σ Ω̂ | Σ Ω_lb | Σ Chao–Lin | bins with Eq. (1) < 0 | crystal | φ_f: min, 0.1 %, 1 %, median |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for e in estimates:
@@ -477,7 +479,7 @@ def _report_md(store, estimates, fits, summary, robust, loose):
         rvs = f"fit: {rv:.3f}" if rv is not None else f"not determined ({summary['phi_rvlp_reason']})"
         L.append(f"| φ_rvlp | {P['phi_rvlp']} | {rvs}; loosest 0.1 % of packs: {loose[hi]['q001']:.3f} | lower zero of the fitted S; see the notes |")
         cphi = loose[hi]["crystal_phi"]
-        L.append(f"| crystallisation | ≈ {P['phi_rcp_crystal']} | crystal (h2y φ_f ≥ 0.87) in {100 * loose[hi]['crystal_fraction']:.0f} % of runs at μ = {hi:g}"
+        L.append(f"| crystallisation | ≈ {P['phi_rcp_crystal']} | crystal (h2y φ_f ≥ {CRYSTAL_PHI}) in {100 * loose[hi]['crystal_fraction']:.0f} % of runs at μ = {hi:g}"
                  + (f", its φ = {cphi:.3f} ({summary['phi_convention']})" if cphi is not None else "") + " | |")
     L.append(f"| lattice states | slightly more than 10^9 | {store.lattice.total:.4g} | exact count in /lattice |")
     L.append(f"| runs per μ | 2·10^4 | {', '.join(str(e.n_rows) for e in estimates)} | |")
