@@ -211,7 +211,7 @@ def main(argv=None):
           f"populations {int(design.population.min())}–{int(design.population.max())}\n")
     for mu in store.mus:
         t0 = time.process_time()
-        full = estimate_omega(store, mu, bin_width=a.bin_width, n_boot=2)
+        full = estimate_omega(store, mu, bin_width=a.bin_width, n_boot=2, single_linkage_check=False)
         if full.n_settled < 0.99 * store.lattice.total:
             print(f"mu = {mu:g}: not a census ({full.n_settled} settled of {store.lattice.total}), skipped")
             continue
@@ -271,7 +271,7 @@ def main(argv=None):
             loc_width = {k: [] for k in LOCATORS}
             for _ in range(a.repeats):
                 sub = subsample(store, mu, design, start_stratum, m, rng)
-                est = estimate_omega(sub, mu, edges=edges, n_boot=a.n_boot)
+                est = estimate_omega(sub, mu, edges=edges, n_boot=a.n_boot, single_linkage_check=False)
                 pairs.extend(est.n_pairs[est.n_runs > 0])
                 # phi_rlp exactly as the report computes it from the default estimate
                 s, e, boot, bad = ent.estimate_series(est, "design")

@@ -107,7 +107,7 @@ class OmegaEstimate:
     n_settled: int = 0
     n_unsettled: int = 0
     n_distinct: int = 0
-    n_distinct_single: int = 0          # connected components (single linkage), for comparison
+    n_distinct_single: int | None = 0   # connected components (single linkage), for comparison; None: not computed
     uncovered_population: float = 0.0   # lattice configurations in strata without settled runs
     notes: list = field(default_factory=list)
 
@@ -300,8 +300,13 @@ def chao_lin(f, n, q):
 
 
 def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boot=200, seed=0,
-                   flag_ratio=0.1, delta=DELTA, dedup=None, linkage="greedy") -> OmegaEstimate:
-    """Both estimators of Omega_mu(phi) for friction `mu` of `store`."""
+                   flag_ratio=0.1, delta=DELTA, dedup=None, linkage="greedy",
+                   single_linkage_check=True) -> OmegaEstimate:
+    """Both estimators of Omega_mu(phi) for friction `mu` of `store`.
+
+    single_linkage_check=False skips the connected-components count kept for comparison
+    (`n_distinct_single` is then None): on an exact census, where hundreds of configurations end
+    in every minimum, its 2-delta candidate search grows with (runs x states) — 21 GB at N = 10."""
     if mu not in store.results:
         raise AnalysisError(f"store has no results for mu = {mu:g} (has {', '.join(f'{m:g}' for m in store.mus)})")
     res = store.results[mu]
@@ -332,8 +337,10 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
     if dedup is None:
         dedup = deduplicate(res.positions[ok], store.width, delta, linkage=linkage)
     # single linkage (connected components) for comparison: a chain of near-duplicates is one state
-    single = dedup if linkage == "single" else deduplicate(res.positions[ok], store.width, delta,
-                                                          linkage="single")
+    if linkage == "single" or not single_linkage_check:
+        single = dedup if linkage == "single" else None
+    else:
+        single = deduplicate(res.positions[ok], store.width, delta, linkage="single")
     cls = dedup.labels
     n_cls = dedup.n_states
     size = np.bincount(cls, minlength=n_cls)
@@ -420,7 +427,7 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         stratum_runs=np.bincount(store.starts.stratum[res.start_id], minlength=k),
         n_planned=int(res.planned),
         n_rows=int(res.n_rows), n_settled=n_settled, n_unsettled=int(res.n_rows - n_settled),
-        n_distinct=int(n_cls), n_distinct_single=int(single.n_states),
+        n_distinct=int(n_cls), n_distinct_single=None if single is None else int(single.n_states),
         uncovered_population=uncovered, notes=notes)
 
 

@@ -255,3 +255,16 @@ def test_occupancy_lower_normal_approximation_matches_exact(n, d):
     assert approx == pytest.approx(exact, rel=0.02)
     assert omega.occupancy_lower(40000, 25) == pytest.approx(25.0)
     assert omega.occupancy_lower(40000, 39000) > omega.occupancy_mle(40000, 39000)[0] * 0.8
+
+
+def test_single_linkage_check_can_be_skipped_without_changing_the_estimates(tmp_path):
+    """The connected-components count is a comparison only: skipping it (census validation at
+    N = 10, where its 2-delta search needs ~21 GB) leaves every estimate bitwise as it was."""
+    st, _ = _campaign(tmp_path, **_gaussian_design(0.3), class_sizes=(1, 2, 3), seed=11)
+    full = omega.estimate_omega(st, 0.5, n_boot=5)
+    lean = omega.estimate_omega(st, 0.5, n_boot=5, single_linkage_check=False)
+    assert full.n_distinct_single >= 1 and lean.n_distinct_single is None
+    assert lean.n_distinct == full.n_distinct
+    for name in ("design", "occ", "omega", "first", "pair", "n_obs", "n_runs", "design_err"):
+        a, b = getattr(full, name), getattr(lean, name)
+        assert np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True), name
