@@ -161,7 +161,7 @@ def figure(path, phi, truth, hill, cv, vals, true_peak, hill_peak, title):
     ax2 = ax.twinx()
     ax2.plot(phi[good], cv[good], "^", color="C3", ms=5, label="CV of basin sizes")
     ax2.set_ylabel("CV of basin sizes", color="C3")
-    ax2.set_ylim(0, 2.5)
+    ax2.set_ylim(0, max(2.5, 1.05 * float(np.nanmax(cv))))      # N = 10 has CV 2.59
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
     ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper right")

@@ -30,7 +30,7 @@ def main(argv=None):
     a, store = parse_and_open(ap, argv)
     print(f"{machine_line()}; store {a.run_dir}")
     print()
-    print("| μ | δ (D) | linkage | bin width | distinct states | Σ Ω̂ | φ_rlp (max of S) | 95 % interval | CPU s |")
+    print("| μ | δ (D) | linkage | bin width | distinct states | Σ Ω̂ (design, finite bins) | φ_rlp (max of S, default estimate) | 95 % interval | CPU s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for mu in store.mus:
         res = store.results[mu]
@@ -45,13 +45,13 @@ def main(argv=None):
                         continue
                     t1 = time.process_time()
                     est = estimate_omega(store, mu, bin_width=bw, n_boot=a.bootstrap, delta=delta,
-                                         dedup=dd, linkage=linkage)
+                                         dedup=dd, linkage=linkage, single_linkage_check=False)
                     try:
                         f = ent.fit_entropy(est, n=store.lattice.n, width=store.width)
                         peak, ci = f"{f.phi_peak:.3f}", f"[{f.phi_peak_ci[0]:.3f}, {f.phi_peak_ci[1]:.3f}]"
                     except AnalysisError as exc:
                         peak, ci = "—", str(exc)
-                    tot = est.occ[np.isfinite(est.occ)].sum()
+                    tot = est.design[np.isfinite(est.design)].sum()      # the default estimate
                     dt = t_dedup + time.process_time() - t1
                     print(f"| {mu:g} | {delta:g} | {linkage} | {bw:g} | {dd.n_states} | {tot:.3g} | {peak} | {ci} | {dt:.1f} |",
                           flush=True)

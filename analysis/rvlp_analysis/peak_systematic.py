@@ -14,6 +14,8 @@ next to this module:
   `h2y` (docs/reproduction/phi_conventions.md, N = 20); the band maps the quoted phi_rlp to the
   range of every convention.
 
+* **analysis choices** (optional, computed by the report on the store itself: rvlp_analysis.choices):
+  phi_rlp re-located with half and twice the bin width and with single linkage.
 The offsets add linearly: phi_rlp + [lo, hi] is the range the true maximum may lie in for any of
 the calibrated regimes and conventions, beside the statistical interval `phi_rlp_ci`.
 """
@@ -76,9 +78,10 @@ def load(path=CALIBRATION):
         return json.load(fh)
 
 
-def systematic(phi_rlp, mu, estimator, convention, table):
+def systematic(phi_rlp, mu, estimator, convention, table, analysis=None):
     """(offsets [lo, hi] or None, components dict or None, reason or None) for one quoted phi_rlp
-    at friction mu."""
+    at friction mu. `analysis`: optional {"offsets": [lo, hi], "peaks": {...}} of the same store
+    re-analysed with other bin widths and linkage (rvlp_analysis.choices), added as a third part."""
     if phi_rlp is None:
         return None, None, "no phi_rlp"
     if table is None:
@@ -94,7 +97,12 @@ def systematic(phi_rlp, mu, estimator, convention, table):
     if len(used) == 0:
         return None, None, "no census in the calibration table"
     comp = {"heterogeneity": [h_lo, h_hi], "convention": [c_lo, c_hi], "censuses": used}
-    return [h_lo + c_lo, h_hi + c_hi], comp, None
+    lo, hi = h_lo + c_lo, h_hi + c_hi
+    if analysis is not None:
+        comp["analysis"] = list(analysis["offsets"])
+        comp["analysis_peaks"] = dict(analysis["peaks"])
+        lo, hi = lo + analysis["offsets"][0], hi + analysis["offsets"][1]
+    return [lo, hi], comp, None
 
 
 def source(table):

@@ -13,6 +13,7 @@ from . import entropy as ent
 from . import figures
 from . import tapping as tap
 from . import heterogeneity as het
+from . import choices
 from . import peak_systematic as psys
 from .errors import AnalysisError, AnalysisNote, AnalysisWarning
 from .omega import default_edges, estimate_omega, lattice_density
@@ -272,8 +273,16 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
                 "hi95": [fnum(x) for x in hi]}
 
     peaks = {m: peak_or_null(m) for m in mus_done}
+
+    def choice_spread(m):
+        """The same phi_rlp under the other analysis choices (bin width x0.5, x2; single linkage)."""
+        if peaks[m][0] is None or m not in fits or fits[m].estimator != choices.ESTIMATOR:
+            return None
+        alt = choices.alternative_peaks(store, m, bin_width, seed=seed)
+        return {"offsets": choices.offsets(peaks[m][0], alt), "peaks": alt}
+
     syst = {m: psys.systematic(peaks[m][0], m, fits[m].estimator if m in fits else None, phi_convention,
-                               peak_table) for m in mus_done}
+                               peak_table, choice_spread(m)) for m in mus_done}
     summary = {
         "campaign_id": store.campaign_id,
         "complete": store.complete,
@@ -417,23 +426,31 @@ def _report_md(store, estimates, fits, summary, robust, loose):
              "capture it. Statistical: 95 % interval over the parametric bootstrap replicates of the "
              "per-bin estimates. Systematic: offsets calibrated on the exact censuses under the "
              "campaign design (unequal basins: from the coverage-dependent bias of the located "
-             "maximum to the maximum of the Hill-2 number) plus the spread of the φ conventions; "
+             "maximum to the maximum of the Hill-2 number) plus the spread of the φ conventions and of "
+             "the analysis choices (bin width, linkage) on this store; "
              "the true maximum may lie anywhere in φ_rlp + [lo, hi] (docs/analysis.md). The paper's "
              "value at high friction is 0.772.\n")
-    L.append("| μ | φ_rlp | statistical 95 % | systematic [lo, hi] | of which heterogeneity | of which φ convention | φ_rlp + systematic |")
-    L.append("|---|---|---|---|---|---|---|")
+    L.append("| μ | φ_rlp | statistical 95 % | systematic [lo, hi] | of which heterogeneity | of which φ convention | "
+             "of which analysis choices (bin width ×½, ×2; single linkage) | φ_rlp + systematic |")
+    L.append("|---|---|---|---|---|---|---|---|")
     for i, m in enumerate(summary["mu"]):
         v, ci = summary["phi_rlp"][i], summary["phi_rlp_ci"][i]
         band, comp = summary["phi_rlp_systematic"][i], summary["phi_rlp_systematic_components"][i]
         stat = "—" if ci is None or None in ci else _ci(ci)
         if band is None:
             why = summary["phi_rlp_systematic_reason"][i] or summary["phi_rlp_reason"][i]
-            L.append(f"| {m:g} | {_f(v, 3)} | {stat} | — ({why}) | | | |")
+            L.append(f"| {m:g} | {_f(v, 3)} | {stat} | — ({why}) | | | | |")
             continue
         off = lambda b: f"[{b[0]:+.3f}, {b[1]:+.3f}]"
+
+        def choice_cell(c):
+            if "analysis" not in c:
+                return "—"
+            pk = ", ".join("—" if x is None else f"{x:.3f}" for x in c["analysis_peaks"].values())
+            return f"{off(c['analysis'])} ({pk})"
         L.append(f"| {m:g} | {_f(v, 3)} | {stat} | {off(band)} | {off(comp['heterogeneity'])} "
                  f"({', '.join(comp['censuses'])}) | "
-                 f"{off(comp['convention'])} | [{v + band[0]:.3f}, {v + band[1]:.3f}] |")
+                 f"{off(comp['convention'])} | {choice_cell(comp)} | [{v + band[0]:.3f}, {v + band[1]:.3f}] |")
     if summary["phi_rlp_systematic_source"]:
         L.append(f"\nSystematic band: {summary['phi_rlp_systematic_source']}.")
     L.append("\nThe same locator on every estimator (95 % bootstrap interval where it has replicates):\n")

@@ -50,8 +50,10 @@ def test_report_writes_figures_summary_and_markdown(run_dir, capsys):
         assert (band is None) == (why is not None)
         if est == "design":
             assert band[0] <= 0 <= band[1] and band[1] > band[0]
-            assert band == pytest.approx([comp["heterogeneity"][0] + comp["convention"][0],
-                                          comp["heterogeneity"][1] + comp["convention"][1]])
+            parts = [comp["heterogeneity"], comp["convention"], comp.get("analysis", [0.0, 0.0])]
+            assert band == pytest.approx([sum(x[0] for x in parts), sum(x[1] for x in parts)])
+            assert comp["analysis"][0] <= 0 <= comp["analysis"][1]
+            assert set(comp["analysis_peaks"]) == {"bin_width_half", "bin_width_double", "single_linkage"}
         else:
             assert "calibrated for the 'design'" in why
     assert all(n <= st for n, st in zip(s["n_settled"], s["n_starts"]))

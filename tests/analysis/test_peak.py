@@ -117,3 +117,19 @@ def test_committed_calibration_table_has_the_censuses_and_the_conventions():
             assert a["new"]["replicates"] >= 50 and 0 <= a["new"]["within_0.01"] <= 1
     band, comp, why = psys.systematic(0.74, 1.0, "design", "h2y", table)
     assert why is None and band[0] <= 0 < band[1]
+
+
+def test_analysis_choices_add_to_the_band(tmp_path):
+    """The report's third part: phi_rlp re-located under other bin widths and linkage widens the
+    band by exactly those offsets (lo <= 0 <= hi), named per choice in the components."""
+    from rvlp_analysis import choices
+    table = _table(tmp_path)
+    peaks = {"bin_width_half": 0.70, "bin_width_double": 0.725, "single_linkage": None}
+    off = choices.offsets(0.72, peaks)
+    assert off == pytest.approx([-0.02, 0.005])
+    assert choices.offsets(0.72, {"a": None}) == [0.0, 0.0]
+    base, comp0, _ = psys.systematic(0.72, 2.0, "design", "h2y", table)
+    band, comp, why = psys.systematic(0.72, 2.0, "design", "h2y", table, {"offsets": off, "peaks": peaks})
+    assert why is None and "analysis" not in comp0
+    assert band == pytest.approx([base[0] - 0.02, base[1] + 0.005])
+    assert comp["analysis"] == pytest.approx(off) and comp["analysis_peaks"] == peaks
