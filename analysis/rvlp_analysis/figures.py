@@ -66,24 +66,34 @@ def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
     return _save(fig, path)
 
 
-def fig1b(path, mus, phi_peak, peak_ci, phi_fit, paper=PHI_RLP_PAPER):
-    """phi_rlp(mu): the maximum of the measured S (local parabola, 95 % bootstrap interval) and
-    the argmax of the fitted power law."""
-    fig, ax = plt.subplots(figsize=(5.2, 4.0))
+def fig1b(path, mus, phi_peak, peak_ci, phi_fit, paper=PHI_RLP_PAPER, systematic=None):
+    """phi_rlp(mu): the maximum of the measured S (local parabola, 95 % bootstrap interval), its
+    systematic band phi_rlp + [lo, hi] (light bars; None where not calibrated) and the argmax of
+    the fitted power law."""
+    fig, ax = plt.subplots(figsize=(6.0, 4.8))
     mus = np.asarray(mus, float)
     phi_peak = np.asarray(phi_peak, float)
     ci = np.asarray(peak_ci, float).reshape(-1, 2)
     yerr = np.abs(np.stack([phi_peak - ci[:, 0], ci[:, 1] - phi_peak]))
     yerr = np.where(np.isfinite(yerr), yerr, 0.0)
+    if systematic is not None:
+        band = np.array([[np.nan, np.nan] if b is None else b for b in systematic], float).reshape(-1, 2)
+        have = np.all(np.isfinite(band), axis=1) & np.isfinite(phi_peak)
+        if have.any():
+            ax.vlines(mus[have], phi_peak[have] + band[have, 0], phi_peak[have] + band[have, 1], colors="C0",
+                      lw=9, alpha=0.18, label=r"systematic band (heterogeneity + $\phi$ convention)")
     ax.errorbar(mus, phi_peak, yerr=yerr, fmt="o-", capsize=3, label=r"max of measured $S_\mu$ (95% CI)")
-    ax.plot(mus, phi_fit, "s", mfc="none", label=r"argmax of fitted power law")
+    ax.plot(mus, phi_fit, "s", mfc="none", color="C1", label=r"argmax of fitted power law")
     ax.axhline(paper, color="gray", ls="--", label=r"paper: $\phi_{rlp}$ = 0.772")
     if np.all(mus > 0) and len(mus) > 1:
         ax.set_xscale("log")
+        ax.set_xticks(mus)
+        ax.set_xticklabels([f"{m:g}" for m in mus], fontsize=8)
+        ax.minorticks_off()
     ax.set_xlabel(r"friction coefficient $\mu$")
     ax.set_ylabel(r"$\phi^{max}$")
     ax.set_title(r"Fig. 1b: $\phi_{rlp}(\mu)$", fontsize=10)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return _save(fig, path)

@@ -14,6 +14,7 @@ from . import figures
 from . import tapping as tap
 from . import heterogeneity as het
 from . import peak_systematic as psys
+from . import loose_end
 from .errors import AnalysisError, AnalysisNote, AnalysisWarning
 from .omega import default_edges, estimate_omega, lattice_density
 from .phi_convention import with_convention
@@ -180,12 +181,7 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
     lat_c = 0.5 * (lat_edges[1:] + lat_edges[:-1])
     lat_counts = lattice_density(store, lat_edges)
     figs = {"fig1a": figures.fig1a(os.path.join(out, FIGURE_FILES["fig1a"]), lat_c, lat_counts, estimates, fits)}
-    fitted_mu = [m for m in fits]
-    if fitted_mu:
-        figs["fig1b"] = figures.fig1b(os.path.join(out, FIGURE_FILES["fig1b"]), fitted_mu,
-                                      [fits[m].phi_peak for m in fitted_mu],
-                                      [fits[m].phi_peak_ci for m in fitted_mu],
-                                      [fits[m].phi_rlp for m in fitted_mu])
+    fitted_mu = [m for m in fits]     # fig1b is drawn with the systematic band, below
     models = {"supplement fit": ent.PAPER}
     eos_models = {"supplement fit": ent.PAPER}
     best = max(estimates, key=lambda e: e.mu)
@@ -203,7 +199,7 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
     figs["fig3c"] = figures.fig3c(os.path.join(out, FIGURE_FILES["fig3c"]), models)
     figs["fig3d"] = figures.fig3d(os.path.join(out, FIGURE_FILES["fig3d"]), eos_models)
     for key, name in FIGURE_FILES.items():   # a figure this report could not draw: no stale one of an earlier report
-        if key not in figs and os.path.isfile(os.path.join(out, name)):
+        if key not in figs and key != "fig1b" and os.path.isfile(os.path.join(out, name)):
             os.remove(os.path.join(out, name))
 
     # ---- robustness of phi_rlp to the estimator, and the loosest packs found
@@ -274,6 +270,17 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
     peaks = {m: peak_or_null(m) for m in mus_done}
     syst = {m: psys.systematic(peaks[m][0], m, fits[m].estimator if m in fits else None, phi_convention,
                                peak_table) for m in mus_done}
+    if fitted_mu:
+        figs["fig1b"] = figures.fig1b(os.path.join(out, FIGURE_FILES["fig1b"]), fitted_mu,
+                                      [fits[m].phi_peak for m in fitted_mu],
+                                      [fits[m].phi_peak_ci for m in fitted_mu],
+                                      [fits[m].phi_rlp for m in fitted_mu],
+                                      systematic=[syst[m][0] for m in fitted_mu])
+    elif os.path.isfile(os.path.join(out, FIGURE_FILES["fig1b"])):
+        os.remove(os.path.join(out, FIGURE_FILES["fig1b"]))
+    rvlp = {e.mu: loose_end.measure_phi_rvlp(
+        e, peaks[e.mu][0] if fits.get(e.mu) is not None and fits[e.mu].estimator == "design" else None,
+        loose[e.mu]["min"], seed=seed) for e in estimates}
     summary = {
         "campaign_id": store.campaign_id,
         "complete": store.complete,
@@ -299,6 +306,11 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
         "phi_rvlp": None,
         "phi_rvlp_error": None,
         "phi_rvlp_reason": "no fit",
+        "phi_rvlp_measured": [rvlp[m].phi_rvlp for m in mus_done],
+        "phi_rvlp_measured_ci": [rvlp[m].ci for m in mus_done],
+        "phi_rvlp_measured_reason": [None if rvlp[m].status == "measured" else rvlp[m].reason for m in mus_done],
+        "loose_end": {repr(m): rvlp[m].as_dict(power_law=dict(zip(("phi_rvlp", "error", "reason"),
+                                                                  fitted(m, "phi_rvlp")))) for m in mus_done},
         "n_starts": [e.n_planned for e in estimates],
         "n_runs": [e.n_rows for e in estimates],
         "n_settled": [e.n_settled for e in estimates],
@@ -447,6 +459,7 @@ def _report_md(store, estimates, fits, summary, robust, loose):
             cells.append("—" if v is None else f"{v[0]:.3f} {_ci(v[1])}")
         L.append(f"| {e.mu:g} | " + " | ".join(cells) + " |")
     L.append("")
+    L.extend(loose_end.report_lines(summary))
     L.append("## Fits S(φ) = A (φ − φ_rvlp)^α (φ_rcp − φ)^β (the supplement's form)\n")
     L.append("Weighted least squares on log Ω̂ of the bins with a coincidence (errors floored at 2 % of "
              "max S). χ²/dof ≫ 1 or parameters at a bound mean the form does not describe the data.\n")

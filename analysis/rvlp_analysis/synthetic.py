@@ -279,3 +279,39 @@ def transition_store(path, *, populations, runs, mu=1.0, job_toml="# synthetic s
                        strata=[(h, h) for h in heights], n_starts=[len(rk) for rk in runs], population=None,
                        start_rows=rows, start_stratum=strata, start_pos=start_pos, results=results,
                        n=n, width=width, job_toml=job_toml)
+
+
+def omega_runs(s_of_phi, edges, *, basin=4, n_strata=8, starts_per_stratum=None, fraction=0.25,
+               extra_phi=(), extra_basin=None, seed=0):
+    """Runs per stratum (for `transition_store`) from a population with a KNOWN Omega(phi).
+
+    Bin b holds round(exp(S(centre_b))) states (S = `s_of_phi`, so S = 0 is one state per bin),
+    each at a uniform phi inside its bin, plus one state at every phi of `extra_phi` (isolated
+    loose minima, `extra_basin` configurations each, default `basin`). Every state has `basin`
+    lattice configurations, each in a random stratum (strata
+    of unequal size: weights 1 ... n_strata), so basins straddle strata and the equal-basin ansatz
+    holds exactly. Every stratum gets the same number of starts (the campaign's equal allocation;
+    default `fraction` of the mean stratum), capped by its size, drawn without replacement.
+    Returns (populations, runs, true states per bin)."""
+    rng = np.random.default_rng(seed)
+    edges = np.asarray(edges, float)
+    centers = 0.5 * (edges[1:] + edges[:-1])
+    with np.errstate(over="ignore"):
+        per_bin = np.round(np.exp(np.asarray(s_of_phi(centers), float))).astype(np.int64)
+    phis = [rng.uniform(edges[b], edges[b + 1], n) for b, n in enumerate(per_bin)]
+    phis = np.concatenate(phis + [np.asarray(extra_phi, float)])
+    n_states = len(phis)
+    weights = np.arange(1, n_strata + 1, dtype=float)
+    sizes = np.full(n_states, basin)
+    sizes[n_states - len(extra_phi):] = basin if extra_basin is None else extra_basin
+    config_state = np.repeat(np.arange(n_states), sizes)
+    config_stratum = rng.choice(n_strata, size=len(config_state), p=weights / weights.sum())
+    populations = np.bincount(config_stratum, minlength=n_strata)
+    m = int(round(fraction * populations.mean())) if starts_per_stratum is None else int(starts_per_stratum)
+    runs = []
+    for k in range(n_strata):
+        members = np.flatnonzero(config_stratum == k)
+        pick = rng.choice(members, size=min(m, len(members)), replace=False)
+        runs.append([(float(phis[config_state[i]]), int(config_state[i])) for i in pick])
+    truth = np.histogram(phis, bins=edges)[0]
+    return populations, runs, truth

@@ -60,6 +60,17 @@ def test_report_writes_figures_summary_and_markdown(run_dir, capsys):
     md = (out / "report.md").read_text()
     assert "0.772" in md and "0.675" in md and "Ours against the paper" in md
     assert "systematic [lo, hi]" in md
+    # phi_rvlp measured (issue 13): a number with its interval, or null with the reason, per mu
+    assert "φ_rvlp: where the measured S reaches zero" in md
+    for m, v, ci, why in zip(s["mu"], s["phi_rvlp_measured"], s["phi_rvlp_measured_ci"],
+                             s["phi_rvlp_measured_reason"]):
+        d = s["loose_end"][repr(m)]
+        assert (v is None) == (why is not None) == (ci is None)
+        assert d["phi_rvlp"] == v and d["paper"] == 0.675 and d["loosest_minimum"] > 0
+        assert set(d["power_law"]) == {"phi_rvlp", "error", "reason"}
+        assert (d["power_law"]["phi_rvlp"] is None) == (d["power_law"]["reason"] is not None)
+        if v is not None:
+            assert ci[0] <= v <= ci[1] and v <= d["loosest_minimum"] + d["bin_width"]
 
 
 def test_report_refuses_store_of_another_campaign(run_dir, tmp_path):
