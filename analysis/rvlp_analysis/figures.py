@@ -22,15 +22,50 @@ def _save(fig, path):
     return path
 
 
+FIG1A_PER_PANEL = 4     # more mu than this: side-by-side panels of at most 4 (8 mu stay legible)
+
+
 def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
     """Omega_L(phi') and Omega_mu(phi) for every mu (log scale): the design-aware equal-basin
     estimate (dots, 95 % interval), 95 % lower limits where no state was hit twice (triangles),
-    the first term T (thin line, an upper bound), the fitted exp(S) (dashed)."""
-    fig, ax = plt.subplots(figsize=(7.0, 5.0))
+    the first term T (thin line, an upper bound), the fitted exp(S) (dashed). Up to 4 mu in one
+    panel; more are split over panels sharing the axes (same colour per mu throughout)."""
+    n_panels = max(1, -(-len(estimates) // FIG1A_PER_PANEL))
+    fig, axes = plt.subplots(1, n_panels, figsize=(7.0 if n_panels == 1 else 6.0 * n_panels, 5.0),
+                             sharey=True, squeeze=False)
+    axes = axes[0]
+    colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(estimates), 1)))
+    per = -(-len(estimates) // n_panels) if estimates else 1
+    xs, ys = [], []
+    for i, ax in enumerate(axes):
+        chunk = slice(i * per, (i + 1) * per)
+        x, y = _fig1a_panel(ax, lattice_centers, lattice_counts, estimates[chunk], colors[chunk], fits)
+        xs.append(x)
+        ys.append(y)
+    xs = np.concatenate(xs)
+    ymin = min(float(np.min(v)) for v in ys if len(v))
+    for ax in axes:
+        ax.set_ylim(bottom=max(0.3 * ymin, 0.5))
+        ax.set_xlim(xs.min() - 0.02, xs.max() + 0.02)
+        ax.set_xlabel(r"$\phi$ (lattice: $\phi'$)")
+        ax.legend(fontsize=8, loc="lower left")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel(r"states per bin of width 0.01")
+    title = ("Fig. 1a: dots = distinct minima (design-aware equal-basin, 95%); triangles = 95% lower\n"
+             "limit where no state was hit twice; thin lines = first term T (upper bound); dashed = fit")
+    if n_panels == 1:
+        axes[0].set_title(title, fontsize=8)
+    else:
+        fig.suptitle(title.replace("\n", " "), fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _fig1a_panel(ax, lattice_centers, lattice_counts, estimates, colors, fits):
+    """One panel of Fig. 1a; returns (phi of every point drawn, the finite estimates drawn)."""
     good = lattice_counts > 0
     ax.semilogy(lattice_centers[good], lattice_counts[good], "k-", lw=1.5,
                 label=r"$\Omega_L(\phi')$ (lattice, exact)")
-    colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(estimates), 1)))
     ys = [lattice_counts[good]]
     xs = [lattice_centers[good]]
     for c, est in zip(colors, estimates):
@@ -51,19 +86,7 @@ def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
             ax.semilogy(xx, np.exp(f.model.S(xx)), "--", color=c, lw=1)
         ys.append(y)
         xs.append(x[fin | inf])
-    ymin = min(float(np.min(v)) for v in ys if len(v))
-    ax.set_ylim(bottom=max(0.3 * ymin, 0.5))
-    xs = np.concatenate(xs)
-    ax.set_xlim(xs.min() - 0.02, xs.max() + 0.02)
-    ax.set_xlabel(r"$\phi$ (lattice: $\phi'$)")
-    ax.set_ylabel(r"states per bin of width 0.01")
-    ax.set_title("Fig. 1a: dots = distinct minima (design-aware equal-basin, 95%); triangles = 95% lower\n"
-                 "limit where no state was hit twice; thin lines = first term T (upper bound); dashed = fit",
-                 fontsize=8)
-    ax.legend(fontsize=8, loc="lower left")
-    ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    return _save(fig, path)
+    return np.concatenate(xs), np.concatenate(ys)
 
 
 def fig1b(path, mus, phi_peak, peak_ci, phi_fit, paper=PHI_RLP_PAPER, systematic=None):

@@ -17,20 +17,15 @@ from rvlp_hpc.lattice.sampling import start_order
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_draw_index_is_the_campaigns_draw_under_layered_draw_major_ids():
-    """Within a stratum the ids increase with the draw (start_order): the rank of an id among its
-    stratum's ids is its draw, for equal, unequal and extended allocations."""
-    rng = np.random.default_rng(4)
-    for _ in range(100):
-        k = int(rng.integers(1, 6))
-        layers = [rng.integers(1, 6, k)]
-        for _ in range(int(rng.integers(0, 3))):
-            layers.append(layers[-1] + rng.integers(0, 5, k))
+def test_draw_index_of_the_paper_to_deep_extension():
+    """Within a stratum the ids increase with the draw (start_order; random layered allocations
+    are checked in tests/campaign/test_allocation.py): the paper -> deep extension (500 -> 1250 per
+    stratum), as one grown layer or as two, keeps the first 500 draws as the old ids."""
+    for layers in (([500] * 3, [1250] * 3), ([1250] * 3,)):
         order = start_order(*layers)
-        assert depth.draw_index(start_strata(np.array(layers))).tolist() == [j for j, _ in order]
-    # the paper -> deep extension (500 -> 1250 per stratum): the first 500 draws are the old ids
-    order = start_order([500] * 3, [1250] * 3)
-    assert [j for j, _ in order[:1500]] == [j for j, _ in start_order([500] * 3)]
+        draws = depth.draw_index(start_strata(np.array(layers))).tolist()
+        assert draws == [j for j, _ in order]
+        assert draws[:1500] == [j for j, _ in start_order([500] * 3)]
 
 
 def _edges():

@@ -12,6 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
+from rvlp_analysis.depth import draw_index
 from rvlp_analysis.store import start_strata
 from rvlp_hpc.campaign.jobfile import allocation_change, check_run_directory, compare, design_strata, parse_job
 from rvlp_hpc.errors import UserError
@@ -41,6 +42,9 @@ def test_layered_start_order_only_appends():
             assert sorted(full) == sorted((j, s) for s in range(k) for j in range(int(layers[-1][s])))
         # the analysis reader's own implementation (it checks /starts/stratum with it) agrees
         assert start_strata(np.array(layers)).tolist() == [s for _, s in start_order(*layers)]
+        # and within a stratum the ids follow the draws: the rank of an id in its stratum is its
+        # draw, so the first d ids of every stratum are its first d draws (rvlp_analysis.depth)
+        assert draw_index(start_strata(np.array(layers))).tolist() == [j for j, _ in start_order(*layers)]
     # one equal layer grown = the same layer plus an equal increment (jobs before extensions)
     assert start_order([7, 3, 7]) == start_order([4, 3, 4], [7, 3, 7])
     with pytest.raises(ValueError):
