@@ -344,3 +344,12 @@ def report_lines(summary) -> list:
                  f"{_cell(r['loosest_minimum'])} | {r['loose_end_bounds'] or '—'} | {pls} | {r['reason'] or ''} |")
     L.append("")
     return L
+
+
+def paper_row(r, mu) -> str:
+    """The report's "Ours against the paper" row of the measured phi_rvlp at `mu`."""
+    if r["phi_rvlp"] is not None:
+        val = f"{r['phi_rvlp']:.3f} [{r['ci'][0]:.3f}, {r['ci'][1]:.3f}] (μ = {mu:g})"
+    else:
+        val = f"not determined at μ = {mu:g} ({r['status'].replace('_', ' ')}); {r['loose_end_bounds']}"
+    return f"| φ_rvlp, zero of the measured S | {PAPER_PHI_RVLP} | {val} | table above |"

@@ -328,7 +328,7 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
         "bootstrap": n_boot,
         "tapping_paper_dphi_0.05": fnum(tap.steady_state(ent.PAPER, 0.05)),
         "beta_zero_paper": fnum(ent.beta_zero(ent.PAPER)),
-        "figures": {k: os.path.basename(v) for k, v in figs.items()},
+        "figures": {k: os.path.basename(figs[k]) for k in FIGURE_FILES if k in figs},
         "warnings": notes,
         "omega": {repr(e.mu): {"phi": e.centers.tolist(),
                                 "design": [fnum(v) for v in e.design], "design_err": [fnum(v) for v in e.design_err],
@@ -491,6 +491,7 @@ def _report_md(store, estimates, fits, summary, robust, loose):
         rv = summary["phi_rvlp"]
         rvs = f"fit: {rv:.3f}" if rv is not None else f"not determined ({summary['phi_rvlp_reason']})"
         L.append(f"| φ_rvlp | {P['phi_rvlp']} | {rvs}; loosest 0.1 % of packs: {loose[hi]['q001']:.3f} | lower zero of the fitted S; see the notes |")
+        L.append(loose_end.paper_row(summary["loose_end"][repr(hi)], hi))
         cphi = loose[hi]["crystal_phi"]
         L.append(f"| crystallisation | ≈ {P['phi_rcp_crystal']} | crystal (h2y φ_f ≥ {CRYSTAL_PHI}) in {100 * loose[hi]['crystal_fraction']:.0f} % of runs at μ = {hi:g}"
                  + (f", its φ = {cphi:.3f} ({summary['phi_convention']})" if cphi is not None else "") + " | |")
