@@ -32,8 +32,13 @@ def _positive_int(text):
     return v
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):          # one line, exit 2 (docs/architecture.md, bad input)
+        self.exit(2, f"depth_intervals: error: {message}\n")
+
+
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _Parser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir")
     ap.add_argument("--draws", type=_positive_int, nargs="+", required=True)
     ap.add_argument("--mu", type=float, action="append")
@@ -56,6 +61,8 @@ def main(argv=None):
         rows = []
         for d in sorted(set(a.draws)):
             sub = prefix_store(store, d)
+            for note in sub.warnings[len(store.warnings):]:
+                print(f"depth_intervals: warning: {note}", file=sys.stderr)
             for m in mus:
                 t1 = time.process_time()
                 row = depth_point(sub, m, bin_width=a.bin_width, n_boot=a.bootstrap, seed=a.seed)

@@ -212,8 +212,8 @@ def measure_phi_rvlp(est, phi_peak, loosest_minimum, *, seed=0) -> LooseEnd:
     resolved = (np.isfinite(est.design) & np.isfinite(est.design_hi95) & (est.design > 0)
                 & (est.n_runs > 0) & np.isfinite(s) & np.isfinite(sig))
     flank = np.nonzero(resolved & (phi < phi_peak))[0]
-    occupied_loose = [j for j in np.nonzero(est.n_runs > 0)[0]
-                      if not resolved[j] and (len(flank) == 0 or phi[j] < phi[flank[0]])]
+    looser_than = phi[flank[0]] if len(flank) else phi_peak       # the unresolved bins below the flank
+    occupied_loose = [j for j in np.nonzero(est.n_runs > 0)[0] if not resolved[j] and phi[j] < looser_than]
     out.flank_phi = [float(phi[j]) for j in flank]
     if len(flank):
         out.loosest_resolved = float(phi[flank[0]])

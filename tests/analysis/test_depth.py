@@ -108,3 +108,5 @@ def test_depth_benchmark_table_figure_and_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         bench.main([str(run), "--draws", "0"])
     assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--draws: must be >= 1" in err
