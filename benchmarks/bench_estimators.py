@@ -96,7 +96,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=5)
     a, store = parse_and_open(ap, argv)
     design, start_stratum = campaign_design(store, 40)
-    full = om.estimate_omega(store, a.mu, n_boot=2)
+    full = om.estimate_omega(store, a.mu, n_boot=2, single_linkage_check=False)     # the truth: greedy labels of the census
     edges, phi = full.edges, full.centers
     truth = full.n_obs.astype(float)
     true_peak = peak(phi, truth)
