@@ -104,7 +104,7 @@ def fig1b(path, mus, phi_peak, peak_ci, phi_fit, paper=PHI_RLP_PAPER, systematic
         have = np.all(np.isfinite(band), axis=1) & np.isfinite(phi_peak)
         if have.any():
             ax.vlines(mus[have], phi_peak[have] + band[have, 0], phi_peak[have] + band[have, 1], colors="C0",
-                      lw=9, alpha=0.18, label=r"systematic band (heterogeneity + $\phi$ convention)")
+                      lw=9, alpha=0.18, label=r"systematic band (heterogeneity, $\phi$ convention, analysis choices)")
     ax.errorbar(mus, phi_peak, yerr=yerr, fmt="o-", capsize=3, label=r"max of measured $S_\mu$ (95% CI)")
     ax.plot(mus, phi_fit, "s", mfc="none", color="C1", label=r"argmax of fitted power law")
     ax.axhline(paper, color="gray", ls="--", label=r"paper: $\phi_{rlp}$ = 0.772")
