@@ -284,7 +284,12 @@ def _virtual_dataset(group, name, dtype, shape, total, sources):
     zeros, off = (0,) * len(shape), 0
     for path, dataset, rows in sources:
         vspace.select_hyperslab((off, *zeros), (rows, *shape))
-        dcpl.set_virtual(vspace, path.encode(), dataset.encode(), h5s.create_simple((rows, *shape)))
+        # the source's first `rows` rows as a hyperslab: a "select all" source is re-read as all of
+        # the shard's rows, so store.h5 became unreadable ("src and dest dataspaces have different
+        # number of elements selected") as soon as a shard committed rows after the publish
+        src = h5s.create_simple((rows, *shape))
+        src.select_hyperslab((0, *zeros), (rows, *shape))
+        dcpl.set_virtual(vspace, path.encode(), dataset.encode(), src)
         off += rows
     vspace.select_all()
     h5d.create(group.id, name.encode(), h5t.py_create(np.dtype(dtype), logical=True), vspace, dcpl=dcpl).close()

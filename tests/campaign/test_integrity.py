@@ -390,3 +390,27 @@ def test_a_shard_write_on_a_full_disk_is_refused_and_the_committed_rows_survive(
     with h5py.File(tmp_path / "shards" / "rank-0000.h5", "r") as f:
         g = f["results/mu_1.0"]
         assert int(g.attrs["rows"]) == 1 and list(g["start_id"][:1]) == [0]
+
+
+def test_a_published_store_stays_readable_while_the_shards_grow(tmp_path):
+    """store.h5 maps the first `rows` rows of each shard; rows committed after the publish (a live
+    run between checkpoints, or a kill -9) must not make it unreadable (they did: the virtual
+    sources selected "all" of the shard, re-read as all of its grown rows)."""
+    from rvlp_hpc import storeformat as fmt
+    from rvlp_hpc.campaign.store import ShardsBackend
+    n = 6
+    backend = ShardsBackend(tmp_path, None, n, "cid", rank=0)
+    backend.open([1.0])
+    row = {name: (np.zeros(shape, dtype) if shape else dtype(0)) for name, dtype, shape in fmt.result_fields(n)}
+    report = backend.write_rows(1.0, [dict(row, start_id=0), dict(row, start_id=1)])
+    h5py.File(tmp_path / "static.h5", "w").close()
+    backend.rows = {}
+    backend.committed(1.0, report)
+    backend.static_path, backend.mus, backend.root_attrs = tmp_path / "static.h5", [1.0], {}
+    backend.planned = 4
+    backend.publish(complete=False)
+    backend.write_rows(1.0, [dict(row, start_id=2)])             # committed after the publish
+    backend.close()
+    with h5py.File(tmp_path / "store.h5", "r") as f:
+        assert f["results/mu_1.0/start_id"][()].tolist() == [0, 1]
+        assert f["results/mu_1.0/positions"].shape == (2, n, 2) and f["results/mu_1.0/positions"][()].sum() == 0
