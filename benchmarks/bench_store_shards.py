@@ -90,14 +90,15 @@ def measure(work: Path, *, shards: int, n_starts: int, mus, unit: int = 8, model
 
     backend = ShardsBackend(run_dir, None, model.n, CAMPAIGN_ID, log=lambda m: None, rank=0)
     t0, c0 = time.perf_counter(), time.process_time()
-    done = backend.recover(mus, n_starts)
+    planned = {float(m): np.arange(n_starts, dtype=np.int64) for m in mus}    # every start at every mu
+    done = backend.recover(mus, planned)
     t_recover, c_recover = time.perf_counter() - t0, time.process_time() - c0
     assert all(done[float(m)] == set(range(n_starts)) for m in mus), "recover lost rows"
     attrs = fmt.root_attrs(fmt.STORE, job_toml="[dem]\nmu = [" + ", ".join(repr(float(m)) for m in mus) + "]\n",
                            campaign_id=CAMPAIGN_ID)
     t_publish, c_publish = [], []
     for _ in range(2):                  # publish, then republish over it (os.replace)
-        backend.static_path, backend.mus, backend.planned, backend.root_attrs = static, list(mus), n_starts, attrs
+        backend.static_path, backend.mus, backend.planned, backend.root_attrs = static, list(mus), planned, attrs
         t0, c0 = time.perf_counter(), time.process_time()
         backend.publish(complete=True)
         t_publish.append(time.perf_counter() - t0)

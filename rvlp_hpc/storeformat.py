@@ -115,11 +115,53 @@ START_ORDER = ("start ids layer by layer (row l of allocation: cumulative starts
                "session l), within a layer draw-major (draw j of every stratum, then j + 1)")
 
 
+def mu_allocations(layers, layer_mu) -> np.ndarray:
+    """[μ, layer, stratum]: the cumulative starts per stratum sedimented at each μ after each
+    session, from the cumulative `layers` [L, K] and `layer_mu` [L, M] (layer l at μ m)."""
+    layers = np.asarray(layers, dtype=np.int64)
+    added = np.diff(layers, axis=0, prepend=0)
+    at = np.asarray(layer_mu, dtype=bool)
+    return np.cumsum(added[None, :, :] * at.T[:, :, None], axis=1)
+
+
+def layer_start_ids(layers) -> np.ndarray:
+    """[L + 1]: the first start id of every layer (the ids of layer l are the range between l and
+    l + 1: start ids are layer-major, START_ORDER)."""
+    layers = np.asarray(layers, dtype=np.int64)
+    return np.concatenate([[0], np.cumsum(np.diff(layers, axis=0, prepend=0).sum(axis=1))])
+
+
+def planned_start_ids(layers, layer_mu) -> list[np.ndarray]:
+    """Per μ (columns of `layer_mu`), the sorted start ids sedimented at it."""
+    bounds, at = layer_start_ids(layers), np.asarray(layer_mu, dtype=bool)
+    return [np.concatenate([np.arange(bounds[l], bounds[l + 1], dtype=np.int64)
+                            for l in np.flatnonzero(at[:, m])] or [np.zeros(0, np.int64)])
+            for m in range(at.shape[1])]
+
+
+def read_planned(f, mus) -> dict[float, np.ndarray]:
+    """{μ: sorted start ids planned at it} from the `/design` and `/starts` of `f` (a store or
+    checkpoint/static.h5). Files written before extensions could skip a μ (no `/design/mu`) plan
+    every start at every μ; a μ the file does not list yet (a session that appended it was stopped
+    before it rewrote the file) gets the layers sedimented at every μ listed."""
+    n = int(f["starts/start_id"].shape[0])
+    g = f["design"]
+    if "mu" not in g or "layer_mu" not in g:
+        return {float(m): np.arange(n, dtype=np.int64) for m in mus}
+    listed = [float(m) for m in g["mu"][()]]
+    layers, at = g["allocation"][()], g["layer_mu"][()].astype(bool)
+    ids = dict(zip(listed, planned_start_ids(layers, at)))
+    plain = planned_start_ids(layers, at.all(axis=1, keepdims=True))[0]
+    return {float(m): ids.get(float(m), plain) for m in mus}
+
+
 def write_design_group(f, *, seed: int, s_lo, s_hi, n_starts, population,
-                       starts_per_stratum=None, allocation=None) -> None:
+                       starts_per_stratum=None, allocation=None, mus=None, layer_mu=None) -> None:
     """`/design`: strata of height sums, each sampled uniformly without replacement; the inclusion
     probability of a configuration of stratum k is n_starts[k] / population[k] exactly.
-    `allocation`: the cumulative starts per stratum after each session (default: one, n_starts)."""
+    `allocation`: the cumulative starts per stratum after each session (default: one, n_starts).
+    `mus`, `layer_mu` [L, M] (default: every layer at every μ): which sessions' starts each μ
+    sediments, recorded with each μ's cumulative allocation and inclusion probabilities."""
     g = f.create_group("design")
     g.attrs["kind"] = "stratified-height-sum"
     g.attrs["seed"] = int(seed)
@@ -140,6 +182,16 @@ def write_design_group(f, *, seed: int, s_lo, s_hi, n_starts, population,
     g.create_dataset("n_starts", data=np.asarray(n_starts, dtype=np.int64))
     g.create_dataset("population", data=np.array([float(p) for p in population]))
     g.create_dataset("population_exact", data=fixed_strings([int(p) for p in population]))
+    if mus is not None:
+        at = np.ones((len(layers), len(mus)), bool) if layer_mu is None else np.asarray(layer_mu, bool)
+        if at.shape != (len(layers), len(mus)):
+            raise ValueError("layer_mu must have one row per allocation layer and one column per mu")
+        per_mu = mu_allocations(layers, at)
+        g.create_dataset("mu", data=np.asarray(mus, dtype=np.float64))
+        g.create_dataset("layer_mu", data=at.astype(np.int8))
+        g.create_dataset("allocation_mu", data=per_mu)
+        g.create_dataset("inclusion_probability_mu",
+                         data=per_mu[:, -1, :] / np.array([float(p) for p in population])[None, :])
 
 
 def write_starts_group(f, model, sites_list, ranks, strata=None) -> None:

@@ -5,8 +5,9 @@
   rvlp-analyze tapping --entropy RUN_DIR [--mu MU] --dphi 0.05 [--json]
   rvlp-analyze eos --entropy paper|RUN_DIR [--json]
   rvlp-analyze dedup RUN_DIR [--mu MU] [--json]    distinct states per mu
-  rvlp-analyze plan RUN_DIR --budget N [--target loose|peak|all] [--out JOB.toml] [--figure PLAN.png]
-                                                   a job file extending the campaign where it pays
+  rvlp-analyze plan RUN_DIR --budget N [--target loose|peak|all] [--mu MU ...] [--out JOB.toml]
+                    [--figure PLAN.png]            a job file extending the campaign where it pays
+                                                   (N sedimentations; with --mu at those mu only)
 """
 from __future__ import annotations
 
@@ -203,7 +204,8 @@ def cmd_plan(args):
         [args.run_dir, "--budget", str(args.budget), "--target", args.target]
         + [f"--mu {m:g}" for m in (args.mu or [])] + ["--bin-width", f"{args.bin_width:g}"]),
         f"extends campaign {store.campaign_id} ({int(store.design.n_starts.sum()):,} starts) by the last "
-        "design.extensions entry (new starts per stratum)"] + lines
+        "design.extensions entry (new starts per stratum" + ("" if plan.only_mu is None else
+                                                            ", sedimented at its mu only") + ")"] + lines
     text = planner.extension_job(store, plan, header)
     if args.figure is not None:
         planner.plan_figure(args.figure, store, plan)
@@ -219,7 +221,7 @@ def cmd_plan(args):
 def _budget(text):
     from .planner import MAX_BUDGET
     return _number(text, minimum=1, maximum=MAX_BUDGET, integer=True,
-                   why="the campaign's maximum number of starts")
+                   why="sedimentations per plan: the campaign's maximum number of starts")
 
 
 def build_parser():
@@ -270,11 +272,13 @@ def build_parser():
 
     pl = sub.add_parser("plan", help="a job file that extends the campaign with new starts where they buy most")
     pl.add_argument("run_dir", metavar="RUN_DIR")
-    pl.add_argument("--budget", type=_budget, required=True, help="number of new starts (each sedimented "
-                    "at every mu of the job)")
+    pl.add_argument("--budget", type=_budget, required=True, help="number of new sedimentations (new starts "
+                    "x the mu they are sedimented at: every mu of the job, or --mu)")
     pl.add_argument("--target", choices=["loose", "peak", "all"], default="loose",
                     help="bins looser than the maximum of S (default), those around it, or every bin")
-    pl.add_argument("--mu", type=_mu, action="append", help="plan for this mu's bins (repeatable; default all)")
+    pl.add_argument("--mu", type=_mu, nargs="+", action="extend",
+                    help="plan for these mu's bins and sediment the new starts only at them (--mu 1 2, "
+                         "or repeated; default: every mu of the job)")
     pl.add_argument("--bin-width", type=_bin_width, default=0.01, help="phi bin width (default 0.01)")
     pl.add_argument("--out", metavar="JOB.toml", default=None, help="write the job file here (default: stdout)")
     pl.add_argument("--figure", metavar="PLAN.png", default=None,

@@ -11,13 +11,17 @@ The planner minimises
 
     F(a) = sum over the target (mu, bin) of 2 D_b / (n_b + sum_k a_k P_mu(k -> b))^2
 
-over the integer allocation a (sum a_k = budget, 0 <= a_k <= population_k - n_starts_k): convex,
+over the integer allocation a (sum a_k = starts, 0 <= a_k <= population_k - n_starts_k): convex,
 solved by greedy marginal steps of decreasing size, then pairwise exchanges until none improves.
 A bin without a repeat has D^ = inf; it is planned with D_b = max(d_b, n_b (n_b - 1)/6, T^_b / c^),
 with T^_b its Horvitz-Thompson number of configurations and c^ the design estimate's basin size of
 the nearest bin (in phi) that has a repeat (1 if none has): the basin size varies smoothly with phi,
 and n (n - 1)/6 is the 95 % lower limit its n_b runs without a repeat set. Bins without runs carry
 no transition and cannot be planned for.
+
+The budget counts sedimentations: the new starts (budget // the number of mu they are sedimented
+at) are sedimented at every mu of the job, or, with `mus`, only at those (a table entry of
+design.extensions, docs/campaign.md).
 """
 from __future__ import annotations
 
@@ -32,7 +36,7 @@ import numpy as np
 from .entropy import PEAK_HALF_WIDTH, estimate_series, peak_location
 from .errors import AnalysisError
 from .omega import estimate_omega
-from .store import Store
+from .store import Store, job_mus_of
 
 TARGETS = ("loose", "peak", "all")
 MAX_BUDGET = 1_000_000   # the campaign's own limit of starts (rvlp_hpc.lattice.sampling.MAX_STARTS)
@@ -53,7 +57,7 @@ class MuPlan:
 
 @dataclass
 class Plan:
-    budget: int
+    budget: int                # sedimentations
     target: str
     allocation: np.ndarray     # (K,) new starts per stratum
     capacity: np.ndarray       # (K,) configurations of each stratum not yet drawn
@@ -61,6 +65,7 @@ class Plan:
     objective_before: float
     objective_after: float
     notes: list = field(default_factory=list)
+    only_mu: list = None       # the mu the new starts are sedimented at; None: every mu of the job
 
     def added_runs(self, mp: MuPlan) -> np.ndarray:
         return self.allocation @ mp.gain
@@ -170,19 +175,30 @@ def plan_allocation(store: Store, budget: int, *, target: str = "loose", mus=Non
                     bin_width: float = 0.01) -> Plan:
     if target not in TARGETS:
         raise AnalysisError(f"--target must be one of {', '.join(TARGETS)}, got {target!r}")
-    mus = store.mus if not mus else list(dict.fromkeys(mus))     # a repeated --mu counts once
-    for m in mus:
+    """The allocation of `budget` new sedimentations: starts sedimented at every mu of the job, or
+    with `mus` only at those (and planned for their bins alone)."""
+    job_mus = job_mus_of(store.job_toml) or list(store.mus)     # where a plain extension is sedimented
+    only = None if not mus else list(dict.fromkeys(float(m) for m in mus))   # a repeated --mu counts once
+    for m in only or ():
         if m not in store.results:
             raise AnalysisError(f"store has no results for mu = {m:g} (has {', '.join(f'{x:g}' for x in store.mus)})")
+    if only is not None and set(only) == set(job_mus):
+        only = None                   # every mu of the job: a plain extension
+    mus = store.mus if only is None else only
+    per_start = len(job_mus) if only is None else len(only)       # sedimentations per new start
+    starts = budget // per_start
+    if starts == 0:
+        raise AnalysisError(f"--budget {budget:,} sedimentations is less than one new start: each is sedimented "
+                            f"at {per_start} mu")
     d = store.design
     capacity = (np.rint(d.population).astype(np.int64) - d.n_starts).clip(0)
     starts_now = int(d.n_starts.sum())
-    if starts_now + budget > MAX_BUDGET:
-        raise AnalysisError(f"--budget {budget:,} would bring the campaign to {starts_now + budget:,} starts, "
-                            f"above the campaign's maximum of {MAX_BUDGET:,}")
-    if budget > capacity.sum():
-        raise AnalysisError(f"--budget {budget:,} exceeds the {int(capacity.sum()):,} lattice configurations "
-                            "not yet drawn")
+    if starts_now + starts > MAX_BUDGET:
+        raise AnalysisError(f"--budget {budget:,} ({starts:,} new starts) would bring the campaign to "
+                            f"{starts_now + starts:,} starts, above the campaign's maximum of {MAX_BUDGET:,}")
+    if starts > capacity.sum():
+        raise AnalysisError(f"--budget {budget:,} ({starts:,} new starts) exceeds the {int(capacity.sum()):,} "
+                            "lattice configurations not yet drawn")
     per_mu = [mu_plan(store, m, target, bin_width) for m in mus]
     notes = []
     for mp in per_mu:
@@ -199,12 +215,15 @@ def plan_allocation(store: Store, budget: int, *, target: str = "loose", mus=Non
     if gain.shape[1] == 0 or not ((gain > 0).any(axis=1) & (capacity > 0)).any():
         raise AnalysisError(f"no stratum with configurations left to draw has runs in the {target} bins "
                             f"of mu = {', '.join(f'{m:g}' for m in mus)}: nothing to plan")
-    a = solve(gain, n, states, capacity, budget)
-    if a.sum() < budget:
-        notes.append(f"only {int(a.sum()):,} of the {budget:,} starts are placed: the strata whose runs "
+    a = solve(gain, n, states, capacity, starts)
+    if a.sum() < starts:
+        notes.append(f"only {int(a.sum()):,} of the {starts:,} starts are placed: the strata whose runs "
                      f"reach the {target} bins hold no more configurations")
+    if budget % per_start:
+        notes.append(f"{budget % per_start} of the {budget:,} sedimentations are left over (a new start is "
+                     f"sedimented at {per_start} mu)")
     return Plan(budget, target, a, capacity, per_mu, objective(np.zeros_like(a), gain, n, states),
-                objective(a, gain, n, states), notes)
+                objective(a, gain, n, states), notes, only)
 
 
 # -- the job file of the extension ---------------------------------------------------------------
@@ -219,11 +238,14 @@ def _toml_value(v, key):
         return json.dumps(v)         # a TOML basic string (same escapes)
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x, key) for x in v) + "]"
+    if isinstance(v, dict):            # an inline table (a design.extensions entry restricted to some mu)
+        return "{ " + ", ".join(f"{k} = {_toml_value(x, f'{key}.{k}')}" for k, x in v.items()) + " }"
     raise AnalysisError(f"store job_toml: {key} holds a {type(v).__name__}, which the planner cannot rewrite")
 
 
 def extension_job(store: Store, plan: Plan, header=()) -> str:
-    """The store's job with the plan appended to design.extensions (TOML text)."""
+    """The store's job with the plan appended to design.extensions (TOML text): a list of new starts
+    per stratum, or the table {starts = [...], mu = [...]} when they are sedimented at some mu only."""
     try:
         job = tomllib.loads(store.job_toml)
     except tomllib.TOMLDecodeError as exc:
@@ -234,7 +256,9 @@ def extension_job(store: Store, plan: Plan, header=()) -> str:
     ext = job["design"].get("extensions", [])
     if not isinstance(ext, list):
         raise AnalysisError("store job_toml: design.extensions is not a list")
-    job["design"]["extensions"] = ext + [[int(x) for x in plan.allocation]]
+    added = [int(x) for x in plan.allocation]
+    entry = added if plan.only_mu is None else {"starts": added, "mu": [float(m) for m in plan.only_mu]}
+    job["design"]["extensions"] = ext + [entry]
     lines = [f"# {h}" for h in header]
     for table, keys in job.items():
         if not isinstance(keys, dict):
@@ -250,7 +274,9 @@ def describe(store: Store, plan: Plan) -> list[str]:
     d = store.design
     lat = store.lattice
     phi_of = lambda s: float(np.interp(s, lat.height_sum, lat.phi))
-    out = [f"plan: {int(plan.allocation.sum()):,} new starts ({plan.target} bins of mu = "
+    where = "every mu of the job" if plan.only_mu is None else \
+        "mu = " + ", ".join(f"{m:g}" for m in plan.only_mu) + " only"
+    out = [f"plan: {int(plan.allocation.sum()):,} new starts, sedimented at {where} ({plan.target} bins of mu = "
            f"{', '.join(f'{mp.mu:g}' for mp in plan.per_mu)}); objective sum 1/pairs "
            f"{plan.objective_before:.4g} -> {plan.objective_after:.4g}",
            "stratum  phi' range       population    starts  new"]

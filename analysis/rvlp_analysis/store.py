@@ -44,6 +44,28 @@ class Design:
     population: np.ndarray     # float64 [K]
     allocation: np.ndarray = None   # int64 [L, K]: cumulative starts per stratum after each session
     inclusion_probability: np.ndarray = None   # float64 [K]: n_starts / population (per start drawn)
+    # which sessions' starts each mu sediments (stores before mu-restricted extensions: every one)
+    mu: np.ndarray = None           # float64 [M]
+    layer_mu: np.ndarray = None     # bool [L, M]: the starts of session l are sedimented at mu m
+    allocation_mu: np.ndarray = None   # int64 [M, L, K]: cumulative starts per stratum at mu m
+    inclusion_probability_mu: np.ndarray = None   # float64 [M, K]: allocation_mu[:, -1] / population
+
+    def n_starts_at(self, mu) -> np.ndarray:
+        """Starts per stratum planned at `mu` (n_starts where the store does not restrict any)."""
+        if self.mu is None or float(mu) not in self.mu.tolist():
+            return self.n_starts
+        return self.allocation_mu[self.mu.tolist().index(float(mu)), -1]
+
+    def planned_ids(self, mu, n_starts: int) -> np.ndarray:
+        """The sorted start ids planned at `mu` (of the `n_starts` in /starts): the ids of every
+        session sedimented at it (layer-major start ids, docs/store-format.md)."""
+        if self.mu is None or float(mu) not in self.mu.tolist():
+            return np.arange(n_starts, dtype=np.int64)
+        added = np.diff(self.allocation, axis=0, prepend=0).sum(axis=1)
+        bounds = np.concatenate([[0], np.cumsum(added)])
+        at = self.layer_mu[:, self.mu.tolist().index(float(mu))]
+        return np.concatenate([np.arange(bounds[l], bounds[l + 1], dtype=np.int64)
+                               for l in np.flatnonzero(at)] or [np.zeros(0, np.int64)])
 
 
 @dataclass
@@ -147,7 +169,7 @@ def _group(f, name):
     return f[name]
 
 
-def _job_mus(job_toml) -> list:
+def job_mus_of(job_toml) -> list:
     """The friction coefficients the store's job lists ([] if it has no readable job)."""
     import tomllib
     try:
@@ -184,6 +206,33 @@ def _read_allocation(g, design):
         if not np.allclose(p, design.n_starts / design.population, rtol=1e-12, atol=0):
             raise AnalysisError("store /design/inclusion_probability differs from n_starts / population")
         design.inclusion_probability = p
+    if "mu" in g:
+        _read_mu_allocation(g, design)
+
+
+def _read_mu_allocation(g, design):
+    """The optional per-mu record (/design/mu, layer_mu, allocation_mu, inclusion_probability_mu),
+    each checked against the allocation layers it follows from."""
+    if design.allocation is None:
+        raise AnalysisError("store /design has mu but no allocation")
+    mus = _ds(g, "mu", "/design", dtype_kind="float")
+    l, k = design.allocation.shape
+    at = _ds(g, "layer_mu", "/design", ndim=2, dtype_kind="int")
+    if at.shape != (l, len(mus)) or not np.isin(at, (0, 1)).all() or (len(mus) and not at[0].all()):
+        raise AnalysisError(f"store /design/layer_mu must be 0/1 of shape ({l}, {len(mus)}) with the first "
+                            "session at every mu")
+    per_mu = _ds(g, "allocation_mu", "/design", ndim=3, dtype_kind="int")
+    added = np.diff(design.allocation, axis=0, prepend=0)
+    want = np.cumsum(added[None, :, :] * at.T[:, :, None], axis=1)
+    if per_mu.shape != want.shape or not np.array_equal(per_mu, want):
+        raise AnalysisError("store /design/allocation_mu differs from the allocation layers sedimented at each "
+                            "mu (/design/layer_mu)")
+    p = _ds(g, "inclusion_probability_mu", "/design", ndim=2, dtype_kind="float")
+    if p.shape != (len(mus), k) or not np.allclose(p, per_mu[:, -1] / design.population[None, :],
+                                                   rtol=1e-12, atol=0):
+        raise AnalysisError("store /design/inclusion_probability_mu differs from allocation_mu / population")
+    design.mu, design.layer_mu, design.allocation_mu, design.inclusion_probability_mu = \
+        mus, at.astype(bool), per_mu, p
 
 
 def _check_sources(f, path, campaign_id):
@@ -339,6 +388,10 @@ def _read(f, path, load_positions) -> Store:
             raise AnalysisError(f"store {where}: unexpected group (expected mu_<value>)")
         mu = _attr(rg, "mu", where, float)
         planned = _attr(rg, "planned", where, int)
+        planned_ids = design.planned_ids(mu, s)
+        if design.mu is not None and planned != len(planned_ids):
+            raise AnalysisError(f"store {where} attribute 'planned' is {planned}, but /design plans "
+                                f"{len(planned_ids)} starts at mu = {mu:g}")
         sid = _ds(rg, "start_id", where, dtype_kind="int")
         r = len(sid)
         # A partial mpio store preallocates its rows and marks not-yet-written ones start_id = -1
@@ -350,6 +403,10 @@ def _read(f, path, load_positions) -> Store:
                                 f"{int(cnt[cnt > 1][0])} times in {where}")
         if len(rows) and (sid[rows].min() < 0 or sid[rows].max() >= s):
             raise AnalysisError(f"store {where}/start_id refers to starts not in /starts")
+        unplanned = np.setdiff1d(sid[rows], planned_ids)
+        if len(unplanned):
+            raise AnalysisError(f"store {where}: start_id {int(unplanned[0])} is not planned at mu = {mu:g} "
+                                "(/design/layer_mu)")
         order = rows[np.argsort(sid[rows], kind="stable")]
         status = _ds(rg, "status", where, dtype_kind="int", length=r)[order]
         phi = _ds(rg, "phi", where, dtype_kind="float", length=r)[order]
@@ -382,7 +439,7 @@ def _read(f, path, load_positions) -> Store:
         results[mu] = MuResults(mu, planned, name, sid[order], status, phi, phil, pos, extra)
     if not results:
         raise AnalysisError("store has no /results/mu_* groups yet (campaign not started?)")
-    missing = [m for m in _job_mus(attrs.get("job_toml", "")) if m not in results]
+    missing = [m for m in job_mus_of(attrs.get("job_toml", "")) if m not in results]
     if missing:
         listed = ", ".join(f"{m:g}" for m in missing)
         if complete:

@@ -249,8 +249,9 @@ def synthetic_campaign(path, *, counts_by_s=None, strata=None, n_per_stratum=Non
 
 
 def transition_store(path, *, populations, runs, mu=1.0, job_toml="# synthetic store\n", seed=0,
-                     jitter_radius=0.09, n=20, width=4.0):
-    """A store whose transitions are given run by run (the planner's tests).
+                     jitter_radius=0.09, n=20, width=4.0, mus=None):
+    """A store whose transitions are given run by run (the planner's tests); `mus`: the same runs
+    stored for each of these mu (default: mu alone).
 
     Stratum k holds `populations[k]` configurations (all at height sum 260 + 4k) and one start per
     entry of `runs[k]`, a list of (phi, state): the settled run ends in minimum `state` (any
@@ -273,8 +274,9 @@ def transition_store(path, *, populations, runs, mu=1.0, job_toml="# synthetic s
     start_pos[..., 0] = rng.uniform(0, width, (m, n))
     start_pos[..., 1] = 0.5 + rng.uniform(0, 6, (m, n))
     perm = rng.permutation(m)                      # rows in no particular order
-    results = {mu: dict(start_id=np.arange(m)[perm], status=np.asarray(status)[perm],
-                        phi=np.asarray(phi)[perm], positions=np.asarray(pos)[perm], planned=m)}
+    results = {x: dict(start_id=np.arange(m)[perm], status=np.asarray(status)[perm],
+                       phi=np.asarray(phi)[perm], positions=np.asarray(pos)[perm], planned=m)
+               for x in (mus or (mu,))}
     return write_store(path, lattice_counts=dict(zip(heights, (int(p) for p in populations))),
                        strata=[(h, h) for h in heights], n_starts=[len(rk) for rk in runs], population=None,
                        start_rows=rows, start_stratum=strata, start_pos=start_pos, results=results,

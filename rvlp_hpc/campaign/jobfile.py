@@ -6,6 +6,7 @@ A job file has four tables (every key optional except where noted; defaults belo
                batch_size, dispatcher_share, prefix_depth
     [lattice]  the fields of rvlp_hpc.lattice.LatticeModel (n, resolution, tau, width, floor_rows)
     [design]   seed, strata, starts_per_stratum (one integer, or one per stratum), extensions
+               (each a list of starts per stratum, or a table {starts = [...], mu = [...]})
     [dem]      mu (list, required) + the fields of rvlp_hpc.dem.ContactModel except mu
                + the fields of rvlp_hpc.dem.SettleParams
 
@@ -137,12 +138,16 @@ class DesignConfig:
 
     `starts_per_stratum` is one integer for every stratum or a list with one entry per stratum
     (an unequal allocation); each entry of `extensions` is a later session's list of additional
-    starts per stratum. Every count is capped by the stratum's population (no replacement)."""
+    starts per stratum, sedimented at every μ of the job, or a table ``{starts = [...], mu =
+    [...]}`` whose starts are sedimented only at the listed μ (`extension_mu[i]`, None for a
+    list). Every count is capped by the stratum's population (no replacement)."""
 
     seed: int = 0
     strata: int = 8
     starts_per_stratum: int | tuple = 10
     extensions: tuple = ()
+    # per entry of `extensions`: the μ its starts are sedimented at (sorted), None = every μ of the job
+    extension_mu: tuple = field(init=False, default=())
 
     def __post_init__(self):
         _want_int("design.seed", self.seed, minimum=0, maximum=MAX_SEED, why="stored as a 64-bit integer")
@@ -155,8 +160,9 @@ class DesignConfig:
         if not isinstance(self.extensions, (list, tuple)):
             raise UserError(f"design.extensions must be a list of lists (additional starts per stratum, "
                             f"one list per extension), got {_type_name(self.extensions)} ({self.extensions!r})")
-        object.__setattr__(self, "extensions", tuple(
-            _int_list(f"design.extensions[{i}]", e, minimum=0) for i, e in enumerate(self.extensions)))
+        entries = [_extension_entry(f"design.extensions[{i}]", e) for i, e in enumerate(self.extensions)]
+        object.__setattr__(self, "extensions", tuple(starts for starts, _ in entries))
+        object.__setattr__(self, "extension_mu", tuple(mu for _, mu in entries))
 
     @property
     def uniform(self) -> bool:
@@ -179,6 +185,37 @@ class DesignConfig:
             layers.append([min(n + a, p) for n, a, p in zip(layers[-1], add, pops)])
         return layers
 
+    def layer_mu(self, mus) -> list[list[bool]]:
+        """[layer][i]: whether the starts of layer l (the first session, then each extension) are
+        sedimented at mus[i]. The first session and every plain-list extension: at every μ, also at
+        one appended to dem.mu later; a table extension only at its own `mu`."""
+        return [[True] * len(mus)] + [[m is None or float(x) in m for x in mus] for m in self.extension_mu]
+
+    def entry_content(self):
+        """`extensions` as the job content records it: plain lists, tables {starts, mu} for the
+        entries restricted to some μ (so jobs without such entries keep their old content)."""
+        return [list(a) if m is None else {"starts": list(a), "mu": list(m)}
+                for a, m in zip(self.extensions, self.extension_mu)]
+
+
+def _extension_entry(key, value) -> tuple[tuple, tuple | None]:
+    """(additional starts per stratum, the μ they are sedimented at or None) of one extension."""
+    if not isinstance(value, dict):
+        return _int_list(key, value, minimum=0), None
+    _check_keys(key, value, ("starts", "mu"))
+    if "starts" not in value:
+        raise UserError(f"{key}.starts is required (additional starts per stratum) in a table extension")
+    if "mu" not in value:
+        raise UserError(f"{key}.mu is required in a table extension (the friction coefficients its starts are "
+                        f"sedimented at; a plain list {key} = [...] sediments them at every mu)")
+    mu = value["mu"]
+    if not isinstance(mu, list) or not mu:
+        raise UserError(f"{key}.mu must be a non-empty list of numbers, got {_type_name(mu)} ({mu!r})")
+    mus = [_want_float(f"{key}.mu[{i}]", m, nonnegative=True) for i, m in enumerate(mu)]
+    if len(set(mus)) != len(mus):
+        raise UserError(f"{key}.mu lists a friction coefficient twice: {mus}")
+    return _int_list(f"{key}.starts", value["starts"], minimum=0), tuple(sorted(mus))
+
 
 def _int_list(key, value, *, minimum):
     if not isinstance(value, (list, tuple)) or not value:
@@ -200,6 +237,7 @@ class Job:
     text: str = field(repr=False, default="")
     source: str = ""
     max_starts: int = 0      # bound on the number of starts (the allocation, capped by Omega_L)
+    max_sedimentations: int = 0   # bound on the (start, mu) pairs planned (extensions may skip some mu)
 
     @property
     def run_dir(self) -> Path:
@@ -217,8 +255,9 @@ class Job:
         out.update({f"lattice.{k}": v for k, v in _asdict(self.lattice).items()})
         out.update({f"design.{f.name}": getattr(self.design, f.name) for f in fields(self.design)})
         out["design.starts_per_stratum"] = _plain(self.design.starts_per_stratum)
+        del out["design.extension_mu"]       # part of design.extensions' entries
         if self.design.extensions:    # absent when empty: the content of jobs from before extensions
-            out["design.extensions"] = _plain(self.design.extensions)
+            out["design.extensions"] = self.design.entry_content()
         else:
             del out["design.extensions"]
         out.update({f"dem.{k}": v for k, v in _asdict(self.contact).items() if k != "mu"})
@@ -310,7 +349,7 @@ def parse_job(text: str, source: str = "<job>") -> Job:
     run_d, lat_d, des_d, dem_d = (data.get(t, {}) for t in ("run", "lattice", "design", "dem"))
     _check_keys("run", run_d, [f.name for f in fields(RunConfig)])
     _check_keys("lattice", lat_d, [f.name for f in fields(LatticeModel)])
-    _check_keys("design", des_d, [f.name for f in fields(DesignConfig)])
+    _check_keys("design", des_d, [f.name for f in fields(DesignConfig) if f.init])
     dem_keys = [f.name for f in fields(ContactModel)] + [f.name for f in fields(SettleParams)]
     _check_keys("dem", dem_d, dem_keys)
 
@@ -334,11 +373,17 @@ def parse_job(text: str, source: str = "<job>") -> Job:
     contact = _dataclass_from("dem", ContactModel, contact_d)
     for m in mus[1:]:                     # every μ must make a valid contact model
         _dataclass_from("dem", ContactModel, {**contact_d, "mu": m})
+    for i, only in enumerate(design.extension_mu):
+        stray = [m for m in only or () if m not in mus]
+        if stray:
+            raise UserError(f"design.extensions[{i}].mu lists mu = {', '.join(f'{m:g}' for m in stray)}, which "
+                            f"dem.mu does not ({', '.join(f'{m:g}' for m in mus)})")
     settle = _dataclass_from("dem", SettleParams,
                              {k: v for k, v in dem_d.items() if k in [f.name for f in fields(SettleParams)]})
     check_time_step(contact, settle, "dem.dt")
-    return Job(run=run, lattice=lattice, design=design, contact=contact, settle=settle,
-               mus=mus, text=text, source=source, max_starts=_max_starts(design, lattice))
+    starts, sedimentations = _max_starts(design, lattice, mus)
+    return Job(run=run, lattice=lattice, design=design, contact=contact, settle=settle, mus=mus, text=text,
+               source=source, max_starts=starts, max_sedimentations=sedimentations)
 
 
 def design_strata(design: DesignConfig, lattice):
@@ -350,17 +395,20 @@ def design_strata(design: DesignConfig, lattice):
     return make_strata(hist.height_sum, hist.count, design.strata)
 
 
-def _max_starts(design: DesignConfig, lattice) -> int:
-    """Refuse more starts than MAX_STARTS, up front. Strata are capped by their populations, so a
-    census (starts_per_stratum far above every population) is bounded by the exact total Omega_L,
-    counted only then (instant for the small N a census is made for). An unequal allocation is
-    checked against the strata here (one entry per stratum), so the lattice is counted for it."""
+def _max_starts(design: DesignConfig, lattice, mus) -> tuple[int, int]:
+    """(starts, sedimentations) at most, refusing more starts than MAX_STARTS up front. Strata are
+    capped by their populations, so a census (starts_per_stratum far above every population) is
+    bounded by the exact total Omega_L, counted only then (instant for the small N a census is made
+    for). An unequal allocation is checked against the strata here (one entry per stratum), so the
+    lattice is counted for it; its sedimentations count each layer at the μ it is sedimented at."""
     if not design.uniform:
-        starts = sum(design.allocations([p for _, _, p in design_strata(design, lattice)])[-1])
+        layers = design.allocations([p for _, _, p in design_strata(design, lattice)])
+        starts = sum(layers[-1])
         if starts > MAX_STARTS:
             raise UserError(f"design.starts_per_stratum and design.extensions allocate {starts:,} starts, more "
                             f"than the maximum {MAX_STARTS:,} (10^6 starts take ~2 GB at N = 20)")
-        return starts
+        added = [sum(now) - sum(before) for before, now in zip([[0] * len(layers[0])] + layers, layers)]
+        return starts, sum(n * sum(at) for n, at in zip(added, design.layer_mu(mus)))
     starts = design.strata * design.starts_per_stratum
     if starts > MAX_STARTS:
         from rvlp_hpc.lattice.counting import count
@@ -370,7 +418,7 @@ def _max_starts(design: DesignConfig, lattice) -> int:
                             f"lattice configurations) exceeds the maximum {MAX_STARTS:,} (10^6 starts take "
                             f"~2 GB at N = 20; the paper's campaign has 2*10^4)")
         starts = total
-    return starts
+    return starts, starts * len(mus)
 
 
 def load_job(path) -> Job:
@@ -436,10 +484,10 @@ def check_run_directory(job: Job) -> str:
 def disk_estimate(job: Job) -> int:
     """Bytes the finished run directory needs, generously: a fixed 2 MiB (checkpoints, HDF5
     metadata, the lattice histogram) plus twice every planned result row and start."""
-    n, starts = job.lattice.n, job.max_starts
+    n = job.lattice.n
     row = 24 * n + 100          # positions (n, 2) and angles (n,) in float64, plus the scalars
     start = 16 * n + 100        # positions and the exact rank
-    return 2 * 2**20 + 2 * starts * (len(job.mus) * row + start)
+    return 2 * 2**20 + 2 * (job.max_sedimentations * row + job.max_starts * start)
 
 
 def _broken_link(path: Path) -> str:

@@ -147,7 +147,8 @@ def write_static(c, hist, strata, layers, done):
         fmt.write_design_group(f, seed=job.design.seed, s_lo=[a for a, _, _ in strata],
                                s_hi=[b for _, b, _ in strata], n_starts=layers[-1],
                                population=[p for _, _, p in strata],
-                               starts_per_stratum=job.design.starts_per_stratum, allocation=layers)
+                               starts_per_stratum=job.design.starts_per_stratum, allocation=layers,
+                               mus=job.mus, layer_mu=job.design.layer_mu(job.mus))
         fmt.write_starts_group(f, model, sites, ranks, start_stratum)
         fmt.write_dem_group(f, job.contact, job.settle, model.width, MOMENT_OF_INERTIA)
     faults.point("checkpoint.tmp_written", c.rank)
@@ -158,18 +159,27 @@ def write_static(c, hist, strata, layers, done):
 def _plan_units(c, planned, done):
     """The unit source of every sedimentation not yet committed: (μ, batch of start ids), the μ
     interleaved so that a partial store covers every μ evenly, each unit sized when it is handed
-    out (campaign/unitsize.py)."""
+    out (campaign/unitsize.py). `planned`: {μ: the start ids sedimented at it}."""
     job = c.job
-    todo = {mu: [s for s in range(planned) if s not in done.get(mu, set())] for mu in job.mus}
+    todo = {mu: [int(s) for s in planned[mu] if s not in done.get(mu, set())] for mu in job.mus}
     processes = max(1, c.size - 1 + (c.local is not None))     # the processes that settle starts
     sizer = UnitSizer(min_size=job.run.batch_size, share=job.run.dispatcher_share if c.size > 1 else 0.0)
     return SedimentUnits(todo, job.mus, sizer, processes)
 
 
+def _describe_plan(n_starts, planned, mus) -> str:
+    counts = [len(planned[mu]) for mu in mus]
+    if all(n == n_starts for n in counts):
+        return f"{n_starts} starts x {len(mus)} mu"
+    return (f"{sum(counts)} sedimentations of {n_starts} starts ("
+            + ", ".join(f"mu = {mu:g}: {n}" for mu, n in zip(mus, counts)) + ")")
+
+
 def sediment(c):
     job = c.job
     with h5py.File(c.ck.path("static.h5"), "r") as f:
-        planned = f["starts/start_id"].shape[0]
+        n_starts = f["starts/start_id"].shape[0]
+        planned = fmt.read_planned(f, job.mus)
     backend = make_backend(c.backend_name, c.run_dir, c.comm, c.model.n, c.campaign_id, log=c.log)
     units, err = [], None
     if c.rank == 0:
@@ -180,9 +190,10 @@ def sediment(c):
             err = str(exc)
         else:
             units = _plan_units(c, planned, done)
-            c.progress.begin("sediment", planned * len(job.mus), sum(len(done.get(mu, ())) for mu in job.mus))
+            c.progress.begin("sediment", sum(len(planned[mu]) for mu in job.mus),
+                             sum(len(done.get(mu, ())) for mu in job.mus))
             share = units.sizer.share
-            c.log(f"[sediment] {planned} starts x {len(job.mus)} mu in work units of "
+            c.log(f"[sediment] {_describe_plan(n_starts, planned, job.mus)} in work units of "
                   + (f">= {job.run.batch_size} starts, sized for a dispatcher share <= {share:g} of a core"
                      if share else f"{job.run.batch_size} starts"))
     err = sleepy_bcast(c.comm, err)
@@ -235,6 +246,6 @@ def _log_store_counts(c, planned):
             st = f[f"results/{fmt.mu_group(mu)}/status"][()]
             for name, code in fmt.STATUS_CODE.items():
                 counts[name] += int(np.sum(st == code))
-            if st.shape[0] != planned:
-                raise RuntimeError(f"store holds {st.shape[0]} rows for mu={mu}, planned {planned}")
+            if st.shape[0] != len(planned[mu]):
+                raise RuntimeError(f"store holds {st.shape[0]} rows for mu={mu}, planned {len(planned[mu])}")
     c.log("[sediment] store: " + ", ".join(f"{v} {k}" for k, v in counts.items()))

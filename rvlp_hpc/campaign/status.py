@@ -35,6 +35,7 @@ class Findings:
     problems: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     published_complete: bool = False
+    per_mu: list = field(default_factory=list)     # (mu, committed, planned) of the sedimentation stage
 
 
 def _first_line(exc: Exception) -> str:
@@ -100,8 +101,8 @@ class _Inspector:
         if self._owned("checkpoint/lattice.json", data.get("campaign_id")):
             st.done, st.total = len(data["done"]), n_pref
 
-    def starts(self) -> int | None:
-        """Checks checkpoint/static.h5; returns the number of planned starts."""
+    def starts(self) -> dict | None:
+        """Checks checkpoint/static.h5; returns {μ: the start ids planned at it}."""
         st = self.out.stages["starts"]
         files = sorted((self.ck / "starts").glob("stratum-*.json")) if (self.ck / "starts").is_dir() else []
         st.done = len(files)
@@ -111,7 +112,7 @@ class _Inspector:
         try:
             with h5py.File(static, "r") as f:
                 owner = f.attrs.get("campaign_id")
-                n_starts = int(f["starts/start_id"].shape[0])
+                planned = fmt.read_planned(f, self.mus)
                 st.total = int(f["design/stratum"].shape[0])
         except Exception as exc:  # noqa: BLE001
             self.problem(f"checkpoint/static.h5 is unreadable ({_first_line(exc)}); the next run rewrites it")
@@ -119,10 +120,11 @@ class _Inspector:
         if not self._owned("checkpoint/static.h5", owner):
             return None
         st.done = st.total            # static.h5 is written once every stratum is drawn
-        return n_starts
+        return planned
 
-    def committed_shards(self, planned: int) -> dict[float, set]:
+    def committed_shards(self, planned: dict) -> dict[float, set]:
         done = {m: set() for m in self.mus}
+        allowed = {m: set(ids.tolist()) for m, ids in planned.items()}
         shard_dir = self.run_dir / "shards"
         for path in sorted(shard_dir.glob("rank-*.h5")) if shard_dir.is_dir() else []:
             name = f"shards/{path.name}"
@@ -138,8 +140,8 @@ class _Inspector:
                         if len(ids) < rows:
                             raise ValueError(f"{rows} rows committed, {len(ids)} stored")
                         ids = {int(s) for s in ids}
-                        if len(ids) < rows or any(not 0 <= s < planned for s in ids):
-                            raise ValueError("duplicate or out-of-range start ids")
+                        if len(ids) < rows or (mu in allowed and not ids <= allowed[mu]):
+                            raise ValueError("duplicate start ids or ids not planned at this mu")
                         twice = done.setdefault(mu, set()) & ids
                         if twice:
                             self.problem(f"start {min(twice)} of {fmt.mu_group(mu)} is committed in two shards")
@@ -152,7 +154,7 @@ class _Inspector:
                                  "the next run sets it aside and recomputes its units")
         return done
 
-    def published(self, planned: int, committed: dict | None):
+    def published(self, planned: dict, committed: dict | None):
         """Checks store.h5; for mpio its commit marks are the committed rows (returned)."""
         path = self.run_dir / "store.h5"
         if not path.exists():
@@ -203,18 +205,19 @@ class _Inspector:
         if complete and missing_mu:
             self.problem(f"store.h5 says complete but has no results for mu = "
                          f"{', '.join(f'{m:g}' for m in missing_mu)}")
-        self.out.published_complete = complete and not missing_sources and n_pub == planned * len(self.mus)
+        self.out.published_complete = complete and not missing_sources and \
+            n_pub == sum(len(planned[m]) for m in self.mus)
         return committed
 
-    def sediment(self, n_starts):
+    def sediment(self, planned):
         st = self.out.stages["sediment"]
-        if n_starts is None:
+        if planned is None:
             return
-        planned = n_starts
         committed = self.committed_shards(planned) if self.backend == "shards" else None
         committed = self.published(planned, committed)
-        st.total = planned * len(self.mus)
+        st.total = sum(len(planned[m]) for m in self.mus)
         st.done = sum(len(committed.get(m, ())) for m in self.mus) if committed is not None else 0
+        self.out.per_mu = [(m, len((committed or {}).get(m, ())), len(planned[m])) for m in self.mus]
 
 
 def inspect(run_dir) -> tuple[str, int]:
@@ -224,8 +227,7 @@ def inspect(run_dir) -> tuple[str, int]:
     live, holder = lock_state(run_dir)
     ins = _Inspector(run_dir, cid, backend, mus, live)
     ins.lattice()
-    n_starts = ins.starts()
-    ins.sediment(n_starts)
+    ins.sediment(ins.starts())
     found = ins.out
 
     prog = _read_json(run_dir / "checkpoint" / "progress.json")
@@ -249,6 +251,8 @@ def inspect(run_dir) -> tuple[str, int]:
                                                  else "")
         speed = (f"  {rate:.3g} units/s" if rate else "  - units/s") if live else ""
         lines.append(f"  {stage:9s} {c.done}/{c.total} units ({pct:.1f}%){speed}  {tail}".rstrip())
+        if stage == "sediment" and len({n for _, _, n in found.per_mu}) > 1:   # an extension skipped some mu
+            lines.append("            per mu: " + ", ".join(f"{m:g}: {d}/{n}" for m, d, n in found.per_mu))
     lines += [f"  note: {n}" for n in found.notes]
     lines += [f"  PROBLEM: {p}" for p in found.problems]
     sed = found.stages["sediment"]

@@ -7,8 +7,9 @@ One interface, two interchangeable modes, in the manner of Dedalus' file handler
   stitching the committed rows of every shard.
 * ``MpioBackend`` — one shared ``store.h5`` opened by all ranks with ``driver='mpio'`` (needs an
   h5py built against parallel HDF5). Rank 0 lays the file out serially (all metadata), so the
-  ranks only ever do independent raw-data writes into preallocated rows: row s of a μ group
-  belongs to start s, and its ``start_id`` is written last, as the commit mark.
+  ranks only ever do independent raw-data writes into preallocated rows: row i of a μ group
+  belongs to the i-th start planned at that μ (start i when every start is), and its
+  ``start_id`` is written last, as the commit mark.
 
 Either way each result is written by the rank that computed it, readers open ``store.h5`` with
 serial h5py and see the same layout, and a ``kill -9`` at any moment leaves every committed row
@@ -35,7 +36,7 @@ def mpio_available() -> bool:
 
 def _set_group_attrs(group, mu, planned):
     group.attrs["mu"] = float(mu)
-    group.attrs["planned"] = int(planned)
+    group.attrs["planned"] = len(planned)
     group.attrs["status_names"] = ", ".join(f"{i} {s}" for i, s in enumerate(fmt.STATUS_NAMES))
 
 
@@ -75,7 +76,7 @@ def _atomic_path(path: Path) -> Path:
 class StoreBackend:
     """Interface. Rank 0 calls recover/prepare/committed/checkpoint/publish; every rank calls
     open/write_rows/close. What differs between the modes stays in here: the campaign never asks
-    which one it has."""
+    which one it has. `planned` is {μ: the sorted start ids sedimented at it} (storeformat.read_planned)."""
 
     name = "?"
     # whether a process that computes rows without MPI (rank 0's local worker) writes them itself
@@ -160,7 +161,7 @@ class ShardsBackend(StoreBackend):
                 self.rows[(path.name, mu)] = len(ids)
         return done
 
-    def _validate(self, path: Path, planned: int) -> dict[float, list[int]]:
+    def _validate(self, path: Path, planned: dict) -> dict[float, list[int]]:
         out = {}
         with h5py.File(path, "r+") as f:
             if f.attrs.get("format") != fmt.SHARD:
@@ -175,8 +176,8 @@ class ShardsBackend(StoreBackend):
                     data = ds[:rows]           # read everything back: catches truncation
                     if fname == "start_id":
                         ids = [int(s) for s in data]
-                if len(set(ids)) != len(ids) or any(not 0 <= s < planned for s in ids):
-                    raise ValueError(f"{name}/start_id holds duplicate or out-of-range ids")
+                if len(set(ids)) != len(ids) or (mu in planned and not np.isin(ids, planned[mu]).all()):
+                    raise ValueError(f"{name}/start_id holds duplicate ids or ids not planned at this mu")
                 for fname, _, _ in self.fields:   # drop the rows of a write cut short
                     if group[fname].shape[0] > rows:
                         group[fname].resize(rows, axis=0)
@@ -258,7 +259,7 @@ class ShardsBackend(StoreBackend):
             shards = sorted({s for s, _ in self.rows})
             for mu in self.mus:
                 g = results.create_group(fmt.mu_group(mu))
-                _set_group_attrs(g, mu, self.planned)
+                _set_group_attrs(g, mu, self.planned[float(mu)])
                 parts = [(s, self.rows[(s, float(mu))]) for s in shards if self.rows.get((s, float(mu)), 0)]
                 total = sum(r for _, r in parts)
                 for fname, dtype, shape in self.fields:
@@ -333,15 +334,17 @@ class MpioBackend(StoreBackend):
             results = f.require_group("results")
             for mu in mus:
                 g = results.require_group(fmt.mu_group(mu))
-                _set_group_attrs(g, mu, planned)
+                rows = len(planned[float(mu)])
+                _set_group_attrs(g, mu, planned[float(mu)])
                 for fname, dtype, shape in self.fields:
                     old = g.get(fname)
-                    if old is not None and old.shape[0] == planned:
+                    if old is not None and old.shape[0] == rows:
                         continue
                     # contiguous and fully allocated (written with fill) so that parallel
                     # independent writes never allocate; extended by copy when starts are added
+                    # (a μ's planned ids only gain larger ones: the old rows keep their places)
                     fill = -1 if fname == "start_id" else 0
-                    data = np.full((planned, *shape), fill, dtype=dtype)
+                    data = np.full((rows, *shape), fill, dtype=dtype)
                     if old is not None:
                         data[:old.shape[0]] = old[()]
                         del g[fname]
@@ -351,15 +354,19 @@ class MpioBackend(StoreBackend):
         # collective, also without rows of its own: rank 0 writes its local worker's rows
         self.file = h5py.File(self.store_path, "r+", driver="mpio", comm=self.comm)
         self.groups = {float(m): self.file["results"][fmt.mu_group(m)] for m in mus}
+        self.planned_ids = fmt.read_planned(self.file, mus)     # row i of a μ: its i-th planned start
 
     def write_rows(self, mu, rows: list[dict]):
-        g = self.groups[float(mu)]
+        g, ids = self.groups[float(mu)], self.planned_ids[float(mu)]
         for row in rows:
             s = int(row["start_id"])
+            i = int(np.searchsorted(ids, s))
+            if i == len(ids) or ids[i] != s:
+                raise RuntimeError(f"start {s} is not planned at mu = {mu:g}")
             for fname, _, _ in self.fields:
                 if fname == "start_id":
                     faults.point("sediment.row_written", self.rank)
-                g[fname][s] = row[fname]   # start_id last: the commit mark
+                g[fname][i] = row[fname]   # start_id last: the commit mark
         return None
 
     def committed(self, mu, payload):

@@ -220,12 +220,12 @@ def test_the_planners_job_extends_the_campaign(tmp_path, reference):
     new starts land where the plan put them."""
     shutil.copytree(reference.parent, tmp_path / "run")
     plan = tmp_path / "plan.toml"
-    p = subprocess.run([sys.executable, "-m", "rvlp_analysis.cli", "plan", "run", "--budget", "4", "--target",
+    p = subprocess.run([sys.executable, "-m", "rvlp_analysis.cli", "plan", "run", "--budget", "8", "--target",
                         "all", "--out", str(plan)], cwd=tmp_path, capture_output=True, text=True, env=env_for())
     assert p.returncode == 0, p.stderr
     import tomllib
     added = tomllib.loads(plan.read_text())["design"]["extensions"][-1]
-    assert sum(added) == 4
+    assert sum(added) == 4                     # 8 sedimentations: 4 new starts at each of the 2 mu
     r = rvlp_run(plan, 0, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     d = _design(tmp_path / "run" / "store.h5")

@@ -407,7 +407,7 @@ def test_a_published_store_stays_readable_while_the_shards_grow(tmp_path):
     backend.rows = {}
     backend.committed(1.0, report)
     backend.static_path, backend.mus, backend.root_attrs = tmp_path / "static.h5", [1.0], {}
-    backend.planned = 4
+    backend.planned = {1.0: np.arange(4)}
     backend.publish(complete=False)
     backend.write_rows(1.0, [dict(row, start_id=2)])             # committed after the publish
     backend.close()
