@@ -353,7 +353,8 @@ def plan_figure(path, store: Store, plan: Plan):
     centre = np.interp(0.5 * (d.s_lo + d.s_hi), lat.height_sum, lat.phi)
     w = 0.8 * np.min(np.abs(np.diff(centre))) if len(centre) > 1 else 0.01
     bx.bar(centre, d.n_starts, width=w, color="0.75", label="starts now")
-    bx.bar(centre, plan.allocation, width=w, bottom=d.n_starts, color="C3", label=f"new ({int(plan.allocation.sum()):,})")
+    bx.bar(centre, plan.allocation, width=w, bottom=d.n_starts, color="C3", label=f"new ({int(plan.allocation.sum()):,}"
+           + (")" if plan.only_mu is None else f", at mu = {', '.join(f'{m:g}' for m in plan.only_mu)} only)"))
     bx.set_xlabel(r"$\phi'$ of the stratum (lattice)")
     bx.set_ylabel("starts per stratum")
     bx.set_title(f"objective (sum of squared relative errors) {plan.objective_before:.3g} -> "
