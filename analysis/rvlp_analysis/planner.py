@@ -173,10 +173,10 @@ def solve(gain, n, states, capacity, budget):
 
 def plan_allocation(store: Store, budget: int, *, target: str = "loose", mus=None,
                     bin_width: float = 0.01) -> Plan:
-    if target not in TARGETS:
-        raise AnalysisError(f"--target must be one of {', '.join(TARGETS)}, got {target!r}")
     """The allocation of `budget` new sedimentations: starts sedimented at every mu of the job, or
     with `mus` only at those (and planned for their bins alone)."""
+    if target not in TARGETS:
+        raise AnalysisError(f"--target must be one of {', '.join(TARGETS)}, got {target!r}")
     job_mus = job_mus_of(store.job_toml) or list(store.mus)     # where a plain extension is sedimented
     only = None if not mus else list(dict.fromkeys(float(m) for m in mus))   # a repeated --mu counts once
     for m in only or ():

@@ -159,7 +159,8 @@ class DesignConfig:
             _want_int("design.starts_per_stratum", self.starts_per_stratum, minimum=1)
         if not isinstance(self.extensions, (list, tuple)):
             raise UserError(f"design.extensions must be a list of lists (additional starts per stratum, "
-                            f"one list per extension), got {_type_name(self.extensions)} ({self.extensions!r})")
+                            f"one list per extension) or of tables {{starts = [...], mu = [...]}}, got "
+                            f"{_type_name(self.extensions)} ({self.extensions!r})")
         entries = [_extension_entry(f"design.extensions[{i}]", e) for i, e in enumerate(self.extensions)]
         object.__setattr__(self, "extensions", tuple(starts for starts, _ in entries))
         object.__setattr__(self, "extension_mu", tuple(mu for _, mu in entries))
