@@ -2,6 +2,7 @@
 
   python benchmarks/bench_analysis.py                  # dedup at 1e4, 1e5; quadrature; estimator
   python benchmarks/bench_analysis.py --sizes 1000000  # the 10^6-minima target
+  python benchmarks/bench_analysis.py --report DIR     # `rvlp-analyze report` on ~10^6 synthetic minima
 
 Deduplication data: `n` minima of 20 disks, drawn with replacement from n/2 independent
 ballistic-deposition packings, every disk displaced by < 0.45 delta (so every draw of the same
@@ -147,6 +148,50 @@ def bench_store(path, check_size=3000, seed=0):
     print()
 
 
+def bench_report(run_dir, scale=200, mus=(0.05, 0.2, 1.0, 2.0), seed=3):
+    """`rvlp-analyze report` on a synthetic campaign of about 10^6 minima (`scale` x the default
+    synthetic population: 2.5e5 starts per mu at 200), written first if `run_dir` has no store."""
+    from rvlp_analysis import report
+    path = os.path.join(run_dir, "store.h5")
+    if not os.path.exists(path):
+        svals = np.arange(260, 341, 4)
+        counts = {int(s): scale * (int(round(400 * np.exp(-0.5 * ((s - 300) / 16.0) ** 2))) + 5) for s in svals}
+        c0 = time.process_time()
+        synthetic.synthetic_campaign(path, counts_by_s=counts, mus=mus, unsettled=0.01, seed=seed)
+        print(f"wrote {path} ({time.process_time() - c0:.1f} CPU-s)\n")
+    st = store.open_store(path)
+    rows = sum(r.n_rows for r in st.results.values())
+    print(f"### `rvlp-analyze report` on {rows:,} minima ({len(st.mus)} mu; {path})\n")
+    print("| step | CPU (s) | wall (s) |")
+    print("|---|---|---|")
+    phases = {}
+
+    def timed(name, fn):
+        def wrapper(*a, **kw):
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                return fn(*a, **kw)
+            finally:
+                w, c = phases.get(name, (0.0, 0.0))
+                phases[name] = (w + time.perf_counter() - t0, c + time.process_time() - c0)
+        return wrapper
+
+    saved = report.open_store, report.estimate_omega, omega.deduplicate_linkages
+    report.open_store = timed("open_store", report.open_store)
+    report.estimate_omega = timed("estimate_omega (all mu, incl. dedup)", report.estimate_omega)
+    omega.deduplicate_linkages = timed("  of which deduplication (both linkages)", omega.deduplicate_linkages)
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        report.run_report(run_dir, force=True)
+    finally:
+        report.open_store, report.estimate_omega, omega.deduplicate_linkages = saved
+    total = (time.perf_counter() - t0, time.process_time() - c0)
+    for name, (w, c) in phases.items():
+        print(f"| {name} | {c:.1f} | {w:.1f} |")
+    print(f"| **report, total** | **{total[1]:.1f}** | {total[0]:.1f} |")
+    print(f"\npeak RSS {_peak_rss_gib():.1f} GiB; load average after {os.getloadavg()[0]:.1f}\n")
+
+
 def bench_quadrature():
     print("### Eq. (2) integrals: tanh-sinh nodes against error (supplement entropy and a steep one)\n")
     print("| model | level | nodes | max abs error of log Z over 50 lower limits | time per 1000 integrals (ms) |")
@@ -205,11 +250,20 @@ def main():
                     help="synthetic dedup: size of the subset checked against brute force")
     ap.add_argument("--store", default=None,
                     help="a campaign store.h5: time the deduplication of its minima (both linkages)")
+    ap.add_argument("--report", default=None, metavar="RUN_DIR",
+                    help="time `rvlp-analyze report` on a synthetic ~10^6-minima campaign in RUN_DIR "
+                         "(written first if it has no store.h5)")
+    ap.add_argument("--report-scale", type=int, default=200,
+                    help="--report: the synthetic population x this (200: 2.5e5 starts per mu)")
     ap.add_argument("--check-size", type=int, default=3000,
                     help="subset checked against the complete edge search with --store (0: none)")
     args = ap.parse_args()
     print(f"machine: {os.uname().nodename}, {os.cpu_count()} cores; python {sys.version.split()[0]}, "
           f"numpy {np.__version__}\n")
+    if args.report:
+        os.makedirs(args.report, exist_ok=True)
+        bench_report(args.report, args.report_scale)
+        return
     if args.store:
         bench_store(args.store, args.check_size)
     if "dedup" not in args.skip and not args.store:

@@ -155,7 +155,7 @@ def cmd_eos(args):
 
 
 def cmd_dedup(args):
-    from .dedup import deduplicate
+    from .dedup import deduplicate_linkages
     from .store import open_store
     store = open_store(args.run_dir)
     for w in store.warnings:
@@ -167,9 +167,8 @@ def cmd_dedup(args):
             raise AnalysisError(f"store has no results for mu = {m:g}")
         r = store.results[m]
         ok = r.settled
-        res = deduplicate(r.positions[ok], store.width, args.delta, linkage=args.linkage)
-        single = deduplicate(r.positions[ok], store.width, args.delta, linkage="single") \
-            if args.linkage != "single" else res
+        both = deduplicate_linkages(r.positions[ok], store.width, args.delta)
+        res, single = both[args.linkage], both["single"]
         # edge-free search (no edge count): the pairs it tested exactly measure its work
         out[repr(m)] = {"settled": int(ok.sum()), "distinct": res.n_states,
                         "components_single_linkage": single.n_states, "pairs_tested": int(res.n_candidates),

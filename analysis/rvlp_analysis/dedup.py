@@ -119,8 +119,37 @@ def _components(n, edges):
     return rank[lab], k
 
 
+@njit(cache=True)
+def _leader_kernel(n, later, earlier):
+    """Leader clustering in index order from the edges (later[e] > earlier[e]), sorted by
+    (later, earlier): (is_rep, rep) of every minimum; rep = the lowest-index representative it is
+    ~ to (the first one found in the sorted edges), else itself."""
+    is_rep = np.zeros(n, np.bool_)
+    rep = np.empty(n, np.int64)
+    e = 0
+    for j in range(n):
+        r = -1
+        while e < len(later) and later[e] == j:
+            if r < 0 and is_rep[earlier[e]]:
+                r = earlier[e]
+            e += 1
+        if r < 0:
+            is_rep[j] = True
+            r = j
+        rep[j] = r
+    return is_rep, rep
+
+
+def _greedy_reps(n, i, j):
+    """(is_rep, rep) of the leader clustering of n minima over the edges (i, j), any order."""
+    later, earlier = np.maximum(i, j), np.minimum(i, j)
+    o = np.lexsort((earlier, later))
+    return _leader_kernel(n, later[o].astype(np.int64), earlier[o].astype(np.int64))
+
+
 def _greedy(n, edges):
-    """Leader clustering in index order over the edge set (see the module docstring)."""
+    """Leader clustering in index order over the edge set (see the module docstring); the
+    reference (plain loops) for `_leader_kernel`."""
     if len(edges) == 0:
         return np.arange(n, dtype=np.int64), n
     from scipy.sparse import csr_matrix
@@ -444,17 +473,18 @@ class _Search:
         if self.grouped:
             self.probe, self.gptr, self.gkey = heightgrid.anchor_cells(p, width, delta)
 
-    def pairs(self, tidx, q, radius):
+    def pairs(self, tidx, q, radius, max_pairs=-1):
         """Every pair (a in q, b in tidx) of regular configurations whose sorted heights all differ
         by < radius; for radius delta (the test A ~ B) only those that share an x-anchor cell, which
-        every pair A ~ B does. Each pair once (a pair of a set with itself included)."""
+        every pair A ~ B does. Each pair once (a pair of a set with itself included). None if there
+        are more than `max_pairs` (>= 0)."""
         tidx, q = np.asarray(tidx, np.int64), np.asarray(q, np.int64)
         if len(tidx) == 0 or len(q) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         if self.grouped and radius <= self.delta:
             grid = heightgrid.HeightGrid(self.sig, tidx, radius, self.hash_dims, True, self.gptr, self.gkey)
-            return grid.query(q, self.probe)
-        return heightgrid.HeightGrid(self.sig, tidx, radius, self.hash_dims).query(q)
+            return grid.query(q, self.probe, max_pairs)
+        return heightgrid.HeightGrid(self.sig, tidx, radius, self.hash_dims).query(q, None, max_pairs)
 
     def verify(self, i, j, k=1, reg_sig=True):
         """The pairs (i, j) with H(A_i, A_j) < k delta (for k > 1 also their H^2). The sorted-height
@@ -471,16 +501,21 @@ class _Search:
         return i[ok], j[ok], h2[ok]
 
 
-def _pairs_to(s: _Search, members, reps, k=1):
-    """Candidate pairs (member, rep) for H < k delta: a k-d tree over the regular reps' sorted
-    heights (`_Search.near`, radius k delta) for regular members; every pair involving an
-    irregular configuration."""
+def _pairs_to(s: _Search, members, reps, k=1, max_pairs=-1):
+    """Candidate pairs (member, rep) for H < k delta: the grid over the regular reps' sorted
+    heights (`_Search.pairs`, radius k delta) for regular members; every pair involving an
+    irregular configuration. None if there are more than `max_pairs` (>= 0)."""
     reg = s.regular
     mreg, mirr = members[reg[members]], members[~reg[members]]
     rreg, rirr = reps[reg[reps]], reps[~reg[reps]]
+    if max_pairs >= 0 and len(mirr) * len(reps) + len(mreg) * len(rirr) > max_pairs:
+        return None
     ci, cj = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
     if len(mreg) and len(rreg):
-        a, b = s.pairs(rreg, mreg, k * s.delta)
+        found = s.pairs(rreg, mreg, k * s.delta, max_pairs)
+        if found is None:
+            return None
+        a, b = found
         ci.append(a)
         cj.append(b)
     if len(mirr) and len(reps):
@@ -522,7 +557,9 @@ def _leader(s: _Search, idx, first_block=64, max_block=None):
             ei, ej = s.verify(*_pairs_to(s, blk, reps))
             np.minimum.at(best, np.searchsorted(blk, ei), ej)
         matched = best != _NONE
-        new_reps, rep_new = _leader(s, blk[~matched], first_block, max_block)
+        new = blk[~matched]
+        got = _clustered_directly(s, new, DIRECT_PAIRS * len(new)) if len(new) > first_block else None
+        new_reps, rep_new = got if got is not None else _leader(s, new, first_block, max_block)
         out = rep_of[start:start + len(blk)]
         out[matched] = best[matched]
         out[~matched] = rep_new
@@ -530,6 +567,24 @@ def _leader(s: _Search, idx, first_block=64, max_block=None):
         start += len(blk)
         size = 2 * size if max_block is None else min(2 * size, max_block)
     return reps, rep_of
+
+
+DIRECT_PAIRS = 16     # candidate pairs per minimum up to which a block's new minima are clustered directly
+
+
+def _clustered_directly(s: _Search, idx, max_pairs):
+    """Greedy clustering of the minima `idx` (sorted) from all their verified pairs: (reps, rep_of)
+    as `_leader`, or None if they have more than `max_pairs` candidate pairs (a big family: the
+    recursion of `_leader` bounds the work). One search of the set against itself instead of one
+    per level of the recursion."""
+    found = _pairs_to(s, idx, idx, 1, max_pairs)
+    if found is None:
+        return None
+    ci, cj = found
+    later = ci > cj                          # each unordered pair once (both orders are found)
+    ei, ej = s.verify(ci[later], cj[later])
+    is_rep, rep = _greedy_reps(len(idx), np.searchsorted(idx, ei), np.searchsorted(idx, ej))
+    return idx[is_rep], idx[rep]
 
 
 def _greedy_fast(s: _Search):
@@ -641,6 +696,29 @@ def _single_fast(s: _Search, labels, k, reps, pair_chunk=1 << 16, small=32):
     return comp[labels].astype(np.int64), len(roots)
 
 
+def _edge_free(p, width, delta, hash_dims, linkages):
+    """{linkage: DedupResult} of the edge-free searches; the single linkage starts from the greedy
+    clusters, so asking for both costs one greedy search."""
+    s = _Search(p, width, delta, 3 if hash_dims is None else hash_dims)
+    labels, k, reps = _greedy_fast(s)
+    n_irregular = int((~s.regular).sum())
+    out = {"greedy": DedupResult(labels, k, None, s.n_candidates, n_irregular, "greedy")}
+    if "single" in linkages:
+        single, k_single = _single_fast(s, labels, k, reps)
+        out["single"] = DedupResult(single, k_single, None, s.n_candidates, n_irregular, "single")
+    return out
+
+
+def deduplicate_linkages(positions, width: float = 4.0, delta: float = DELTA, *,
+                         hash_dims: int | None = None) -> dict:
+    """{"greedy": DedupResult, "single": DedupResult}: both linkages of `deduplicate` (edge-free)
+    from one search, the same labels as two calls for half the work."""
+    p = _check(positions, width, delta)
+    if len(p) == 0:
+        return {link: deduplicate(p, width, delta, linkage=link) for link in ("greedy", "single")}
+    return _edge_free(p, width, delta, hash_dims, ("greedy", "single"))
+
+
 def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *, hash_dims: int | None = None,
                 x_anchors: int = 1, linkage: str = "single", edges: bool = False) -> DedupResult:
     """Distinct states of minima `positions` (n, N, 2), in D: greedy clusters or connected components.
@@ -660,11 +738,7 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *, hash_dim
         return DedupResult(np.zeros(0, np.int64), 0, np.zeros((0, 2), np.int64) if edges else None,
                            0, 0, linkage)
     if not edges:
-        s = _Search(p, width, delta, 3 if hash_dims is None else hash_dims)
-        labels, k, reps = _greedy_fast(s)
-        if linkage == "single":
-            labels, k = _single_fast(s, labels, k, reps)
-        return DedupResult(labels, k, None, s.n_candidates, int((~s.regular).sum()), linkage)
+        return _edge_free(p, width, delta, hash_dims, (linkage,))[linkage]
     regular = min_pair_distance(p, width) >= 2 * delta
     reg = np.nonzero(regular)[0]
     irr = np.nonzero(~regular)[0]

@@ -208,65 +208,156 @@ class HeightGrid:
         self.fcols = np.arange(nb + 1, min(m, nb + 1 + NF), dtype=np.int64)
         if gptr is None:
             gptr, gkey = np.zeros(1, np.int64), np.zeros(0, np.int64)
+        self.gptr, self.gkey = gptr, gkey
         ent_t, ent_k = _entries(sig, self.tidx, gptr, gkey, grouped, nb, self.w)
         cfg = self.tidx[ent_t]
         v = sig[cfg, self.wcol] if self.wcol >= 0 else np.zeros(len(ent_t))
         o = np.lexsort((v, ent_k))
         self.ent_t, self.ent_v, ent_k = ent_t[o], np.ascontiguousarray(v[o]), ent_k[o]
-        # column-major: the first filter column of a window is one contiguous run
-        self.ent_f = np.ascontiguousarray(sig[cfg[o]][:, self.fcols].T) if len(self.fcols) \
-            else np.zeros((0, len(o)))
+        # column-major: the first filter column of a window is one contiguous run; gathered
+        # column by column (no temporary of every column of every entry: 1.7 GB at 10^7 minima)
+        self.ent_f = np.empty((len(self.fcols), len(o)))
+        cfg_o = cfg[o]
+        for f, c in enumerate(self.fcols):
+            self.ent_f[f] = sig[cfg_o, c]
         cut = np.flatnonzero(ent_k[1:] != ent_k[:-1]) + 1
         self.ustart = np.concatenate([[0], cut, [len(ent_k)]]).astype(np.int64)
         self.tk, self.tv = _table(ent_k[self.ustart[:-1]] if len(ent_k) else ent_k)
 
-    def query(self, q, probe=None):
+    def query(self, q, probe=None, max_pairs=-1):
         """Every pair (a in q, b in tidx) with |sig_a - sig_b| < r in every column (and, grouped,
-        sharing an x-anchor cell): arrays (a, b) of global indices, each pair once."""
+        sharing an x-anchor cell): arrays (a, b) of global indices, each pair once.
+
+        Queries are answered in runs that share their probed buckets: sorted by (x-anchor cell,
+        hashed cells) and, inside a run, by the window column, each bucket is looked up once per run
+        and its window is swept forwards (no per-query hash lookups or binary searches; the rows
+        of a bucket are read by consecutive queries). One pass per x grid; a pair found in both is
+        returned by the first only (`_query_run` repeats the first pass's test). With `max_pairs`
+        >= 0, None as soon as there are more pairs than that (the caller takes another way)."""
         q = np.asarray(q, np.int64)
         if probe is None:
             probe = np.zeros((0, 2), np.int64)
-        a, b = _query(self.sig, q, probe, self.grouped, self.nb, self.w, self.r, self.wcol,
-                      self.fcols, self.tk, self.tv, self.ustart, self.ent_t, self.ent_v, self.ent_f,
-                      self.tidx)
-        return a, b
+        outs_a, outs_b = [], []
+        for gi in range(2 if self.grouped else 1):
+            keys = _query_keys(self.sig, q, probe, gi, self.grouped, self.nb, self.w)
+            va = self.sig[q, self.wcol] if self.wcol >= 0 else np.zeros(len(q))
+            qs = q[np.lexsort((va, keys))]
+            budget = -1 if max_pairs < 0 else max_pairs - sum(len(x) for x in outs_a)
+            a, b, complete = _query_run(self.sig, qs, probe, gi, self.grouped, self.nb, self.w, self.r,
+                                        self.wcol, self.fcols, self.tk, self.tv, self.ustart, self.ent_t,
+                                        self.ent_v, self.ent_f, self.tidx, self.gptr, self.gkey, budget)
+            if not complete:
+                return None
+            outs_a.append(a)
+            outs_b.append(b)
+        return np.concatenate(outs_a), np.concatenate(outs_b)
 
 
 @njit(cache=True)
-def _query(sig, q, probe, grouped, nb, w, r, wcol, fcols, tk, tv, ustart, ent_t, ent_v, ent_f, tidx):
+def _query_keys(sig, q, probe, gi, grouped, nb, w):
+    """The bucket key (x-anchor cell of grid gi, hashed cells) of every query: its sort key."""
+    keys = np.empty(len(q), np.uint64)
+    cells = np.empty(max(nb, 1), np.int64)
+    for k in range(len(q)):
+        a = q[k]
+        for d in range(nb):
+            cells[d] = _cell(sig[a, d], w)
+        keys[k] = _key(probe[a, gi] if grouped else 0, cells, nb)
+    return keys
+
+
+@njit(cache=True)
+def _advance(v, lo, hi, x):
+    """The first index in [lo, hi) with v >= x, v[lo:hi] sorted: gallop from lo (the previous
+    position of a forward sweep), then bisect."""
+    step = 1
+    while lo + step <= hi - 1 and v[lo + step - 1] < x:
+        lo += step
+        step *= 2
+    return _first_at_least(v, lo, min(lo + step, hi), x)
+
+
+@njit(cache=True)
+def _same_run(sig, a, b, probe, gi, grouped, nb, w):
+    if grouped and probe[a, gi] != probe[b, gi]:
+        return False
+    for d in range(nb):
+        if _cell(sig[a, d], w) != _cell(sig[b, d], w):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _found_in_grid0(sig, a, b, probe, nb, w, r, wcol, gptr, gkey):
+    """Whether the grid-0 pass returns (a, b) (b passes the height tests): b has an entry in
+    a's grid-0 cell, in a bucket a probes (hashed cells within 1), inside a's window."""
+    has = False
+    for s in range(gptr[b], gptr[b + 1]):
+        if gkey[s] == probe[a, 0]:
+            has = True
+    if not has:
+        return False
+    for d in range(nb):
+        if abs(_cell(sig[a, d], w) - _cell(sig[b, d], w)) > 1:
+            return False
+    if wcol >= 0:
+        va, vb = sig[a, wcol], sig[b, wcol]
+        if not (vb >= va - r and vb < np.nextafter(va + r, np.inf)):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _query_run(sig, qs, probe, gi, grouped, nb, w, r, wcol, fcols, tk, tv, ustart, ent_t, ent_v, ent_f,
+               tidx, gptr, gkey, max_pairs):
+    """The pairs of the sorted queries `qs` through x grid `gi` (HeightGrid.query), and False
+    instead of all of them once there are more than `max_pairs` (>= 0)."""
     m = sig.shape[1]
     nf = len(fcols)
-    cap = max(16, len(q))
+    cap = max(16, len(qs))
     out_a = np.empty(cap, np.int64)
     out_b = np.empty(cap, np.int64)
     cnt = 0
-    stamp = np.full(len(tidx), -1, np.int64)   # the last query that returned each configuration
     cells = np.empty(max(nb, 1), np.int64)
     cur = np.empty(max(nb, 1), np.int64)
     nprobe = 3 ** nb
-    ng = 2 if grouped else 1
-    for qi in range(len(q)):
-        a = q[qi]
+    i = 0
+    while i < len(qs):
+        a0 = qs[i]
+        j = i + 1
+        while j < len(qs) and _same_run(sig, a0, qs[j], probe, gi, grouped, nb, w):
+            j += 1
         for d in range(nb):
-            cells[d] = _cell(sig[a, d], w)
-        va = sig[a, wcol] if wcol >= 0 else 0.0
-        for gi in range(ng):
-            g = probe[a, gi] if grouped else 0
-            for code in range(nprobe):
-                c = code
-                for d in range(nb):
-                    cur[d] = cells[d] + (c % 3) - 1
-                    c //= 3
-                bkt = _lookup(tk, tv, _key(g, cur, nb))
-                if bkt < 0:
-                    continue
-                lo, hi = ustart[bkt], ustart[bkt + 1]
+            cells[d] = _cell(sig[a0, d], w)
+        g = probe[a0, gi] if grouped else 0
+        for code in range(nprobe):
+            c = code
+            for d in range(nb):
+                cur[d] = cells[d] + (c % 3) - 1
+                c //= 3
+            bkt = _lookup(tk, tv, _key(g, cur, nb))
+            if bkt < 0:
+                continue
+            lo, hi = ustart[bkt], ustart[bkt + 1]
+            s0, s1 = lo, lo
+            for k in range(i, j):            # va ascending: both window ends move forwards
+                a = qs[k]
                 if wcol >= 0:
-                    s0 = _first_at_least(ent_v, lo, hi, va - r)
-                    s1 = _first_at_least(ent_v, s0, hi, np.nextafter(va + r, np.inf))
+                    va = sig[a, wcol]
+                    s0 = _advance(ent_v, s0, hi, va - r)
+                    s1 = _advance(ent_v, max(s0, s1), hi, np.nextafter(va + r, np.inf))
                 else:
                     s0, s1 = lo, hi
+                # the first three filter columns without branches (most entries fail one of
+                # them: a mispredicted branch per entry would cost more than the three tests)
+                q0 = sig[a, fcols[0]] if nf > 0 else 0.0
+                q1 = sig[a, fcols[1]] if nf > 1 else 0.0
+                q2 = sig[a, fcols[2]] if nf > 2 else 0.0
                 for e in range(s0, s1):
+                    if nf > 2:
+                        if not ((abs(ent_f[0, e] - q0) < r) & (abs(ent_f[1, e] - q1) < r)
+                                & (abs(ent_f[2, e] - q2) < r)):
+                            continue
                     ok = True
                     for f in range(nf):              # contiguous: the entries' own copies
                         if abs(ent_f[f, e] - sig[a, fcols[f]]) >= r:
@@ -275,22 +366,24 @@ def _query(sig, q, probe, grouped, nb, w, r, wcol, fcols, tk, tv, ustart, ent_t,
                     if not ok:
                         continue
                     # the complete height test (also what the window and filter columns passed)
-                    t = ent_t[e]
-                    b = tidx[t]
+                    b = tidx[ent_t[e]]
                     for d in range(m):
                         if abs(sig[a, d] - sig[b, d]) >= r:
                             ok = False
                             break
-                    if ok and stamp[t] != qi:        # found through both x grids: once
-                        stamp[t] = qi
-                        if cnt == cap:
-                            cap *= 2
-                            na = np.empty(cap, np.int64)
-                            nb_ = np.empty(cap, np.int64)
-                            na[:cnt] = out_a[:cnt]
-                            nb_[:cnt] = out_b[:cnt]
-                            out_a, out_b = na, nb_
-                        out_a[cnt] = a
-                        out_b[cnt] = b
-                        cnt += 1
-    return out_a[:cnt], out_b[:cnt]
+                    if not ok or (gi == 1 and _found_in_grid0(sig, a, b, probe, nb, w, r, wcol, gptr, gkey)):
+                        continue
+                    if cnt == max_pairs:
+                        return out_a[:0], out_b[:0], False
+                    if cnt == cap:
+                        cap *= 2
+                        na = np.empty(cap, np.int64)
+                        nb_ = np.empty(cap, np.int64)
+                        na[:cnt] = out_a[:cnt]
+                        nb_[:cnt] = out_b[:cnt]
+                        out_a, out_b = na, nb_
+                    out_a[cnt] = a
+                    out_b[cnt] = b
+                    cnt += 1
+        i = j
+    return out_a[:cnt], out_b[:cnt], True

@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dedup import DELTA, deduplicate
+from .dedup import DELTA, deduplicate, deduplicate_linkages
 from .errors import AnalysisError, AnalysisWarning
 from .store import Store
 
@@ -329,11 +329,15 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_same = np.where(m > 1, pop * (pop - 1) / (m * (m - 1)), 0.0)
 
-    if dedup is None:
-        dedup = deduplicate(res.positions[ok], store.width, delta, linkage=linkage)
     # single linkage (connected components) for comparison: a chain of near-duplicates is one state
-    single = dedup if linkage == "single" else deduplicate(res.positions[ok], store.width, delta,
-                                                          linkage="single")
+    if dedup is None:
+        if linkage not in ("greedy", "single"):
+            raise AnalysisError(f"unknown linkage {linkage!r} (use 'greedy' or 'single')")
+        both = deduplicate_linkages(res.positions[ok], store.width, delta)
+        dedup, single = both[linkage], both["single"]
+    else:
+        single = dedup if linkage == "single" else deduplicate(res.positions[ok], store.width, delta,
+                                                              linkage="single")
     cls = dedup.labels
     n_cls = dedup.n_states
     size = np.bincount(cls, minlength=n_cls)

@@ -111,7 +111,8 @@ def _attr(obj, name, where, kind=None):
     return v
 
 
-def _ds(group, name, where, ndim=1, dtype_kind=None, length=None):
+def _ds(group, name, where, ndim=1, dtype_kind=None, length=None, read=None):
+    """The checked contents of dataset `group[name]` (`read`: arrays already read, by dataset name)."""
     if name not in group:
         raise AnalysisError(f"store {where} has no dataset '{name}'")
     obj = group[name]
@@ -119,7 +120,7 @@ def _ds(group, name, where, ndim=1, dtype_kind=None, length=None):
     if not isinstance(obj, h5py.Dataset):
         raise AnalysisError(f"store {where}/{name} is not a dataset")
     try:
-        a = obj[()]
+        a = read[obj.name] if read and obj.name in read else obj[()]
     except Exception as exc:  # h5py raises OSError/KeyError/... on damaged data
         raise AnalysisError(f"store {where}/{name} cannot be read ({exc.__class__.__name__}: "
                             f"{str(exc).splitlines()[0] if str(exc) else 'corrupt'})") from None
@@ -186,32 +187,112 @@ def _read_allocation(g, design):
         design.inclusion_probability = p
 
 
-def _check_sources(f, path, campaign_id):
-    """A store stitched from shards (virtual datasets) reads only shards of its own campaign.
+RESULT_FIELDS = ("start_id", "status", "phi", "phi_lattice", "positions")
+EXTRA_FIELDS = ("coordination", "mu_min", "max_force_residual", "sliding_fraction", "steps",
+                "sim_time", "wall_time")
 
-    Without this a missing shard reads as HDF5's fill value (start_id 0 many times) and a shard
-    copied in from another campaign reads as if it were this campaign's."""
+
+def _row_block(space, vshape=None):
+    """(first row, rows) of a selection that is one block of whole rows (all of every other axis;
+    `vshape`: the dataset's shape, for the virtual side), else None. A source selection "all" is
+    (0, None): the leading rows, as many as the virtual block has."""
+    from h5py import h5s
+    kind = space.get_select_type()
+    if kind == h5s.SEL_ALL and vshape is None:
+        return 0, None
+    if kind != h5s.SEL_HYPERSLABS or not space.is_regular_hyperslab():
+        return None
+    start, stride, count, block = space.get_regular_hyperslab()
+    if any(c != 1 for c in count[1:]) or (count[0] != 1 and stride[0] != block[0]):
+        return None
+    if vshape is not None and (any(s_ != 0 for s_ in start[1:]) or tuple(block[1:]) != tuple(vshape[1:])):
+        return None
+    return int(start[0]), int(count[0] * block[0])
+
+
+def _open_source(src):
+    """A source file opened read-only through the low-level API (the high-level h5py.File's
+    close costs milliseconds; at 1024 shards seconds), without file locking as `rvlp status`."""
+    from h5py import h5f, h5p
+    fapl = h5p.create(h5p.FILE_ACCESS)
+    fapl.set_file_locking(False, True)
+    return h5f.open(os.fsencode(src), h5f.ACC_RDONLY, fapl=fapl)
+
+
+def _root_attr(fid, name):
+    """A string attribute of a file's root group (None if absent or not a string)."""
     import h5py
-    names = set()
+    v = h5py.Group(h5py.h5g.open(fid, b"/")).attrs.get(name.decode())
+    return v.decode() if isinstance(v, bytes) else v
+
+
+def _read_rows(fid, name, dset_name, s0, rows, out):
+    """Rows [s0, s0 + rows) of dataset `dset_name` of the open source `fid` into `out` (contiguous)."""
+    from h5py import h5d, h5s
+    try:
+        d = h5d.open(fid, dset_name.encode())
+    except KeyError:
+        d = None
+    shape = d.shape if d is not None else ()
+    if d is None or len(shape) != out.ndim or shape[1:] != out.shape[1:] or shape[0] < s0 + rows:
+        raise AnalysisError(f"{name} has no dataset {dset_name} with the {s0 + rows} rows the store "
+                            "maps (a shard truncated or replaced?)")
+    if rows:
+        fspace = d.get_space()
+        fspace.select_hyperslab((s0,) + (0,) * (out.ndim - 1), out.shape)
+        d.read(h5s.create_simple(out.shape), fspace, out)
+    d.close()
+
+
+def _read_sources(f, path, campaign_id, fields):
+    """The virtual datasets `fields` of every /results group, read shard by shard; returns
+    {dataset name: array}. Each source file (shard) is checked — it exists and carries the store's
+    campaign id — and opened once, for all its rows of all datasets.
+
+    Reading through the virtual datasets instead makes HDF5 open every source again for every
+    dataset read (52 datasets x 1024 shards at 1024 ranks: 27 CPU-s; benchmarks.md, "A store of
+    1024 shards"). Without the checks a missing shard reads as HDF5's fill value (start_id 0 many
+    times) and a shard copied in from another campaign reads as if it were this campaign's. A
+    mapping that is not a block of whole rows (not written by the campaign) is read through HDF5."""
+    import h5py
+    pieces, names, out = {}, set(), {}
     for group in f["results"].values():
-        ds = group.get("start_id") if isinstance(group, h5py.Group) else None
-        if isinstance(ds, h5py.Dataset) and ds.is_virtual:
-            names |= {src.file_name for src in ds.virtual_sources()}
+        if not isinstance(group, h5py.Group):
+            continue
+        for field_name in fields:
+            ds = group.get(field_name)
+            if not (isinstance(ds, h5py.Dataset) and ds.is_virtual):
+                continue
+            maps = ds.virtual_sources()
+            names |= {m.file_name for m in maps}
+            blocks = [(_row_block(m.vspace, ds.shape), _row_block(m.src_space)) for m in maps]
+            if any(v is None or s_ is None or s_[1] not in (None, v[1]) or "%" in m.file_name
+                   or m.file_name == "." for (v, s_), m in zip(blocks, maps)):
+                continue                          # read through the virtual dataset
+            arr = np.full(ds.shape, ds.fillvalue, ds.dtype)   # unmapped rows read as HDF5 reads them
+            out[ds.name] = arr
+            for ((v0, rows), (s0, _)), m in zip(blocks, maps):
+                pieces.setdefault(m.file_name, []).append((arr, v0, rows, m.dset_name, s0))
     here = os.path.dirname(os.path.abspath(path))
     for name in sorted(names):
         src = name if os.path.isabs(name) else os.path.join(here, name)
         if not os.path.isfile(src):
             raise AnalysisError(f"store refers to {name}, which is missing (a shard deleted or moved?)")
         try:
-            with h5py.File(src, "r", locking=False) as shard:
-                owner = shard.attrs.get("campaign_id")
+            shard = _open_source(src)
         except OSError as exc:
             raise AnalysisError(f"{name} cannot be read (truncated or corrupt): "
                                 f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
-        owner = owner.decode() if isinstance(owner, bytes) else owner
-        if owner != campaign_id:
-            raise AnalysisError(f"{name} belongs to campaign {owner}, the store to {campaign_id} "
-                                "(a shard copied in from another campaign?)")
+        try:
+            owner = _root_attr(shard, b"campaign_id")
+            if owner != campaign_id:
+                raise AnalysisError(f"{name} belongs to campaign {owner}, the store to {campaign_id} "
+                                    "(a shard copied in from another campaign?)")
+            for arr, v0, rows, dset_name, s0 in pieces.get(name, []):
+                _read_rows(shard, name, dset_name, s0, rows, arr[v0:v0 + rows])
+        finally:
+            shard.close()
+    return out
 
 
 def open_store(path, *, load_positions: bool = True) -> Store:
@@ -330,7 +411,8 @@ def _read(f, path, load_positions) -> Store:
     width = float(f["dem"].attrs.get("width", lattice.width)) if "dem" in f else lattice.width
 
     g = _group(f, "results")
-    _check_sources(f, path, str(attrs.get("campaign_id", "")))
+    read = _read_sources(f, path, str(attrs.get("campaign_id", "")),
+                         RESULT_FIELDS[:4] + (RESULT_FIELDS[4:] if load_positions else ()) + EXTRA_FIELDS)
     results = {}
     for name in g:
         rg = g[name]
@@ -339,7 +421,7 @@ def _read(f, path, load_positions) -> Store:
             raise AnalysisError(f"store {where}: unexpected group (expected mu_<value>)")
         mu = _attr(rg, "mu", where, float)
         planned = _attr(rg, "planned", where, int)
-        sid = _ds(rg, "start_id", where, dtype_kind="int")
+        sid = _ds(rg, "start_id", where, dtype_kind="int", read=read)
         r = len(sid)
         # A partial mpio store preallocates its rows and marks not-yet-written ones start_id = -1
         # (store-format.md); they are dropped. A complete store has none.
@@ -351,9 +433,9 @@ def _read(f, path, load_positions) -> Store:
         if len(rows) and (sid[rows].min() < 0 or sid[rows].max() >= s):
             raise AnalysisError(f"store {where}/start_id refers to starts not in /starts")
         order = rows[np.argsort(sid[rows], kind="stable")]
-        status = _ds(rg, "status", where, dtype_kind="int", length=r)[order]
-        phi = _ds(rg, "phi", where, dtype_kind="float", length=r)[order]
-        phil = _ds(rg, "phi_lattice", where, dtype_kind="float", length=r)[order] \
+        status = _ds(rg, "status", where, dtype_kind="int", length=r, read=read)[order]
+        phi = _ds(rg, "phi", where, dtype_kind="float", length=r, read=read)[order]
+        phil = _ds(rg, "phi_lattice", where, dtype_kind="float", length=r, read=read)[order] \
             if "phi_lattice" in rg else starts.phi_lattice[sid[order]]
         wrong = np.flatnonzero(phil != starts.phi_lattice[sid[order]])
         if len(wrong):
@@ -361,7 +443,7 @@ def _read(f, path, load_positions) -> Store:
                                 "sedimented from that start (its phi_lattice differs from /starts): rows "
                                 "of another campaign?")
         if load_positions:
-            pos = _ds(rg, "positions", where, ndim=3, dtype_kind="float", length=r)[order]
+            pos = _ds(rg, "positions", where, ndim=3, dtype_kind="float", length=r, read=read)[order]
             if pos.shape[1:] != (lattice.n, 2):
                 raise AnalysisError(f"store {where}/positions has shape {pos.shape}, expected "
                                     f"(R, {lattice.n}, 2)")
@@ -373,10 +455,9 @@ def _read(f, path, load_positions) -> Store:
         if np.any(ok & ((phi <= 0) | (phi >= 1))):
             raise AnalysisError(f"store {where}: settled rows with phi outside (0, 1)")
         extra = {}
-        for key in ("coordination", "mu_min", "max_force_residual", "sliding_fraction", "steps",
-                    "sim_time", "wall_time"):
+        for key in EXTRA_FIELDS:
             if key in rg:
-                extra[key] = _ds(rg, key, where, dtype_kind="float", length=r)[order]
+                extra[key] = _ds(rg, key, where, dtype_kind="float", length=r, read=read)[order]
         if len(order) < planned:
             warnings.append(f"partial campaign: mu = {mu:g} has {len(order)} of {planned} planned runs")
         results[mu] = MuResults(mu, planned, name, sid[order], status, phi, phil, pos, extra)

@@ -535,11 +535,15 @@ def test_anchor_grouped_pairs_keep_every_edge():
     assert len(ci) < len(ui)
 
 
+@pytest.mark.parametrize("direct_pairs", [0, 16, 10 ** 9])
 @pytest.mark.parametrize("hash_dims,grouped,first_block", [(3, True, 64), (1, True, 4), (0, False, 8), (6, False, 2)])
-def test_edge_free_exact_with_every_grid_and_deep_blocks(hash_dims, grouped, first_block):
+def test_edge_free_exact_with_every_grid_and_deep_blocks(hash_dims, grouped, first_block, direct_pairs, monkeypatch):
     """Both linkages = brute force with 0 to 6 hashed heights, with and without x-anchor cells,
     and tiny first blocks (2, 4, 8: blocks double without a cap, so the unmatched members of a
-    block recurse many levels deep)."""
+    block recurse many levels deep); a block's new minima clustered by the recursion only
+    (direct_pairs 0), directly from their pairs whenever they have few (16, the default: the
+    crystal families take the recursion) and always directly (10^9)."""
+    monkeypatch.setattr(dedup, "DIRECT_PAIRS", direct_pairs)
     rng = np.random.default_rng(20)
     pos = _ties_set(rng)
     ref = _reference(pos)
@@ -569,3 +573,19 @@ def test_lowest_index_rep_when_the_nearest_heights_are_a_later_rep(hash_dims, gr
         assert np.array_equal(got[link][0], ref[link][0]), link
     g = got["greedy"][0]
     assert g[1990] == g[700] == g[5] != g[300]
+
+
+def test_leader_kernel_equals_the_reference_greedy():
+    """The Numba leader clustering over edges (any order, both orientations) = `_greedy`'s loops, on
+    random graphs with chains and hubs."""
+    rng = np.random.default_rng(24)
+    for n, e in ((1, 0), (5, 0), (40, 60), (300, 2000), (300, 20)):
+        i, j = rng.integers(0, n, e), rng.integers(0, n, e)
+        keep = i != j
+        i, j = i[keep], j[keep]
+        edges = np.unique(np.sort(np.stack([i, j], axis=1), axis=1), axis=0).reshape(-1, 2)
+        ref, k = dedup._greedy(n, edges)
+        flip = rng.uniform(size=len(i)) < 0.5
+        is_rep, rep = dedup._greedy_reps(n, np.where(flip, j, i), np.where(flip, i, j))
+        assert int(is_rep.sum()) == k
+        assert np.array_equal(np.searchsorted(np.flatnonzero(is_rep), rep), ref)

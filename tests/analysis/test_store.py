@@ -189,3 +189,72 @@ def test_design_allocation_of_a_layered_store_is_read(tmp_path):
     s = store.open_store(path)
     assert s.design.allocation.tolist() == [[1, 1, 0], [1, 1, 1]]
     assert s.design.inclusion_probability.tolist() == [0.02, 0.02, 0.02]
+
+
+# ---- stores stitched from shards (virtual datasets): read shard by shard -------------------------
+
+def _virtual_store(good, tmp_path, n_shards=3, interleaved=(), campaign_id="synthetic"):
+    """A copy of `good` whose /results datasets are virtual datasets over `n_shards` shard files
+    (shards/rank-XXXX.h5, rows split in blocks as the campaign publishes them; the datasets named
+    in `interleaved` mapped with a stride instead, which the reader leaves to HDF5)."""
+    p = _copy(good, tmp_path)
+    (tmp_path / "shards").mkdir()
+    names = [f"shards/rank-{r:04d}.h5" for r in range(n_shards)]
+    with h5py.File(p, "r+") as f:
+        for r, name in enumerate(names):
+            with h5py.File(tmp_path / name, "w") as sh:
+                sh.attrs["campaign_id"] = campaign_id
+        for gname, g in f["results"].items():
+            for key in list(g):
+                data = g[key][()]
+                del g[key]
+                n = len(data)
+                layout = h5py.VirtualLayout(shape=data.shape, dtype=data.dtype)
+                for r, name in enumerate(names):
+                    rows = np.arange(r, n, n_shards) if key in interleaved else \
+                        np.arange(n)[r * n // n_shards:(r + 1) * n // n_shards]
+                    with h5py.File(tmp_path / name, "a") as sh:
+                        sh[f"results/{gname}/{key}"] = data[rows]
+                    src = h5py.VirtualSource(name, f"results/{gname}/{key}", shape=(len(rows),) + data.shape[1:])
+                    if key in interleaved:
+                        layout[r:n:n_shards] = src
+                    elif len(rows):
+                        layout[rows[0]:rows[-1] + 1] = src
+                g.create_virtual_dataset(key, layout)
+    return p
+
+
+@pytest.mark.parametrize("interleaved", [(), ("phi", "positions")])
+def test_virtual_store_reads_the_same_rows(good, tmp_path, interleaved):
+    """Every value of a store stitched from 3 shards equals the plain store's: block mappings read
+    shard by shard, interleaved ones through HDF5."""
+    p = _virtual_store(good, tmp_path, interleaved=interleaved)
+    with h5py.File(p) as f:
+        assert f["results/mu_2.0/positions"].is_virtual
+    a, b = store.open_store(good), store.open_store(p)
+    for mu in a.mus:
+        ra, rb = a.results[mu], b.results[mu]
+        for key in ("start_id", "status", "phi", "phi_lattice", "positions"):
+            assert np.array_equal(getattr(ra, key), getattr(rb, key), equal_nan=True), key
+        assert ra.extra.keys() == rb.extra.keys()
+        assert all(np.array_equal(ra.extra[k], rb.extra[k]) for k in ra.extra)
+
+
+def test_virtual_store_shard_checks(good, tmp_path):
+    """A shard missing, of another campaign, or with fewer rows than the store maps: one line
+    naming it."""
+    p = _virtual_store(good, tmp_path)
+    shard = tmp_path / "shards/rank-0001.h5"
+    with h5py.File(shard, "r+") as sh:
+        data = sh["results/mu_2.0/phi"][()]
+        del sh["results/mu_2.0/phi"]
+        sh["results/mu_2.0/phi"] = data[:-1]
+    with pytest.raises(AnalysisError, match=r"shards/rank-0001.h5 has no dataset results/mu_2.0/phi with the \d+ rows"):
+        store.open_store(p)
+    with h5py.File(shard, "r+") as sh:
+        sh.attrs["campaign_id"] = "another"
+    with pytest.raises(AnalysisError, match="shards/rank-0001.h5 belongs to campaign another, the store to synthetic"):
+        store.open_store(p)
+    shard.unlink()
+    with pytest.raises(AnalysisError, match="refers to shards/rank-0001.h5, which is missing"):
+        store.open_store(p)
