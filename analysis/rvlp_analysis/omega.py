@@ -58,6 +58,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .dedup import DELTA, deduplicate, deduplicate_linkages
 from .errors import AnalysisError, AnalysisWarning
@@ -181,7 +182,8 @@ def occupancy_bootstrap(n_runs, occ, n_boot, rng):
             continue
         k = max(int(round(D)), 1)
         for b in range(n_boot):
-            d = len(np.unique(rng.integers(0, k, n)))
+            x = np.sort(rng.integers(0, k, n))
+            d = 1 + int(np.count_nonzero(x[1:] != x[:-1]))      # distinct states hit (n >= 1)
             out[b, j] = occupancy_mle(n, d)[0]
     return out
 
@@ -194,6 +196,23 @@ def _occupied_moments(D, n):
     mean = D * (1.0 - q1)
     var = D * (D - 1.0) * q2 + D * q1 - D * D * q1 * q1
     return mean, max(var, 0.0)
+
+
+@njit(cache=True)
+def _p_at_least_exact(n, d, D):
+    """P(at least d distinct of D equally likely states after n draws): the Markov chain on the
+    number seen (absorbing at d), the arithmetic of the numpy form p * (1 - k/D), p * k / D."""
+    p = np.zeros(d + 1)
+    p[0] = 1.0
+    move = np.empty(d + 1)
+    for _ in range(n):
+        for i in range(d + 1):
+            move[i] = p[i] * (1.0 - i / D)
+            p[i] = p[i] * i / D
+        for i in range(d, 0, -1):
+            p[i] += move[i - 1]
+        p[d] += move[d]            # absorbing: d or more seen
+    return p[d]
 
 
 def occupancy_lower(n, d, cl=0.95, exact_max_runs=4000):
@@ -211,15 +230,7 @@ def occupancy_lower(n, d, cl=0.95, exact_max_runs=4000):
 
     if n <= exact_max_runs:
         def p_at_least(D):
-            p = np.zeros(d + 1)
-            p[0] = 1.0
-            k = np.arange(d + 1)
-            for _ in range(n):
-                move = p * (1.0 - k / D)
-                p = p * k / D
-                p[1:] += move[:-1]
-                p[d] += move[d]            # absorbing: d or more seen
-            return p[d]
+            return _p_at_least_exact(n, d, float(D))
     elif n - d <= 0.1 * n:
         # few repeats: the number of repeats n - X is nearly Poisson (mean n - E[X])
         from scipy.stats import poisson
@@ -254,16 +265,47 @@ def default_edges(phi, width=0.01):
     return np.round(np.arange(lo, hi + 0.5 * width, width), 12)
 
 
-def _pair_sums(cls, strat, mult, n_cls, inv_same, inv_f):
-    """Per class: sum over pairs of distinct runs of 1/pi_ij, with run multiplicities `mult`."""
+class _PairCells:
+    """The (state, stratum) cells of the runs, for `_pair_sums` over many bootstrap replicates."""
+
+    def __init__(self, cls, strat, n_cls, k):
+        key = np.asarray(cls, np.int64) * k + np.asarray(strat, np.int64)
+        self.cells, self.run_cell = np.unique(key, return_inverse=True)
+        self.cell_cls, self.cell_strat = self.cells // k, self.cells % k
+        per_cls = np.bincount(self.cell_cls, minlength=n_cls)
+        self.multi = np.flatnonzero(per_cls > 1)            # states seen in >= 2 strata
+        row = np.full(n_cls, -1, np.int64)
+        row[self.multi] = np.arange(len(self.multi))
+        self.cell_row = row[self.cell_cls]
+        self.in_multi = self.cell_row >= 0
+        self.n_cls, self.k = n_cls, k
+
+
+def _pair_sums(cls, strat, mult, n_cls, inv_same, inv_f, cells=None):
+    """Per class: sum over pairs of distinct runs of 1/pi_ij, with run multiplicities `mult`.
+
+    The per-stratum sums m1, m2 are sums of integer multiplicities (exact in any order). A state
+    seen in one stratum s only has same = 0.5 (m1^2 - m2) / pi_same(s) and cross = 0 exactly (the
+    other strata add exact zeros); the states seen in several get the dense (states x strata)
+    formula row by row, so every value is the one of the dense formula over all states, bit for bit,
+    for a fraction of its cost (`cells`: the run cells, built once for the bootstrap)."""
     k = len(inv_f)
-    key = cls * k + strat
-    m1 = np.bincount(key, weights=mult, minlength=n_cls * k).reshape(n_cls, k)
-    m2 = np.bincount(key, weights=mult * mult, minlength=n_cls * k).reshape(n_cls, k)
-    same = (0.5 * (m1 * m1 - m2) * inv_same[None, :]).sum(axis=1)
-    u = m1 * inv_f[None, :]
-    cross = 0.5 * (u.sum(axis=1) ** 2 - (u * u).sum(axis=1))
-    return same + cross
+    c = cells if cells is not None else _PairCells(cls, strat, n_cls, k)
+    m1c = np.bincount(c.run_cell, weights=mult, minlength=len(c.cells))
+    m2c = np.bincount(c.run_cell, weights=mult * mult, minlength=len(c.cells))
+    out = np.zeros(n_cls)
+    one = ~c.in_multi
+    out[c.cell_cls[one]] = 0.5 * (m1c[one] * m1c[one] - m2c[one]) * inv_same[c.cell_strat[one]]
+    if len(c.multi):
+        m1 = np.zeros((len(c.multi), k))
+        m2 = np.zeros((len(c.multi), k))
+        m1[c.cell_row[c.in_multi], c.cell_strat[c.in_multi]] = m1c[c.in_multi]
+        m2[c.cell_row[c.in_multi], c.cell_strat[c.in_multi]] = m2c[c.in_multi]
+        same = (0.5 * (m1 * m1 - m2) * inv_same[None, :]).sum(axis=1)
+        u = m1 * inv_f[None, :]
+        cross = 0.5 * (u.sum(axis=1) ** 2 - (u * u).sum(axis=1))
+        out[c.multi] = same + cross
+    return out
 
 
 def chao_lin(f, n, q):
@@ -353,9 +395,11 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
     cbi = np.where(inside, cb, nb)          # overflow bin nb, dropped
     run_bin = cbi[cls]
 
+    pair_cells = _PairCells(cls, strat, n_cls, k)
+
     def terms(mult):
         t = np.bincount(run_bin, weights=mult * w[strat], minlength=nb + 1)[:nb]
-        ps = _pair_sums(cls, strat, mult, n_cls, inv_same, inv_f)
+        ps = _pair_sums(cls, strat, mult, n_cls, inv_same, inv_f, pair_cells)
         p = np.bincount(cbi, weights=ps, minlength=nb + 1)[:nb]
         return t, p
 
@@ -365,10 +409,11 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
     groups = [np.nonzero(strat == s)[0] for s in range(k)]
     bt, bp = np.zeros((n_boot, nb)), np.zeros((n_boot, nb))
     for b in range(n_boot):
-        mult = np.zeros(n_settled)
-        for g in groups:
-            if len(g):
-                mult += np.bincount(g[rng.integers(0, len(g), len(g))], minlength=n_settled)
+        # each stratum's runs resampled with replacement (draws in stratum order); the counts are
+        # integers, so one bincount of all draws = the sum of the per-stratum ones
+        draws = [g[rng.integers(0, len(g), len(g))] for g in groups if len(g)]
+        mult = np.bincount(np.concatenate(draws), minlength=n_settled).astype(float) if draws \
+            else np.zeros(n_settled)
         bt[b], bp[b] = terms(mult)
     boot = lower_bound(bt, bp)
     boot_eq1 = bt - bp

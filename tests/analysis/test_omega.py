@@ -255,3 +255,48 @@ def test_occupancy_lower_normal_approximation_matches_exact(n, d):
     assert approx == pytest.approx(exact, rel=0.02)
     assert omega.occupancy_lower(40000, 25) == pytest.approx(25.0)
     assert omega.occupancy_lower(40000, 39000) > omega.occupancy_mle(40000, 39000)[0] * 0.8
+
+
+def _dense_pair_sums(cls, strat, mult, n_cls, inv_same, inv_f):
+    """The dense (states x strata) formula of omega._pair_sums (its form before issue 12)."""
+    k = len(inv_f)
+    key = cls * k + strat
+    m1 = np.bincount(key, weights=mult, minlength=n_cls * k).reshape(n_cls, k)
+    m2 = np.bincount(key, weights=mult * mult, minlength=n_cls * k).reshape(n_cls, k)
+    same = (0.5 * (m1 * m1 - m2) * inv_same[None, :]).sum(axis=1)
+    u = m1 * inv_f[None, :]
+    return same + 0.5 * (u.sum(axis=1) ** 2 - (u * u).sum(axis=1))
+
+
+def test_pair_sums_equal_the_dense_formula_bit_for_bit():
+    """The cell-wise pair sums (states in one stratum in closed form, the others row by row) are
+    the dense formula's values exactly, for bootstrap multiplicities, states spanning 1 to 9 of 9
+    strata and states without runs."""
+    rng = np.random.default_rng(31)
+    k, n_cls, n = 9, 400, 3000
+    cls = rng.integers(0, n_cls, n)
+    strat = np.where(rng.uniform(size=n) < 0.7, cls % k, rng.integers(0, k, n))
+    inv_same = rng.uniform(0, 50, k) * (rng.uniform(size=k) < 0.8)
+    inv_f = rng.uniform(1, 30, k)
+    cells = omega._PairCells(cls, strat, n_cls, k)
+    assert 0 < len(cells.multi) < n_cls
+    for mult in (np.ones(n), rng.poisson(1.0, n).astype(float), np.zeros(n)):
+        want = _dense_pair_sums(cls, strat, mult, n_cls, inv_same, inv_f)
+        assert np.array_equal(omega._pair_sums(cls, strat, mult, n_cls, inv_same, inv_f, cells), want)
+        assert np.array_equal(omega._pair_sums(cls, strat, mult, n_cls, inv_same, inv_f), want)
+
+
+def test_exact_occupancy_chain_equals_the_numpy_form_bit_for_bit():
+    """omega._p_at_least_exact (Numba) = the Markov chain in numpy array form, exactly."""
+    def numpy_chain(n, d, D):
+        p = np.zeros(d + 1)
+        p[0] = 1.0
+        k = np.arange(d + 1)
+        for _ in range(n):
+            move = p * (1.0 - k / D)
+            p = p * k / D
+            p[1:] += move[:-1]
+            p[d] += move[d]
+        return p[d]
+    for n, d, D in ((1, 1, 1.0), (10, 3, 3.5), (200, 150, 400.25), (1000, 30, 31.0), (50, 50, 1e4)):
+        assert omega._p_at_least_exact(n, d, D) == numpy_chain(n, d, D)
