@@ -6,6 +6,11 @@ bisection), wall time against N on one core; the DEM verdict is not included (se
     NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/bench_certify.py --series PNG
 
 --one-programme N ...: CPU time of one residual programme per size (the unit cost).
+--compare [--pack PACK.h5 ...] N ...: the whole-pack programmes against the slab decomposition
+(slabs.py, SlabPlan.auto) on packs grown at mu_max = 5 (p_bridge 0.35) and pruned to admissible at 5
+(whole-pack pruning), and on the raw p_bridge 0.5 growth: verdict at mu = 10, margin, mu_min, CPU.
+--large N ...: the stay-put pack at scale: growth at mu_max = 5 (p_bridge 0.35, W = sqrt N), pruning
+to admissible at 5 slab by slab, and the certificate at mu = 10 (slabs), CPU time of each part.
 --series: packs grown and made admissible at mu = 5, certified at mu = 10 (statics and the DEM
 relaxation from the preloaded network): phi and mu_min against N (300, 400, 1000, p_bridge 0.5) and
 against the bridge fraction (N = 400); 3·10⁴ DEM steps.
@@ -115,9 +120,74 @@ def one_programme(sizes, method="qdldl"):
         print(f"N {n}: {sol.status}, {sol.iterations} iterations, {time.process_time() - t:.1f} s CPU ({method})", flush=True)
 
 
+def _cpu(f, *a, **k):
+    t = time.process_time()
+    r = f(*a, **k)
+    return r, time.process_time() - t
+
+
+def compare(args, mu=10.0, mu_g=5.0):
+    """Whole pack against slabs (same verdict, margin, mu_min), CPU time of each."""
+    import os
+
+    from rvlp_hpc.growth import slabs
+    from rvlp_hpc.growth.store import read_pack
+    packs = []
+    while args[:1] == ["--pack"]:
+        pk = read_pack(args[1])[0]
+        packs.append((f"{args[1].rsplit('/', 1)[-1]} (N {pk.n}, W {pk.width:g})", pk.positions, pk.width))
+        args = args[2:]
+    for n in (int(float(a)) for a in args):
+        w = round(math.sqrt(n))
+        pk = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=0.35, mu_max=mu_g, admissible_mu=mu_g))
+        packs.append((f"N {n} W {w} p_bridge 0.35 pruned at {mu_g:g} ({pk.n} kept)", pk.positions, w))
+        raw = grow(GrowthParams(n=n, width=w, seed=1, p_bridge=0.5))
+        packs.append((f"N {n} W {w} p_bridge 0.5 raw", raw.positions, w))
+    print(f"machine: {platform.node()}; mu = {mu:g}; CPU seconds (time.process_time)\n")
+    print("| pack | method | admissible | residual (mg) | unbalanced | margin (mg) | mu_min | CPU (s) | load |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for label, pos, w in packs:
+        for plan in (None, slabs.SlabPlan.auto(w)):
+            c, t = _cpu(certify_statics, pos, w, mu, plan=plan)
+            c = c[0]
+            print(f"| {label} | {c.method} | {c.admissible} | {c.residual:.4g} | {len(c.unbalanced)} | "
+                  f"{c.normal_margin:.4g} | {c.mu_min:.4g} | {t:.1f} | {os.getloadavg()[0]:.1f} |", flush=True)
+
+
+def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35):
+    """Growth + slab pruning + slab certificate of the stay-put pack, CPU time of each part."""
+    import os
+
+    from rvlp_hpc.growth import slabs
+    from rvlp_hpc.growth.certify import prune_to_admissible
+    print(f"machine: {platform.node()}; p_bridge {p_bridge:g}, grown at mu_max {mu_g:g}, pruned at {mu_g:g} "
+          f"(slabs), certified at {mu:g} (slabs); CPU seconds\n")
+    print("| N | W | growth CPU | pruned (rounds) | pruning CPU | slab plan | admissible | margin (mg) | mu_min | "
+          "certificate CPU | total CPU | total wall | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for n in sizes:
+        w = round(math.sqrt(n))
+        t0 = time.perf_counter()
+        pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g))
+        plan = slabs.SlabPlan.auto(w)
+        (keep, rounds), tp = _cpu(prune_to_admissible, pk.positions, w, mu_g, partner=pk.bridge_partner(), plan=plan)
+        pk = pk.subset(keep)
+        c, tc = _cpu(certify_statics, pk.positions, w, mu, plan=plan)
+        c = c[0]
+        print(f"| {n} | {w} | {tg:.1f} | {int((~keep).sum())} ({rounds}) | {tp:.0f} | {plan.height:.3g} + {plan.buffer:.3g} D | "
+              f"{c.admissible} | {c.normal_margin:.4g} | {c.mu_min:.4g} | {tc:.0f} | {tg + tp + tc:.0f} | "
+              f"{time.perf_counter() - t0:.0f} | {os.getloadavg()[0]:.1f} |", flush=True)
+
+
 def main():
     import os
     args = sys.argv[1:]
+    if args[:1] == ["--compare"]:
+        compare(args[1:])
+        return
+    if args[:1] == ["--large"]:
+        large([int(float(a)) for a in args[1:]])
+        return
     if args[:1] == ["--series"]:
         series(args[1])
         return

@@ -256,16 +256,22 @@ def admissible(net: ContactNetwork, mu: float, *, residual: bool = True,
                          res.message)
 
 
-def _residual_programme(net, mu, g, b, solver):
-    """The least L1 slack on the balance rows (always feasible), with a force cost of 1e-7 per mg
-    (small: slack is never traded for force).  Returns (fn, ft, slack per disk)."""
-    c, m = len(net), 3 * net.n
+def least_residual(g, b, solver: str = DEFAULT_SOLVER, force_cost: float = 1e-7):
+    """The least L1 slack on the balance rows g x = b (always feasible), with a force cost of
+    ``force_cost`` per mg (small: slack is never traded for force).  ``g`` has 3 rows per disk.
+    Returns (cone coordinates x, slack per disk)."""
+    nv, m = g.shape[1], g.shape[0]
     g2 = sp.hstack([g, sp.identity(m), -sp.identity(m)]).tocsr()
-    r = solve_lp(np.concatenate([np.full(2 * c, 1e-7), np.ones(2 * m)]), g2, b, solver=solver)
+    r = solve_lp(np.concatenate([np.full(nv, force_cost), np.ones(2 * m)]), g2, b, solver=solver)
     if r.status not in ("optimal", "almost"):      # pragma: no cover - a feasible, bounded programme
         raise RuntimeError(f"residual programme failed ({solver}: {r.message})")
-    slack = (r.x[2 * c:2 * c + m] + r.x[2 * c + m:]).reshape(net.n, 3).sum(axis=1)
-    fn, ft = _forces(r.x[:2 * c], c, mu)
+    return r.x[:nv], (r.x[nv:nv + m] + r.x[nv + m:]).reshape(m // 3, 3).sum(axis=1)
+
+
+def _residual_programme(net, mu, g, b, solver):
+    """least_residual of the whole pack: (fn, ft, slack per disk)."""
+    x, slack = least_residual(g, b, solver)
+    fn, ft = _forces(x, len(net), mu)
     return fn, ft, slack
 
 
@@ -277,22 +283,39 @@ def normal_margin(net: ContactNetwork, mu: float, *, solver: str = DEFAULT_SOLVE
     (tested against the simplex)."""
     c = len(net)
     g, b = cone_matrix(net, mu)
-    # g = (a, b): N_c = a_c + b_c >= s  ->  -a_c - b_c + s <= 0
-    k = np.arange(c)
-    ub = sp.csr_matrix((np.concatenate([-np.ones(2 * c), np.ones(c)]),
-                        (np.concatenate([k, k, k]), np.concatenate([k, c + k, np.full(c, 2 * c)]))),
-                       shape=(c, 2 * c + 1))
-    cost = np.zeros(2 * c + 1)
-    cost[-1] = -1.0
-    res = solve_lp(cost, sp.hstack([g, sp.csr_matrix((g.shape[0], 1))]).tocsr(), b,
-                   a_ub=ub, b_ub=np.zeros(c), solver=solver)
-    nan = np.full(c, np.nan)
+    s, x = max_min_normal(g, b, solver)
+    if x is None:
+        nan = np.full(c, np.nan)
+        return s, nan, nan
+    fn, ft = _forces(x, c, mu)
+    return s, fn, ft
+
+
+def max_min_normal(g, b, solver: str = DEFAULT_SOLVER):
+    """The largest s with g x = b, x >= 0 and every contact's N = a + b >= s (g: the cone columns
+    (a_1..a_C, b_1..b_C)).  Returns (s, x): (inf, None) if unbounded, (NaN, None) if infeasible."""
+    c = g.shape[1] // 2
+    res = solve_lp(np.concatenate([np.zeros(2 * c), [-1.0]]), sp.hstack([g, sp.csr_matrix((g.shape[0], 1))]).tocsr(),
+                   b, a_ub=_normal_floor_rows(c, sp.csr_matrix(np.ones((c, 1)))), b_ub=np.zeros(c), solver=solver)
     if res.status == "unbounded":
-        return math.inf, nan, nan
+        return math.inf, None
     if res.status not in ("optimal", "almost"):
-        return math.nan, nan, nan
-    fn, ft = _forces(res.x[:2 * c], c, mu)
-    return float(res.x[-1]), fn, ft
+        return math.nan, None
+    return float(res.x[-1]), res.x[:2 * c]
+
+
+def _normal_floor_rows(c, extra=None):
+    """Rows -(a_k + b_k) [+ extra_k] of the conditions N_k >= floor, for the cone coordinates
+    (a_1..a_C, b_1..b_C) [and extra columns]."""
+    eye = sp.identity(c, format="csr")
+    return sp.hstack([-eye, -eye] + ([] if extra is None else [extra])).tocsr()
+
+
+def mobilised_friction(fn, ft) -> float:
+    """The largest |T|/N of a solution over the contacts carrying more than 1e-7 mg (the others,
+    at most mu * 1e-7 mg off their cone at that ratio, are ignored)."""
+    loaded = fn > 1e-7
+    return float(np.max(np.abs(ft[loaded]) / fn[loaded])) if loaded.any() else 0.0
 
 
 def _feasible(net: ContactNetwork, mu: float, solver: str):
@@ -303,10 +326,7 @@ def _feasible(net: ContactNetwork, mu: float, solver: str):
     g, b = cone_matrix(net, mu)
     res = solve_lp(np.ones(2 * c), g, b, solver=solver)
     if res.status == "optimal":
-        fn, ft = _forces(res.x, c, mu)
-        loaded = fn > 1e-7      # ignored: contacts with less (at most mu * 1e-7 mg off their cone at 'used')
-        used = float(np.max(np.abs(ft[loaded]) / fn[loaded])) if loaded.any() else 0.0
-        return True, min(mu, used)
+        return True, min(mu, mobilised_friction(*_forces(res.x, c, mu)))
     if res.status == "infeasible":
         return False, mu
     return bool(_residual_programme(net, mu, g, b, solver)[2].sum() <= RESIDUAL_TOL), mu
@@ -318,31 +338,36 @@ def is_admissible(net: ContactNetwork, mu: float, *, solver: str = DEFAULT_SOLVE
 
 
 def least_friction(net: ContactNetwork, *, rel_tol: float = 1e-2, mu_hi: float = MU_CEILING,
-                   mu_hint: float | None = None, solver: str = DEFAULT_SOLVER) -> float:
+                   mu_hint: float | None = None, solver: str = DEFAULT_SOLVER, feasible=None) -> float:
     """The least mu at which the pack is admissible, by bisection on feasibility (geometric in mu
     above 1e-3, to ``rel_tol``); inf if it is not admissible even at ``mu_hi`` (some disk needs
     tension), 0 if it is frictionless-admissible.  ``mu_hint``: a mu known to be feasible
     (narrows the bracket).  A feasible solution at mu whose largest |T|/N is below mu lowers the
-    upper end of the bracket to that ratio (it is an admissible solution there too)."""
+    upper end of the bracket to that ratio (it is an admissible solution there too).
+    ``feasible``: mu -> (admissible?, least friction its solution uses); default the whole-pack
+    programme (slabs.py passes its slab-by-slab decision)."""
+    if feasible is None:
+        def feasible(m):
+            return _feasible(net, m, solver)
     hi = mu_hi if mu_hint is None else mu_hint
-    ok, used = _feasible(net, hi, solver)
+    ok, used = feasible(hi)
     if not ok:
         if hi >= mu_hi:
             return math.inf
-        ok, used = _feasible(net, mu_hi, solver)
+        ok, used = feasible(mu_hi)
         if not ok:
             return math.inf
         lo, hi = hi, used
     else:
         hi = max(used, 1e-3)
-        if is_admissible(net, 0.0, solver=solver):
+        if feasible(0.0)[0]:
             return 0.0
         lo = 1e-3
-        if is_admissible(net, lo, solver=solver):
+        if feasible(lo)[0]:
             return lo
     while hi / lo > 1 + rel_tol:
         mid = math.sqrt(lo * hi)
-        ok, used = _feasible(net, mid, solver)
+        ok, used = feasible(mid)
         if ok:
             hi = min(mid, used) if used > lo else mid
         else:
@@ -351,7 +376,7 @@ def least_friction(net: ContactNetwork, *, rel_tol: float = 1e-2, mu_hi: float =
 
 
 def prune_to_admissible(positions, width: float, mu: float, *, partner=None, max_rounds: int = 1000,
-                        solver: str = DEFAULT_SOLVER):
+                        solver: str = DEFAULT_SOLVER, plan=None):
     """Remove disks that cannot be balanced at mu until the rest is statically admissible.
 
     Each round solves the admissibility programme of the disks kept so far.  The disks that need a
@@ -360,7 +385,9 @@ def prune_to_admissible(positions, width: float, mu: float, *, partner=None, max
     that overloaded the others; e.g. a disk whose push leaves its supports unbalanced) is removed
     with its ``partner`` (the other disk of a bridge: partner[k] = -1 for none).  One disk per
     cluster, because the least residual need not be unique and an interior-point solution spreads
-    it over every disk that could carry it.  Returns (keep mask, rounds)."""
+    it over every disk that could carry it.  ``plan``: a slabs.SlabPlan locates the disks slab by
+    slab instead of by the whole-pack programme (linear cost; the pack it leaves is admissible, the
+    slab pass being exact when feasible).  Returns (keep mask, rounds)."""
     from scipy.sparse.csgraph import connected_components
 
     p = np.asarray(positions, float)
@@ -368,13 +395,18 @@ def prune_to_admissible(positions, width: float, mu: float, *, partner=None, max
     for rounds in range(max_rounds):
         idx = np.flatnonzero(keep)
         net = contact_network(p[idx], width)
-        g, b = cone_matrix(net, mu)
-        slack = _residual_programme(net, mu, g, b, solver)[2]     # one programme decides and locates
+        if plan is None:
+            g, b = cone_matrix(net, mu)
+            slack = _residual_programme(net, mu, g, b, solver)[2]     # one programme decides and locates
+        else:
+            from rvlp_hpc.growth.slabs import slab_pass
+            slack = slab_pass(net, mu, plan, solver=solver).slack
         if slack.sum() <= RESIDUAL_TOL:
             return keep, rounds
         bad = slack > RESIDUAL_TOL
         if not bad.any():       # a residual spread thin (interior point): the feasibility programme decides
-            if is_admissible(net, mu, solver=solver):
+            if (is_admissible(net, mu, solver=solver) if plan is None
+                    else slab_pass(net, mu, plan, residual=False, solver=solver).feasible):
                 return keep, rounds
             bad = slack >= 0.5 * slack.max()
         link = (net.j >= 0) & bad[net.i] & bad[np.maximum(net.j, 0)]
@@ -415,6 +447,7 @@ class Certificate:
     delta_phi: float = math.nan
     mean_displacement: float = math.nan
     dem_mu_min: float = math.nan   # max |F_t|/F_n of the relaxed pack
+    method: str = "whole pack"     # or "slabs of H D + B D buffer" (margin a lower bound, residual an upper one)
 
     @property
     def stays_put(self) -> bool:
@@ -426,18 +459,41 @@ class Certificate:
         return self.admissible and self.stays_put
 
 
+WHOLE_PACK_MAX = 5000       # disks: larger packs are certified slab by slab by default (slabs.py)
+
+
 def certify_statics(positions, width: float, mu: float, *, with_margins: bool = True,
-                    solver: str = DEFAULT_SOLVER):
+                    solver: str = DEFAULT_SOLVER, plan="auto"):
     """Admissibility at mu (with the residual if not), the normal margin, mu_min.
+    ``plan``: "auto" (the whole-pack programmes up to WHOLE_PACK_MAX disks, else slabs.SlabPlan.auto),
+    None (whole pack) or a slabs.SlabPlan (top-down slabs: a feasible answer is exact, the margin a
+    lower bound and the residual an upper bound; slabs.py).
     Returns (Certificate, ContactNetwork, normal forces of the least-load admissible solution)."""
     import time
 
+    from rvlp_hpc.growth import slabs
+
     t0 = time.perf_counter()
     net = contact_network(positions, width)
-    adm = admissible(net, mu, solver=solver)
-    nm = normal_margin(net, mu, solver=solver)[0] if (with_margins and adm.feasible) else math.nan
-    mu_min = least_friction(net, mu_hint=mu if adm.feasible else None, solver=solver)
-    return Certificate(mu=float(mu), n=net.n, contacts=len(net), admissible=adm.feasible,
-                       residual=adm.residual, unbalanced=tuple(int(k) for k in adm.unbalanced),
+    if isinstance(plan, str) and plan == "auto":
+        plan = slabs.SlabPlan.auto(width) if net.n > WHOLE_PACK_MAX else None
+    if plan is None:
+        adm = admissible(net, mu, solver=solver)
+        feasible, residual, unbalanced, fn = adm.feasible, adm.residual, adm.unbalanced, adm.fn
+        nm = normal_margin(net, mu, solver=solver)[0] if (with_margins and feasible) else math.nan
+        mu_min = least_friction(net, mu_hint=mu if feasible else None, solver=solver)
+        method = "whole pack"
+    else:
+        sp_ = slabs.slab_pass(net, mu, plan, solver=solver)
+        feasible, fn = sp_.feasible, sp_.fn
+        residual = 0.0 if feasible else sp_.residual
+        unbalanced = np.zeros(0, np.int64) if feasible else np.flatnonzero(sp_.slack > RESIDUAL_TOL)
+        nm = (slabs.slab_pass(net, mu, plan, objective="margin", residual=False, solver=solver).margin
+              if (with_margins and feasible) else math.nan)
+        mu_min = least_friction(net, mu_hint=mu if feasible else None, solver=solver,
+                                feasible=slabs.slab_feasible(net, plan, solver))
+        method = f"slabs of {plan.height:.3g} D + {plan.buffer:.3g} D buffer"
+    return Certificate(mu=float(mu), n=net.n, contacts=len(net), admissible=feasible,
+                       residual=residual, unbalanced=tuple(int(k) for k in unbalanced),
                        normal_margin=nm, mu_min=mu_min,
-                       lp_time=time.perf_counter() - t0), net, adm.fn
+                       lp_time=time.perf_counter() - t0, method=method), net, fn

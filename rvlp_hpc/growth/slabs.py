@@ -1,0 +1,215 @@
+"""Static admissibility of a tall pack slab by slab from the top (issue 14: the 10^5-disk certificate).
+
+A disk's weight is carried down through its contacts.  Cut the pack into horizontal slabs and solve
+them from the top: once admissible forces are fixed for every disk above a slab, the contacts that
+reach into the slab from above act on its disks as known loads, and the slab's programme (the
+balances of its disks, the disks under it acting as fixed supports) is exact *given those loads*.
+The forces of all slabs together balance every disk with N >= 0, |T| <= mu N, so a feasible answer
+is an admissible force network of the whole pack (checked: the assembled forces are put back into
+the whole pack's equilibrium matrix, ``SlabPass.imbalance``).  The decomposition is sufficient, not
+necessary: another choice of forces above could make feasible a slab that this choice leaves
+infeasible.  Two things keep that rare: each slab is solved together with a ``buffer`` (the disks
+down to ``buffer`` D below it), so the forces it passes down are ones those disks can carry, and only
+the contacts of the slab's own disks are fixed; and the top slab, which has no loads and is where
+grown packs fail, is decided exactly.  Agreement with the whole-pack programme (same verdict, mu_min
+within the bisection tolerance) is tested in tests/growth/test_slabs.py and measured at 10^4 disks
+(docs/benchmarks.md).
+
+What the slab answers mean for an inadmissible pack: the residual is the sum of the slabs' least
+residuals given the loads (>= the whole pack's least residual), and the margin of an admissible pack
+is the least of the slabs' max-min normal forces (<= the whole pack's margin): bounds, not optima.
+
+Cost: one programme of ~``SLAB_DISKS`` disks (+ buffer) per slab, linear in N, where the whole
+programme's sparse LDL^T factorisation grows like N^1.7 (docs/benchmarks.md).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from rvlp_hpc.errors import UserError
+from rvlp_hpc.growth.certify import (DEFAULT_SOLVER, RESIDUAL_TOL, _forces, cone_matrix, least_residual,
+                                     _normal_floor_rows, max_min_normal, mobilised_friction, solve_lp)
+
+SLAB_DISKS = 2500          # disks per slab of the automatic plan (a programme of ~2 s CPU)
+RESIDUAL_FORCE_COST = 1e-5  # per mg in a slab's residual programme: its forces are passed down, so the least
+                            # loaded of the least-residual ones (1e-3 traded slack for force, 1e-7 left them arbitrary)
+DISKS_PER_AREA = 0.95      # a loose pack (phi ~ 0.75) has ~0.95 disks per D^2
+
+
+@dataclass(frozen=True)
+class SlabPlan:
+    """height: D per slab; buffer: D below the slab solved with it (its forces are not kept);
+    merge: how many slabs above an infeasible one may be solved again with it."""
+
+    height: float
+    buffer: float
+    merge: int = 3
+
+    def __post_init__(self):
+        if isinstance(self.merge, bool) or not isinstance(self.merge, int) or self.merge < 0:
+            raise UserError(f"slab merge must be an integer >= 0, got {self.merge!r}")
+        for name, low in (("height", 0.5), ("buffer", 0.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < low:
+                raise UserError(f"slab {name} must be a finite number >= {low:g} D, got {v!r}")
+            object.__setattr__(self, name, float(v))
+
+    @classmethod
+    def auto(cls, width: float, disks: int = SLAB_DISKS) -> "SlabPlan":
+        """Slabs of about ``disks`` disks, with a buffer of half a slab (at least 2 D)."""
+        h = max(4.0, disks / (DISKS_PER_AREA * float(width)))
+        return cls(height=h, buffer=max(2.0, h / 2))
+
+
+@dataclass(frozen=True)
+class SlabPass:
+    feasible: bool
+    fn: np.ndarray          # (C,) assembled normal forces
+    ft: np.ndarray          # (C,) tangential forces
+    slack: np.ndarray       # (n,) residual force each disk needs (0 where balanced)
+    margin: float           # objective "margin": the least slab max-min normal force; else NaN
+    slabs: int              # windows solved (merges included; fewer if it stopped at an infeasible one)
+    imbalance: float        # largest |force or torque imbalance| of a balanced disk, whole matrix
+    exact: bool = True      # the verdict is the whole pack's (feasible, or infeasible from the top)
+
+    @property
+    def residual(self) -> float:
+        return float(self.slack.sum())
+
+    @property
+    def used(self) -> float:
+        return mobilised_friction(self.fn, self.ft)
+
+
+def _incidence(net):
+    """(n x C) CSR: disk -> the contacts it takes part in."""
+    c = len(net)
+    k = np.arange(c)
+    disk = net.j >= 0
+    rows = np.concatenate([net.i, net.j[disk]])
+    cols = np.concatenate([k, k[disk]])
+    return sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(net.n, c))
+
+
+def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residual: bool = True,
+              solver: str = DEFAULT_SOLVER) -> SlabPass:
+    """Solve the slabs from the top at friction mu.  objective "load": least total normal force per
+    slab; "margin": a lower bound of the max-min normal force (``SlabPass.margin``; _solve_window).
+    A slab found infeasible with the loads from above is merged with the slab above (whose forces are
+    solved again) up to ``plan.merge`` times; an infeasible window that reaches the top of the pack
+    is a proof that the whole pack is not admissible (``SlabPass.exact``).  ``residual``: an
+    infeasible window gets its least-residual forces and the pass goes on (the disks that need them,
+    like certify.admissible); else the pass stops there."""
+    if objective not in ("load", "margin"):
+        raise ValueError(f"objective must be 'load' or 'margin', got {objective!r}")
+    n, c = net.n, len(net)
+    y = net.positions[:, 1]
+    top = float(y.max()) if n else 0.0
+    slab = np.floor((top - y) / plan.height).astype(np.int64)
+    # a contact belongs to the upper slab of its two disks: that slab's window fixes its force
+    owner = np.where(net.j >= 0, np.minimum(slab[net.i], slab[np.maximum(net.j, 0)]), slab[net.i])
+    g, b = cone_matrix(net, mu)
+    inc = _incidence(net)
+    x = np.zeros(2 * c)
+    slack = np.zeros(n)
+    ok, exact, margin, solved = True, True, math.inf if objective == "margin" else math.nan, 0
+    last = int(slab.max()) if n else -1
+    k = 0
+    while k <= last:
+        k0 = k
+        while True:
+            xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x,
+                                                          objective, margin, solver)
+            solved += 1
+            if feasible or k0 == 0 or k - k0 >= plan.merge:
+                break
+            k0 -= 1
+        if objective == "margin" and feasible:
+            margin = min(margin, s_k)
+        if not feasible:
+            ok, exact = False, exact and k0 == 0
+            if not residual:
+                break
+        nv = var.size      # keep the forces of the contacts of the window's own slabs
+        keep = owner[var] <= k
+        x[var[keep]], x[c + var[keep]] = xw[:nv][keep], xw[nv:][keep]
+        mine = (slab[wd] >= k0) & (slab[wd] <= k)
+        slack[wd[mine]] = sw[mine]
+        k += 1
+    fn, ft = _forces(x, c, mu)
+    bal = np.repeat(slack <= RESIDUAL_TOL, 3)
+    r = g @ x - b
+    imbalance = float(np.max(np.abs(r[bal]))) if ok and bal.any() else math.nan
+    return SlabPass(ok, fn, ft, slack, margin if ok else math.nan, solved, imbalance, exact or ok)
+
+
+def _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x, objective, floor, solver):
+    """The window of slabs k0..k and the buffer below them, with the forces of the contacts owned by
+    slabs above k0 as loads.  Returns (cone coordinates, slack, feasible, margin, var contacts,
+    window disks)."""
+    c = owner.size
+    lo = top - (k + 1) * plan.height
+    wd = np.flatnonzero(((slab >= k0) & (slab <= k)) | ((slab > k) & (y >= lo - plan.buffer)))
+    touch = np.unique(inc[wd].indices)
+    above = owner[touch] < k0
+    var, load = touch[~above], touch[above]
+    rows = (3 * wd[:, None] + np.arange(3)).ravel()
+    gr = g[rows]
+    gw = gr[:, np.concatenate([var, c + var])]
+    lc = np.concatenate([load, c + load])
+    bw = b[rows] - gr[:, lc] @ x[lc]
+    xw, sw, feasible, s_k = _solve_window(gw, bw, objective, floor, solver)
+    return xw, sw, feasible, s_k, var, wd
+
+
+def _solve_window(gw, bw, objective, floor, solver):
+    """(cone coordinates, slack per disk, feasible?, margin) of one slab with its loads.
+
+    "margin": the least-load forces with every N >= ``floor`` (the least margin of the slabs above);
+    if there are none, the slab's own max-min normal force s becomes the floor and the least-load
+    forces with N >= s are taken.  The floor holds on the buffer's contacts too, so the forces passed
+    down are ones the disks below can carry with that margin (passing the max-min forces down fails:
+    a near self-stress makes them large).  Only the least floor matters for the pack's bound, so one
+    programme per slab is the usual cost."""
+    zero = np.zeros(gw.shape[0] // 3)
+    if objective == "margin":
+        if math.isfinite(floor):
+            x = _least_load(gw, bw, floor, solver)
+            if x is not None:
+                return x, zero, True, floor
+        s, xm = max_min_normal(gw, bw, solver)
+        if math.isfinite(s):
+            x = _least_load(gw, bw, s * (1 - 1e-6), solver)
+            return (xm if x is None else x), zero, True, s
+        if s == math.inf:        # a self-stress with every N > 0: this slab does not limit the floor
+            x = _least_load(gw, bw, floor if math.isfinite(floor) else 0.0, solver)
+            if x is not None:
+                return x, zero, True, floor
+    else:
+        x = _least_load(gw, bw, 0.0, solver)
+        if x is not None:
+            return x, zero, True, math.nan
+    # the residual forces are passed down: with the least load among the least-residual ones
+    xr, sw = least_residual(gw, bw, solver, force_cost=RESIDUAL_FORCE_COST)
+    return xr, sw, bool(sw.sum() <= RESIDUAL_TOL), math.nan
+
+
+def _least_load(gw, bw, floor, solver):
+    """Least total normal force with every N >= floor (cone coordinates), None if the programme is
+    not solved exactly ('almost' and 'undecided' go to the residual programme)."""
+    nv = gw.shape[1] // 2
+    a_ub, b_ub = (_normal_floor_rows(nv), np.full(nv, -floor)) if floor > 0 else (None, None)
+    res = solve_lp(np.ones(2 * nv), gw, bw, a_ub=a_ub, b_ub=b_ub, solver=solver)
+    return res.x if res.status == "optimal" else None
+
+
+def slab_feasible(net, plan: SlabPlan, solver: str = DEFAULT_SOLVER):
+    """mu -> (admissible slab by slab?, the friction its solution uses): for least_friction."""
+    def feasible(mu):
+        p = slab_pass(net, mu, plan, residual=False, solver=solver)
+        return p.feasible, (min(mu, p.used) if p.feasible else mu)
+    return feasible

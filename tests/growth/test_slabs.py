@@ -1,0 +1,113 @@
+"""The slab-by-slab certificate (growth/slabs.py) against hand-solvable packs and against the
+whole-pack programme (certify.py) on grown packs."""
+import math
+
+import numpy as np
+import pytest
+
+from rvlp_hpc.errors import UserError
+from rvlp_hpc.growth import GrowthParams, grow, slabs
+from rvlp_hpc.growth.certify import (admissible, certify_statics, contact_network, least_friction, normal_margin,
+                                     prune_to_admissible)
+
+
+def test_stack_passes_the_weight_down_exactly():
+    """A vertical stack of 10 disks: the contact under disk k carries the 10 - k disks above it
+    (unique forces, frictionless); slabs of 2 D without buffer must reproduce them."""
+    p = np.column_stack([np.full(10, 3.0), 0.5 + np.arange(10.0)])
+    net = contact_network(p, 8.0)
+    res = slabs.slab_pass(net, 0.5, slabs.SlabPlan(2.0, 0.0))
+    assert res.feasible and res.slabs == 5 and res.imbalance < 1e-7
+    assert res.fn == pytest.approx(10.0 - net.i, abs=1e-6) and np.abs(res.ft).max() < 1e-6   # i: the upper disk
+    margin = slabs.slab_pass(net, 0.5, slabs.SlabPlan(2.0, 0.0), objective="margin").margin
+    assert margin == pytest.approx(1.0, abs=1e-6)           # the top contact carries one disk
+    assert least_friction(net, feasible=slabs.slab_feasible(net, slabs.SlabPlan(2.0, 0.0))) == 0.0
+
+
+def test_groove_needs_its_supports_in_the_buffer():
+    """A disk in the groove of two floor disks (test_certify: forces unique, mu_min = tan(theta/2)).
+    In a slab of its own the top disk's least-load forces lean on friction more than the floor
+    disks can carry, so without a buffer (and no merge) the decomposition fails spuriously; with the
+    floor disks in its buffer, or merged with the slab below, it is exact."""
+    s = 0.6
+    p = np.array([[5 - s, 0.5], [5 + s, 0.5], [5.0, 0.5 + math.sqrt(1 - s * s)]])
+    net = contact_network(p, 10.0)
+    mu_exact = math.tan(math.asin(s) / 2)
+    alone, buffered = slabs.SlabPlan(0.5, 0.0, merge=0), slabs.SlabPlan(0.5, 1.0)
+    assert not slabs.slab_pass(net, 1.05 * mu_exact, alone).feasible
+    merged = slabs.slab_pass(net, 1.05 * mu_exact, slabs.SlabPlan(0.5, 0.0))
+    assert merged.feasible and merged.slabs == 3        # slab 1 failed alone, then slabs 0-1 together
+    res = slabs.slab_pass(net, 1.05 * mu_exact, buffered)
+    assert res.feasible and res.slabs == 2
+    assert np.sort(res.fn) == pytest.approx([0.5, 0.5, 1.5, 1.5], abs=1e-6)
+    assert least_friction(net, rel_tol=1e-3, feasible=slabs.slab_feasible(net, buffered)) == \
+        pytest.approx(mu_exact, rel=2e-3)
+    assert not slabs.slab_pass(net, 0.95 * mu_exact, buffered).feasible
+
+
+def _check_admissible_forces(mu, res):
+    assert res.fn.min() >= -1e-9 and np.all(np.abs(res.ft) <= mu * res.fn + 1e-7)
+    assert res.imbalance < 1e-5
+
+
+def test_slabs_agree_with_the_whole_pack_on_an_admissible_pack():
+    """1000 disks (W = 32, p_bridge 0.35) grown and pruned at mu = 5, certified at 10 and 5: the
+    same verdicts; the assembled slab forces balance every disk within the cones; the slab margin
+    (a lower bound) equals the whole pack's to 1e-4; mu_min within the 1 % bisection tolerance
+    (the slab value can only be larger: its solutions are admissible ones)."""
+    pk = grow(GrowthParams(n=1000, width=32, seed=1, p_bridge=0.35, mu_max=5, admissible_mu=5))
+    net = contact_network(pk.positions, 32.0)
+    plan = slabs.SlabPlan(6.0, 3.0)
+    for mu in (10.0, 5.0):
+        res = slabs.slab_pass(net, mu, plan)
+        assert res.feasible == admissible(net, mu).feasible is True
+        assert res.slabs > 4
+        _check_admissible_forces(mu, res)
+    whole = normal_margin(net, 10.0)[0]
+    lower = slabs.slab_pass(net, 10.0, plan, objective="margin").margin
+    assert lower <= whole * (1 + 1e-4) and lower == pytest.approx(whole, rel=1e-4)
+    c_whole = certify_statics(pk.positions, 32.0, 10.0, plan=None, with_margins=False)[0]
+    c_slab = certify_statics(pk.positions, 32.0, 10.0, plan=plan, with_margins=False)[0]
+    assert c_slab.method.startswith("slabs") and c_whole.method == "whole pack"
+    assert c_whole.mu_min * 0.99 <= c_slab.mu_min <= c_whole.mu_min * 1.011
+    below = 0.97 * c_whole.mu_min        # well below mu_min: both say no
+    assert not slabs.slab_pass(net, below, plan, residual=False).feasible
+    assert not admissible(net, below, residual=False).feasible
+
+
+def test_slabs_agree_with_the_whole_pack_on_an_inadmissible_pack():
+    """The raw growth (p_bridge 0.5) is not admissible at any mu (a bridge carries a later disk at
+    the top): the same verdict, found in the top window (exact); the slab residual bounds the least
+    residual from above (within 1 % here), every disk it names is one the whole programme names,
+    and mu_min = inf for both.  Pruned to admissible at 10, both say admissible (the slabs needed
+    merges: without them the loads from above left lower slabs infeasible)."""
+    pk = grow(GrowthParams(n=600, width=20, seed=3, p_bridge=0.5))
+    net = contact_network(pk.positions, 20.0)
+    whole = admissible(net, 10.0)
+    res = slabs.slab_pass(net, 10.0, slabs.SlabPlan(5.0, 2.5))
+    assert not whole.feasible and not res.feasible and res.exact
+    assert res.residual >= whole.residual * (1 - 1e-4)
+    assert res.residual == pytest.approx(whole.residual, rel=0.01)
+    named = set(np.flatnonzero(res.slack > 1e-6).tolist())
+    assert named and named <= set(whole.unbalanced.tolist())
+    c = certify_statics(pk.positions, 20.0, 10.0, plan=slabs.SlabPlan(5.0, 2.5), with_margins=False)[0]
+    assert not c.admissible and c.mu_min == math.inf and set(c.unbalanced) == named
+    keep, _ = prune_to_admissible(pk.positions, 20.0, 10.0, partner=pk.bridge_partner())
+    pruned = contact_network(pk.positions[keep], 20.0)
+    assert admissible(pruned, 10.0).feasible
+    assert slabs.slab_pass(pruned, 10.0, slabs.SlabPlan(5.0, 2.5)).feasible
+    assert not slabs.slab_pass(pruned, 10.0, slabs.SlabPlan(5.0, 2.5, merge=0)).feasible
+
+
+def test_plan_validation_and_auto_plan():
+    for bad in (0.2, -1.0, math.nan, math.inf, True, "3"):
+        with pytest.raises(UserError, match="slab height"):
+            slabs.SlabPlan(bad, 1.0)
+    with pytest.raises(UserError, match="slab buffer"):
+        slabs.SlabPlan(5.0, -1.0)
+    with pytest.raises(UserError, match="slab merge"):
+        slabs.SlabPlan(5.0, 1.0, merge=-1)
+    plan = slabs.SlabPlan.auto(100.0)
+    assert plan.height == pytest.approx(slabs.SLAB_DISKS / (slabs.DISKS_PER_AREA * 100.0))
+    assert plan.buffer == pytest.approx(plan.height / 2)
+    assert slabs.SlabPlan.auto(10_000.0).height == 4.0
