@@ -39,17 +39,27 @@ def main():
     ap.add_argument("--kick", type=float, default=0.0,
                     help="also relax the preloaded start with random initial velocities of this rms (sqrt(gD))")
     ap.add_argument("--out", default=None, help="also write the pack file (rvlp grow format)")
+    ap.add_argument("--pack", default=None, help="relax this pack file (from --out) instead of growing one; "
+                    "preloaded at its admissible_mu")
     ap.add_argument("--figures", default=None, metavar="PREFIX",
                     help="write PREFIX_forces.png (the certified pack's force network) and PREFIX_overlay_<run>.png")
     ap.add_argument("--view-height", type=float, default=None, help="figures: show y <= this (D)")
     a = ap.parse_args()
     mu_g = a.margin * a.mu
     t0, c0 = time.perf_counter(), time.process_time()
-    pk = grow(GrowthParams(n=a.n, width=a.width, seed=a.seed, p_bridge=a.p_bridge, mu_max=mu_g, admissible_mu=mu_g))
+    if a.pack:
+        from rvlp_hpc.growth.store import read_pack
+        pk = read_pack(a.pack)[0]
+        mu_g, a.width, a.seed, a.p_bridge = pk.params.admissible_mu, pk.width, pk.params.seed, pk.params.p_bridge
+        a.margin = mu_g / a.mu
+        pk.stats.setdefault("pruned_disks", pk.params.n - pk.n)
+        pk.stats.setdefault("prune_rounds", -1)
+    else:
+        pk = grow(GrowthParams(n=a.n, width=a.width, seed=a.seed, p_bridge=a.p_bridge, mu_max=mu_g, admissible_mu=mu_g))
     tg, cg = time.perf_counter() - t0, time.process_time() - c0
     band = band_limits(pk.positions, a.width, Band())
     phi = band_phi(pk.positions, a.width, *band)
-    print(f"load {os.getloadavg()[0]:.1f}; N {a.n} W {a.width:g} seed {a.seed} p_bridge {a.p_bridge:g}, grown at mu {mu_g:g}: "
+    print(f"load {os.getloadavg()[0]:.1f}; N {a.n if not a.pack else pk.params.n} W {a.width:g} seed {a.seed} p_bridge {a.p_bridge:g}, grown at mu {mu_g:g}: "
           f"{pk.n} disks after pruning {pk.stats['pruned_disks']} in {pk.stats['prune_rounds']} rounds, "
           f"bridge fraction {pk.bridge_fraction:.3f}, phi {phi:.4f} in [{band[0]:.1f}, {band[1]:.1f}] D; "
           f"growth + pruning {tg:.1f} s wall, {cg:.1f} s CPU", flush=True)

@@ -93,9 +93,12 @@ def grow(params: GrowthParams) -> Pack:
                 supports=np.column_stack([s1, s2]), mu_required=mu,
                 stats={k: int(v) for k, v in zip(STAT_NAMES, stats)})
     if math.isfinite(params.admissible_mu):
-        from rvlp_hpc.growth.certify import prune_to_admissible
+        from rvlp_hpc.growth.certify import WHOLE_PACK_MAX, prune_to_admissible
+        from rvlp_hpc.growth.slabs import SlabPlan
+        # large packs are checked slab by slab (linear cost; the pack left is admissible either way)
+        plan = SlabPlan.auto(pack.width) if pack.n > WHOLE_PACK_MAX else None
         keep, rounds = prune_to_admissible(pack.positions, pack.width, params.admissible_mu,
-                                           partner=pack.bridge_partner())
+                                           partner=pack.bridge_partner(), plan=plan)
         pack = pack.subset(keep)
         pack.stats.update(pruned_disks=int((~keep).sum()), prune_rounds=rounds)
     pack.wall_time = time.perf_counter() - t0

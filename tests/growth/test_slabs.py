@@ -97,6 +97,11 @@ def test_slabs_agree_with_the_whole_pack_on_an_inadmissible_pack():
     assert admissible(pruned, 10.0).feasible
     assert slabs.slab_pass(pruned, 10.0, slabs.SlabPlan(5.0, 2.5)).feasible
     assert not slabs.slab_pass(pruned, 10.0, slabs.SlabPlan(5.0, 2.5, merge=0)).feasible
+    # pruning located slab by slab (what grow() does above 5000 disks) leaves a whole-admissible pack
+    keep_s, _ = prune_to_admissible(pk.positions, 20.0, 10.0, partner=pk.bridge_partner(),
+                                    plan=slabs.SlabPlan(5.0, 2.5))
+    assert 0 < (~keep_s).sum() < 60
+    assert admissible(contact_network(pk.positions[keep_s], 20.0), 10.0).feasible
 
 
 def test_plan_validation_and_auto_plan():
