@@ -172,6 +172,8 @@ def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35):
         plan = slabs.SlabPlan.auto(w)
         (keep, rounds), tp = _cpu(prune_to_admissible, pk.positions, w, mu_g, partner=pk.bridge_partner(), plan=plan)
         pk = pk.subset(keep)
+        print(f"  N {n}: growth {tg:.1f} s CPU, pruning {tp:.0f} s CPU ({int((~keep).sum())} disks, {rounds} rounds); "
+              f"load {os.getloadavg()[0]:.1f}", flush=True)
         c, tc = _cpu(certify_statics, pk.positions, w, mu, plan=plan)
         c = c[0]
         print(f"| {n} | {w} | {tg:.1f} | {int((~keep).sum())} ({rounds}) | {tp:.0f} | {plan.height:.3g} + {plan.buffer:.3g} D | "

@@ -338,19 +338,21 @@ def is_admissible(net: ContactNetwork, mu: float, *, solver: str = DEFAULT_SOLVE
 
 
 def least_friction(net: ContactNetwork, *, rel_tol: float = 1e-2, mu_hi: float = MU_CEILING,
-                   mu_hint: float | None = None, solver: str = DEFAULT_SOLVER, feasible=None) -> float:
+                   mu_hint: float | None = None, solver: str = DEFAULT_SOLVER, feasible=None,
+                   hint_used: float | None = None) -> float:
     """The least mu at which the pack is admissible, by bisection on feasibility (geometric in mu
     above 1e-3, to ``rel_tol``); inf if it is not admissible even at ``mu_hi`` (some disk needs
     tension), 0 if it is frictionless-admissible.  ``mu_hint``: a mu known to be feasible
     (narrows the bracket).  A feasible solution at mu whose largest |T|/N is below mu lowers the
     upper end of the bracket to that ratio (it is an admissible solution there too).
     ``feasible``: mu -> (admissible?, least friction its solution uses); default the whole-pack
-    programme (slabs.py passes its slab-by-slab decision)."""
+    programme (slabs.py passes its slab-by-slab decision).  ``hint_used``: the friction a solution
+    at ``mu_hint`` uses, when the caller has solved it already (saves that programme)."""
     if feasible is None:
         def feasible(m):
             return _feasible(net, m, solver)
     hi = mu_hi if mu_hint is None else mu_hint
-    ok, used = feasible(hi)
+    ok, used = feasible(hi) if hint_used is None else (True, min(hi, hint_used))
     if not ok:
         if hi >= mu_hi:
             return math.inf
@@ -365,6 +367,14 @@ def least_friction(net: ContactNetwork, *, rel_tol: float = 1e-2, mu_hi: float =
         lo = 1e-3
         if feasible(lo)[0]:
             return lo
+        # halve down from the friction the solution uses: mu_min is usually within a factor 2 of it,
+        # so a bracket of ratio 2 costs ~2 programmes where [1e-3, hi] costs ~4 more bisections
+        while hi / 2 > lo:
+            ok, used = feasible(hi / 2)
+            if not ok:
+                lo = hi / 2
+                break
+            hi = max(min(hi / 2, used), lo)
     while hi / lo > 1 + rel_tol:
         mid = math.sqrt(lo * hi)
         ok, used = feasible(mid)
@@ -481,7 +491,8 @@ def certify_statics(positions, width: float, mu: float, *, with_margins: bool = 
         adm = admissible(net, mu, solver=solver)
         feasible, residual, unbalanced, fn = adm.feasible, adm.residual, adm.unbalanced, adm.fn
         nm = normal_margin(net, mu, solver=solver)[0] if (with_margins and feasible) else math.nan
-        mu_min = least_friction(net, mu_hint=mu if feasible else None, solver=solver)
+        mu_min = least_friction(net, mu_hint=mu if feasible else None, solver=solver,
+                                hint_used=mobilised_friction(adm.fn, adm.ft) if feasible else None)
         method = "whole pack"
     else:
         sp_ = slabs.slab_pass(net, mu, plan, solver=solver)
@@ -491,7 +502,8 @@ def certify_statics(positions, width: float, mu: float, *, with_margins: bool = 
         nm = (slabs.slab_pass(net, mu, plan, objective="margin", residual=False, solver=solver).margin
               if (with_margins and feasible) else math.nan)
         mu_min = least_friction(net, mu_hint=mu if feasible else None, solver=solver,
-                                feasible=slabs.slab_feasible(net, plan, solver))
+                                feasible=slabs.slab_feasible(net, plan, solver),
+                                hint_used=sp_.used if feasible else None)
         method = f"slabs of {plan.height:.3g} D + {plan.buffer:.3g} D buffer"
     return Certificate(mu=float(mu), n=net.n, contacts=len(net), admissible=feasible,
                        residual=residual, unbalanced=tuple(int(k) for k in unbalanced),
