@@ -9,6 +9,10 @@ bisection), wall time against N on one core; the DEM verdict is not included (se
 --compare [--pack PACK.h5 ...] N ...: the whole-pack programmes against the slab decomposition
 (slabs.py, SlabPlan.auto) on packs grown at mu_max = 5 (p_bridge 0.35) and pruned to admissible at 5
 (whole-pack pruning), and on the raw p_bridge 0.5 growth: verdict at mu = 10, margin, mu_min, CPU.
+--check PACK.h5 MU: the slab certificate of a stored pack (10^4 disks) checked against three
+whole-pack programmes: admissibility at MU, the margin, and feasibility at 0.99 x the slab mu_min
+(must be infeasible if the slab mu_min is within 1 % of the whole pack's; the whole pack is feasible
+at the slab mu_min by construction).
 --large N ...: the stay-put pack at scale: growth at mu_max = 5 (p_bridge 0.35, W = sqrt N), pruning
 to admissible at 5 slab by slab, and the certificate at mu = 10 (slabs), CPU time of each part.
 --series: packs grown and made admissible at mu = 5, certified at mu = 10 (statics and the DEM
@@ -154,6 +158,29 @@ def compare(args, mu=10.0, mu_g=5.0):
                   f"{c.normal_margin:.4g} | {c.mu_min:.4g} | {t:.1f} | {os.getloadavg()[0]:.1f} |", flush=True)
 
 
+def check(path, mu):
+    import os
+
+    from rvlp_hpc.growth import slabs
+    from rvlp_hpc.growth.certify import admissible, contact_network, is_admissible, normal_margin
+    from rvlp_hpc.growth.store import read_pack
+    pk = read_pack(path)[0]
+    plan = slabs.SlabPlan.auto(pk.width)
+    print(f"machine: {platform.node()}; {path}: N {pk.n}, W {pk.width:g}; mu {mu:g}; load {os.getloadavg()[0]:.1f}", flush=True)
+    (c, _, _), t = _cpu(certify_statics, pk.positions, pk.width, mu, plan=plan)
+    print(f"slabs ({c.method}): admissible {c.admissible} (exact {c.exact}), margin {c.normal_margin:.5g} mg, "
+          f"mu_min {c.mu_min:.5g}; {t:.0f} s CPU; load {os.getloadavg()[0]:.1f}", flush=True)
+    net = contact_network(pk.positions, pk.width)
+    a, t = _cpu(admissible, net, mu)
+    print(f"whole pack: admissible at {mu:g}: {a.feasible} ({t:.0f} s CPU)", flush=True)
+    m, t = _cpu(normal_margin, net, mu)
+    print(f"whole pack: margin {m[0]:.5g} mg ({t:.0f} s CPU)", flush=True)
+    if math.isfinite(c.mu_min) and c.mu_min > 0:
+        f, t = _cpu(is_admissible, net, 0.99 * c.mu_min)
+        print(f"whole pack: admissible at 0.99 x slab mu_min = {0.99 * c.mu_min:.5g}: {f} ({t:.0f} s CPU; load "
+              f"{os.getloadavg()[0]:.1f})", flush=True)
+
+
 def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35):
     """Growth + slab pruning + slab certificate of the stay-put pack, CPU time of each part."""
     import os
@@ -186,6 +213,9 @@ def main():
     args = sys.argv[1:]
     if args[:1] == ["--compare"]:
         compare(args[1:])
+        return
+    if args[:1] == ["--check"]:
+        check(args[1], float(args[2]))
         return
     if args[:1] == ["--large"]:
         large([int(float(a)) for a in args[1:]])

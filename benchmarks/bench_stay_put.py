@@ -90,6 +90,10 @@ def main():
         t0 = time.perf_counter()
         r = relax(pk.positions, a.width, a.mu, band, params=params, kind=pk.kind, preload=preload,
                   preload_mu=mu_g, velocities=v)
+        out = a.out or a.pack
+        if out and label == "preloaded":      # stored: `rvlp grow --certify OUT --mu MU` then uses this verdict
+            from rvlp_hpc.growth.store import write_relaxed
+            write_relaxed(out, r, overwrite=True)
         put = r.status == "settled" and abs(r.delta_phi) <= STAY_PUT_DPHI and r.mean_displacement <= STAY_PUT_DISP
         print(f"| {a.mu:g} | {a.margin:g} | {a.p_bridge:g} | {pk.n} | {pk.stats['pruned_disks']} | {pk.bridge_fraction:.3f} | "
               f"{label} | {r.phi_before:.4f} | {r.phi_after:.4f} | {r.delta_phi:+.5f} | "

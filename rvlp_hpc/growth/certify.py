@@ -458,6 +458,8 @@ class Certificate:
     mean_displacement: float = math.nan
     dem_mu_min: float = math.nan   # max |F_t|/F_n of the relaxed pack
     method: str = "whole pack"     # or "slabs of H D + B D buffer" (margin a lower bound, residual an upper one)
+    exact: bool = True             # the admissibility verdict is the whole pack's (slabs: feasible, or
+                                   # infeasible in a window from the top; else the decomposition's)
 
     @property
     def stays_put(self) -> bool:
@@ -493,10 +495,10 @@ def certify_statics(positions, width: float, mu: float, *, with_margins: bool = 
         nm = normal_margin(net, mu, solver=solver)[0] if (with_margins and feasible) else math.nan
         mu_min = least_friction(net, mu_hint=mu if feasible else None, solver=solver,
                                 hint_used=mobilised_friction(adm.fn, adm.ft) if feasible else None)
-        method = "whole pack"
+        method, exact = "whole pack", True
     else:
         sp_ = slabs.slab_pass(net, mu, plan, solver=solver)
-        feasible, fn = sp_.feasible, sp_.fn
+        feasible, fn, exact = sp_.feasible, sp_.fn, sp_.exact
         residual = 0.0 if feasible else sp_.residual
         unbalanced = np.zeros(0, np.int64) if feasible else np.flatnonzero(sp_.slack > RESIDUAL_TOL)
         nm = (slabs.slab_pass(net, mu, plan, objective="margin", residual=False, solver=solver).margin
@@ -508,4 +510,4 @@ def certify_statics(positions, width: float, mu: float, *, with_margins: bool = 
     return Certificate(mu=float(mu), n=net.n, contacts=len(net), admissible=feasible,
                        residual=residual, unbalanced=tuple(int(k) for k in unbalanced),
                        normal_margin=nm, mu_min=mu_min,
-                       lp_time=time.perf_counter() - t0, method=method), net, fn
+                       lp_time=time.perf_counter() - t0, method=method, exact=exact), net, fn

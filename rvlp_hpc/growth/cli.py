@@ -196,6 +196,9 @@ def run_certify(args) -> int:
         print(f"statically admissible at mu = {args.mu:g}: NO; least unbalanced force {cert.residual:.3g} mg "
               f"on {len(cert.unbalanced)} disks (heights "
               f"{', '.join(f'{pack.positions[k, 1]:.1f}' for k in cert.unbalanced[:8])} D)")
+        if not cert.exact:
+            print("  (not proven: the slab decomposition found no admissible forces, and the infeasible "
+                  "window did not reach the top of the pack; the whole-pack programme would decide)")
     print(f"mu_min (least friction for admissibility) = {cert.mu_min:.4g}")
     png = _png_path(args, os.path.splitext(args.certify)[0] + f"_forces_mu_{args.mu:g}.png")
     if png:

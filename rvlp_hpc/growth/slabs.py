@@ -116,7 +116,7 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
     inc = _incidence(net)
     x = np.zeros(2 * c)
     slack = np.zeros(n)
-    ok, exact, margin, solved = True, True, math.inf if objective == "margin" else math.nan, 0
+    ok, proven, margin, solved = True, False, math.inf if objective == "margin" else math.nan, 0
     last = int(slab.max()) if n else -1
     k = 0
     while k <= last:
@@ -131,7 +131,7 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
         if objective == "margin" and feasible:
             margin = min(margin, s_k)
         if not feasible:
-            ok, exact = False, exact and k0 == 0
+            ok, proven = False, proven or k0 == 0    # a window from the top: no loads, exact
             if not residual:
                 break
         nv = var.size      # keep the forces of the contacts of the window's own slabs
@@ -144,7 +144,7 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
     bal = np.repeat(slack <= RESIDUAL_TOL, 3)
     r = g @ x - b
     imbalance = float(np.max(np.abs(r[bal]))) if ok and bal.any() else math.nan
-    return SlabPass(ok, fn, ft, slack, margin if ok else math.nan, solved, imbalance, exact or ok)
+    return SlabPass(ok, fn, ft, slack, margin if ok else math.nan, solved, imbalance, ok or proven)
 
 
 def _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x, objective, floor, solver):

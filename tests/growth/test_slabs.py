@@ -91,7 +91,7 @@ def test_slabs_agree_with_the_whole_pack_on_an_inadmissible_pack():
     named = set(np.flatnonzero(res.slack > 1e-6).tolist())
     assert named and named <= set(whole.unbalanced.tolist())
     c = certify_statics(pk.positions, 20.0, 10.0, plan=slabs.SlabPlan(5.0, 2.5), with_margins=False)[0]
-    assert not c.admissible and c.mu_min == math.inf and set(c.unbalanced) == named
+    assert not c.admissible and c.exact and c.mu_min == math.inf and set(c.unbalanced) == named
     keep, _ = prune_to_admissible(pk.positions, 20.0, 10.0, partner=pk.bridge_partner())
     pruned = contact_network(pk.positions[keep], 20.0)
     assert admissible(pruned, 10.0).feasible
