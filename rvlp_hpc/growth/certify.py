@@ -385,6 +385,24 @@ def least_friction(net: ContactNetwork, *, rel_tol: float = 1e-2, mu_hi: float =
     return hi
 
 
+def cluster_culprits(ci, cj, bad):
+    """The disks to remove for the unbalanced disks ``bad`` (mask over disks) of a contact list
+    (ci, cj; cj = -1 floor): the unbalanced disks form clusters of touching disks, and of each
+    cluster and the disks touching it the latest (the largest id) goes."""
+    from scipy.sparse.csgraph import connected_components
+
+    n = bad.size
+    link = (cj >= 0) & bad[ci] & bad[np.maximum(cj, 0)]
+    graph = sp.csr_matrix((np.ones(int(link.sum())), (ci[link], cj[link])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    latest = np.full(label.max() + 1, -1)
+    np.maximum.at(latest, label[bad], np.flatnonzero(bad))
+    for a, b in ((ci, cj), (cj, ci)):     # ... or the latest disk touching the cluster
+        m = (a >= 0) & (b >= 0) & bad[np.maximum(a, 0)]
+        np.maximum.at(latest, label[a[m]], b[m])
+    return np.unique(latest[latest >= 0])
+
+
 def prune_to_admissible(positions, width: float, mu: float, *, partner=None, max_rounds: int = 1000,
                         solver: str = DEFAULT_SOLVER, plan=None):
     """Remove disks that cannot be balanced at mu until the rest is statically admissible.
@@ -395,39 +413,30 @@ def prune_to_admissible(positions, width: float, mu: float, *, partner=None, max
     that overloaded the others; e.g. a disk whose push leaves its supports unbalanced) is removed
     with its ``partner`` (the other disk of a bridge: partner[k] = -1 for none).  One disk per
     cluster, because the least residual need not be unique and an interior-point solution spreads
-    it over every disk that could carry it.  ``plan``: a slabs.SlabPlan locates the disks slab by
-    slab instead of by the whole-pack programme (linear cost; the pack it leaves is admissible, the
-    slab pass being exact when feasible).  Returns (keep mask, rounds)."""
-    from scipy.sparse.csgraph import connected_components
-
+    it over every disk that could carry it.  ``plan``: a slabs.SlabPlan prunes slab by slab from the
+    top instead (slabs.slab_pass with ``partner``: the same choice of disks, made in the slab where
+    the residual appears, and only the slabs whose forces the removal touched are solved again; the
+    pack it leaves is admissible, the assembled forces being an admissible network).  Returns (keep
+    mask, rounds: programmes that removed disks)."""
     p = np.asarray(positions, float)
+    if plan is not None:
+        from rvlp_hpc.growth.slabs import slab_pass
+        res = slab_pass(contact_network(p, width), mu, plan, partner=partner, solver=solver)
+        return ~res.removed, res.prune_rounds
     keep = np.ones(len(p), bool)
     for rounds in range(max_rounds):
         idx = np.flatnonzero(keep)
         net = contact_network(p[idx], width)
-        if plan is None:
-            g, b = cone_matrix(net, mu)
-            slack = _residual_programme(net, mu, g, b, solver)[2]     # one programme decides and locates
-        else:
-            from rvlp_hpc.growth.slabs import slab_pass
-            slack = slab_pass(net, mu, plan, solver=solver).slack
+        g, b = cone_matrix(net, mu)
+        slack = _residual_programme(net, mu, g, b, solver)[2]     # one programme decides and locates
         if slack.sum() <= RESIDUAL_TOL:
             return keep, rounds
         bad = slack > RESIDUAL_TOL
         if not bad.any():       # a residual spread thin (interior point): the feasibility programme decides
-            if (is_admissible(net, mu, solver=solver) if plan is None
-                    else slab_pass(net, mu, plan, residual=False, solver=solver).feasible):
+            if is_admissible(net, mu, solver=solver):
                 return keep, rounds
             bad = slack >= 0.5 * slack.max()
-        link = (net.j >= 0) & bad[net.i] & bad[np.maximum(net.j, 0)]
-        graph = sp.csr_matrix((np.ones(int(link.sum())), (net.i[link], net.j[link])), shape=(len(idx),) * 2)
-        _, label = connected_components(graph, directed=False)
-        latest = np.full(label.max() + 1, -1)
-        np.maximum.at(latest, label[bad], np.flatnonzero(bad))
-        for a, b in ((net.i, net.j), (net.j, net.i)):     # ... or the latest disk touching the cluster
-            m = (a >= 0) & (b >= 0) & bad[np.maximum(a, 0)]
-            np.maximum.at(latest, label[a[m]], b[m])
-        drop = idx[np.unique(latest[latest >= 0])]
+        drop = idx[cluster_culprits(net.i, net.j, bad)]
         keep[drop] = False
         if partner is not None:
             mate = np.asarray(partner)[drop]

@@ -75,6 +75,8 @@ class SlabPass:
     slabs: int              # windows solved (merges included; fewer if it stopped at an infeasible one)
     imbalance: float        # largest |force or torque imbalance| of a balanced disk, whole matrix
     exact: bool = True      # the verdict is the whole pack's (feasible, or infeasible from the top)
+    removed: np.ndarray | None = None   # pruning (``partner`` given): the disks removed
+    prune_rounds: int = 0   # windows that removed disks
 
     @property
     def residual(self) -> float:
@@ -96,38 +98,65 @@ def _incidence(net):
 
 
 def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residual: bool = True,
-              solver: str = DEFAULT_SOLVER) -> SlabPass:
+              partner=None, solver: str = DEFAULT_SOLVER) -> SlabPass:
     """Solve the slabs from the top at friction mu.  objective "load": least total normal force per
     slab; "margin": a lower bound of the max-min normal force (``SlabPass.margin``; _solve_window).
     A slab found infeasible with the loads from above is merged with the slab above (whose forces are
     solved again) up to ``plan.merge`` times; an infeasible window that reaches the top of the pack
     is a proof that the whole pack is not admissible (``SlabPass.exact``).  ``residual``: an
     infeasible window gets its least-residual forces and the pass goes on (the disks that need them,
-    like certify.admissible); else the pass stops there."""
+    like certify.admissible); else the pass stops there.
+
+    ``partner`` (array: the other disk of a bridge, -1 for none): prune instead.  In an infeasible
+    window the disks certify.cluster_culprits picks are removed with their partners, and the sweep
+    resumes at the highest slab whose fixed forces touched a removed disk (only that region is solved
+    again), until every window is feasible: ``SlabPass.removed`` is then the pruning, and the kept
+    disks' assembled forces are admissible."""
+    from rvlp_hpc.growth.certify import cluster_culprits
+
     if objective not in ("load", "margin"):
         raise ValueError(f"objective must be 'load' or 'margin', got {objective!r}")
     n, c = net.n, len(net)
     y = net.positions[:, 1]
     top = float(y.max()) if n else 0.0
     slab = np.floor((top - y) / plan.height).astype(np.int64)
+    jj = np.maximum(net.j, 0)
     # a contact belongs to the upper slab of its two disks: that slab's window fixes its force
-    owner = np.where(net.j >= 0, np.minimum(slab[net.i], slab[np.maximum(net.j, 0)]), slab[net.i])
+    owner = np.where(net.j >= 0, np.minimum(slab[net.i], slab[jj]), slab[net.i])
     g, b = cone_matrix(net, mu)
     inc = _incidence(net)
     x = np.zeros(2 * c)
     slack = np.zeros(n)
-    ok, proven, margin, solved = True, False, math.inf if objective == "margin" else math.nan, 0
+    alive, calive = np.ones(n, bool), np.ones(c, bool)
+    ok, proven, margin, solved, rounds = True, False, math.inf if objective == "margin" else math.nan, 0, 0
     last = int(slab.max()) if n else -1
     k = 0
     while k <= last:
         k0 = k
         while True:
             xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x,
-                                                          objective, margin, solver)
+                                                          objective, margin, solver, alive, calive)
             solved += 1
             if feasible or k0 == 0 or k - k0 >= plan.merge:
                 break
             k0 -= 1
+        if not feasible and partner is not None:
+            bad = np.zeros(n, bool)
+            bad[wd[sw > RESIDUAL_TOL]] = True
+            if not bad.any():
+                bad[wd[sw >= 0.5 * sw.max()]] = True
+            live = calive.copy()
+            drop = cluster_culprits(net.i[live], net.j[live], bad)
+            mate = np.asarray(partner)[drop]
+            drop = np.concatenate([drop, mate[mate >= 0]])
+            alive[drop] = False
+            gone = np.unique(inc[drop].indices)
+            gone = gone[calive[gone]]
+            calive[gone] = False
+            x[gone], x[c + gone] = 0.0, 0.0
+            rounds += 1
+            k = int(min(k0, owner[gone].min())) if gone.size else k0   # re-solve what leaned on them
+            continue
         if objective == "margin" and feasible:
             margin = min(margin, s_k)
         if not feasible:
@@ -141,20 +170,24 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
         slack[wd[mine]] = sw[mine]
         k += 1
     fn, ft = _forces(x, c, mu)
-    bal = np.repeat(slack <= RESIDUAL_TOL, 3)
+    bal = np.repeat((slack <= RESIDUAL_TOL) & alive, 3)
     r = g @ x - b
     imbalance = float(np.max(np.abs(r[bal]))) if ok and bal.any() else math.nan
-    return SlabPass(ok, fn, ft, slack, margin if ok else math.nan, solved, imbalance, ok or proven)
+    return SlabPass(ok, fn, ft, slack, margin if ok else math.nan, solved, imbalance, ok or proven,
+                    ~alive, rounds)
 
 
-def _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x, objective, floor, solver):
-    """The window of slabs k0..k and the buffer below them, with the forces of the contacts owned by
-    slabs above k0 as loads.  Returns (cone coordinates, slack, feasible, margin, var contacts,
-    window disks)."""
+def _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x, objective, floor, solver, alive, calive):
+    """The window of slabs k0..k and the buffer below them (disks still ``alive``), with the forces
+    of the contacts owned by slabs above k0 as loads.  Returns (cone coordinates, slack, feasible,
+    margin, var contacts, window disks)."""
     c = owner.size
     lo = top - (k + 1) * plan.height
-    wd = np.flatnonzero(((slab >= k0) & (slab <= k)) | ((slab > k) & (y >= lo - plan.buffer)))
+    wd = np.flatnonzero((((slab >= k0) & (slab <= k)) | ((slab > k) & (y >= lo - plan.buffer))) & alive)
+    if wd.size == 0:
+        return np.zeros(0), np.zeros(0), True, math.inf, np.zeros(0, np.int64), wd
     touch = np.unique(inc[wd].indices)
+    touch = touch[calive[touch]]
     above = owner[touch] < k0
     var, load = touch[~above], touch[above]
     rows = (3 * wd[:, None] + np.arange(3)).ravel()

@@ -97,10 +97,11 @@ def test_slabs_agree_with_the_whole_pack_on_an_inadmissible_pack():
     assert admissible(pruned, 10.0).feasible
     assert slabs.slab_pass(pruned, 10.0, slabs.SlabPlan(5.0, 2.5)).feasible
     assert not slabs.slab_pass(pruned, 10.0, slabs.SlabPlan(5.0, 2.5, merge=0)).feasible
-    # pruning located slab by slab (what grow() does above 5000 disks) leaves a whole-admissible pack
-    keep_s, _ = prune_to_admissible(pk.positions, 20.0, 10.0, partner=pk.bridge_partner(),
-                                    plan=slabs.SlabPlan(5.0, 2.5))
-    assert 0 < (~keep_s).sum() < 60
+    # pruning slab by slab from the top (what grow() does above 5000 disks, re-solving only the
+    # slabs a removal touches) removes the same disks here and leaves a whole-admissible pack
+    keep_s, rounds = prune_to_admissible(pk.positions, 20.0, 10.0, partner=pk.bridge_partner(),
+                                         plan=slabs.SlabPlan(5.0, 2.5))
+    assert rounds > 0 and np.array_equal(keep_s, keep)
     assert admissible(contact_network(pk.positions[keep_s], 20.0), 10.0).feasible
 
 
