@@ -9,6 +9,8 @@ switching gravity on for the whole pack at once.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import lsqr, splu
@@ -26,11 +28,7 @@ def _normal_rows(net, pos):
     overlap = np.empty(c)
     overlap[disk] = 1.0 - r
     overlap[~disk] = 0.5 - pos[net.i[~disk], 1]
-    k = np.arange(c)
-    rows = np.concatenate([k, k, k[disk], k[disk]])
-    cols = np.concatenate([2 * net.i, 2 * net.i + 1, 2 * net.j[disk], 2 * net.j[disk] + 1])
-    vals = np.concatenate([-d[:, 0], -d[:, 1], d[disk, 0], d[disk, 1]])
-    return d, overlap, sp.csr_matrix((vals, (rows, cols)), shape=(c, 2 * n))
+    return d, overlap, _rows(net.i, net.j, d, n)
 
 
 def _least_norm(b, rhs):
@@ -47,15 +45,32 @@ def preloaded_start(net, fn, ft, kn: float, kt: float, newton: int = 4):
     ``net`` a certify.ContactNetwork of the undeformed pack; fn, ft its contact forces (mg).  The
     displacement is found by Newton steps on the exact overlaps (the first, linear step leaves
     errors of order (tangential shift)^2 ~ 1e-6 D, i.e. ~ 1 mg at kn = 2e5)."""
+    from rvlp_hpc.growth.certify import CONTACT_TOL, contact_network
+
     c, n = len(net), net.n
     fn = np.nan_to_num(np.maximum(np.asarray(fn, float), 0.0))
     ft = np.nan_to_num(np.asarray(ft, float))
-    target = fn / kn
-    pos = net.positions.copy()
-    for _ in range(max(1, newton)):
-        normal, overlap, b = _normal_rows(net, pos)
-        pos = pos + _least_norm(b, target - overlap).reshape(n, 2)
+    # pairs within NEAR_GAP that do not touch: the displacement (the pack's elastic sag, up to 8e-3 D
+    # at 10^4 disks) must not close them, or the DEM starts with forces no network balances (measured:
+    # 14 such pairs at ~460 mg).  Those it would close are held at zero overlap, round after round.
+    near = contact_network(net.positions, net.width, tol=NEAR_GAP)
+    near = dataclasses.replace(near, **{k: getattr(near, k)[near.gap > CONTACT_TOL] for k in ("i", "j", "normal", "gap")})
+    held = np.zeros(len(near), bool)
+    pos = _displace(net, near, held, fn, kn, newton)
+    # the forces balance the undeformed pack; at the displaced one the normals have turned by up to
+    # ~1e-3 rad, i.e. ~0.1 mg on the 100 mg contacts at the bottom of a 10^4-disk pack (measured:
+    # mean net force 0.16 mg at the first DEM step): correct them by the least-norm change that
+    # balances the deformed pack, then displace again for the corrected overlaps
+    fn, ft = _rebalance(net, pos, fn, ft)
+    pos = _displace(net, near, held, fn, kn, newton)
+    for _ in range(NEAR_ROUNDS):
+        closing = _normal_rows(near, pos)[1] > 1e-9
+        if not np.any(closing & ~held):
+            break
+        held |= closing
+        pos = _displace(net, near, held, fn, kn, newton)
     normal, overlap, _ = _normal_rows(net, pos)
+    target = fn / kn
     resid = float(np.max(np.abs(overlap - target))) if c else 0.0
     # tangential springs: DEM pairs are (min, max) = (j, i) here; its elongation h = T t_c / kt
     t = np.column_stack([-normal[:, 1], normal[:, 0]])
@@ -66,6 +81,51 @@ def preloaded_start(net, fn, ft, kn: float, kt: float, newton: int = 4):
     floor_h = np.zeros(n)
     floor_h[net.i[~disk]] = ft[~disk] / kt
     return pos, (pi[order], pj[order], h[:, 0].copy(), h[:, 1].copy(), floor_h), resid
+
+
+NEAR_GAP = 0.02      # D: non-touching pairs this close are kept from closing by the preloaded start
+NEAR_ROUNDS = 5
+
+
+def _overlap_matrix(net, rows=None):
+    """B (len x 2N): the first-order change of the overlaps of ``net``'s pairs (those where ``rows``)
+    under disk displacements; the normal points from j (floor: (0, 1)) to i."""
+    sel = np.ones(len(net), bool) if rows is None else np.asarray(rows, bool)
+    return _rows(net.i[sel], net.j[sel], net.normal[sel], net.n)
+
+
+def _rows(i, j, d, n):
+    """Overlap increments = B du for pairs (i, j; j = -1 the floor) of unit normals d (j to i)."""
+    k = np.arange(i.size)
+    disk = j >= 0
+    r = np.concatenate([k, k, k[disk], k[disk]])
+    cols = np.concatenate([2 * i, 2 * i + 1, 2 * j[disk], 2 * j[disk] + 1])
+    vals = np.concatenate([-d[:, 0], -d[:, 1], d[disk, 0], d[disk, 1]])
+    return sp.csr_matrix((vals, (r, cols)), shape=(i.size, 2 * n))
+
+
+def _displace(net, near, held, fn, kn, newton):
+    """Positions where every contact's overlap is fn / kn and the ``held`` near pairs touch."""
+    both = dataclasses.replace(net, **{k: np.concatenate([getattr(net, k), getattr(near, k)[held]])
+                                       for k in ("i", "j", "normal", "gap")})
+    target = np.concatenate([fn / kn, np.zeros(int(held.sum()))])
+    pos = net.positions.copy()
+    for _ in range(max(1, newton)):
+        _, overlap, b = _normal_rows(both, pos)
+        pos = pos + _least_norm(b, target - overlap).reshape(net.n, 2)
+    return pos
+
+
+def _rebalance(net, pos, fn, ft):
+    """(fn, ft) plus the least-norm change that balances every disk with the normals at ``pos``
+    (normal forces kept >= 0)."""
+    from rvlp_hpc.growth.certify import equilibrium_matrix
+    normal = _normal_rows(net, pos)[0]
+    a, b = equilibrium_matrix(dataclasses.replace(net, positions=pos, normal=normal))
+    x = np.concatenate([fn, ft])
+    dx = lsqr(a, b - a @ x, atol=1e-12, btol=1e-12, iter_lim=20 * a.shape[1])[0]
+    c = len(net)
+    return np.maximum(fn + dx[:c], 0.0), ft + dx[c:]
 
 
 def compatible_forces(net, mu: float, kn: float, interior: float = 0.0, *, solver: str = "clarabel"):
@@ -80,12 +140,7 @@ def compatible_forces(net, mu: float, kn: float, interior: float = 0.0, *, solve
 
     c, n = len(net), net.n
     g, bvec = cone_matrix(net, mu)
-    k = np.arange(c)
-    disk = net.j >= 0
-    rows = np.concatenate([k, k, k[disk], k[disk]])
-    cols = np.concatenate([2 * net.i, 2 * net.i + 1, 2 * net.j[disk], 2 * net.j[disk] + 1])
-    vals = np.concatenate([-net.normal[:, 0], -net.normal[:, 1], net.normal[disk, 0], net.normal[disk, 1]])
-    bmat = sp.csr_matrix((vals, (rows, cols)), shape=(c, 2 * n))
+    bmat = _overlap_matrix(net)
     m = 3 * n
     eye_c = sp.identity(c, format="csr")
     top = sp.hstack([sp.csr_matrix((m, 2 * n)), g, sp.identity(m), -sp.identity(m)])
@@ -97,7 +152,6 @@ def compatible_forces(net, mu: float, kn: float, interior: float = 0.0, *, solve
     bounds = np.column_stack([lo, np.full(lo.size, np.inf)])
     a_ub = b_ub = None
     if interior > 0:
-        nv = a_eq.shape[1]
         a_eq = sp.hstack([a_eq, sp.csr_matrix((a_eq.shape[0], c))]).tocsr()
         cost = np.concatenate([cost, np.full(c, -1.0)])
         bounds = np.vstack([bounds, np.column_stack([np.zeros(c), np.full(c, interior)])])
@@ -105,7 +159,6 @@ def compatible_forces(net, mu: float, kn: float, interior: float = 0.0, *, solve
         sel2 = sp.hstack([sp.csr_matrix((c, 2 * n + c)), -eye_c, sp.csr_matrix((c, 2 * m)), eye_c])
         a_ub = sp.vstack([sel, sel2]).tocsr()
         b_ub = np.zeros(2 * c)
-        assert a_ub.shape[1] == nv + c
     # u' is free and only its image B u' is constrained (a loose pack has fewer contacts than 2N
     # translations): the tie-break picks the least-norm u' for the interior point
     tie = np.concatenate([np.full(2 * n, 1e-6), np.zeros(a_eq.shape[1] - 2 * n)])
