@@ -187,7 +187,8 @@ def run_certify(args) -> int:
         raise UserError(f"--certify needs --mu, a finite friction coefficient > 0 (got {args.mu!r})")
     pack, attrs = read_pack(args.certify)
     cert, net, fn = certify_statics(pack.positions, pack.width, args.mu)
-    print(f"{cert.n} disks, {cert.contacts} contacts (gap <= 1e-6 D, floor included); LPs {cert.lp_time:.1f} s")
+    print(f"{cert.n} disks, {cert.contacts} contacts (gap <= 1e-6 D, floor included); LPs {cert.lp_time:.1f} s "
+          f"({cert.method}{': margin a lower bound, residual an upper bound' if cert.method != 'whole pack' else ''})")
     if cert.admissible:
         print(f"statically admissible at mu = {args.mu:g}: yes; margin (max-min normal force) "
               f"{cert.normal_margin:.4g} mg")
@@ -195,6 +196,9 @@ def run_certify(args) -> int:
         print(f"statically admissible at mu = {args.mu:g}: NO; least unbalanced force {cert.residual:.3g} mg "
               f"on {len(cert.unbalanced)} disks (heights "
               f"{', '.join(f'{pack.positions[k, 1]:.1f}' for k in cert.unbalanced[:8])} D)")
+        if not cert.exact:
+            print("  (not proven: the slab decomposition found no admissible forces, and the infeasible "
+                  "window did not reach the top of the pack; the whole-pack programme would decide)")
     print(f"mu_min (least friction for admissibility) = {cert.mu_min:.4g}")
     png = _png_path(args, os.path.splitext(args.certify)[0] + f"_forces_mu_{args.mu:g}.png")
     if png:
