@@ -289,12 +289,14 @@ def test_store_does_not_depend_on_the_unit_sizes(tmp_path, reference, ranks, bat
 
 def test_kill_with_adaptive_units_and_resume_with_fixed_ones(tmp_path, reference):
     job = write_job(tmp_path / "job.toml", "run", batch_size=1, dispatcher_share=1e-6)
-    rvlp_run_killed_all(job, 2, cwd=tmp_path, fault="sediment.committed:3:1")
+    # the first commit of rank 1: with adaptive units rank 1 may get only two units of the 18
+    # sedimentations when they run fast (the mpio stage on a quiet machine ended before a third)
+    rvlp_run_killed_all(job, 2, cwd=tmp_path, fault="sediment.committed:1:1")
     assert unit_sizes(tmp_path / "run") == []            # killed before the stage's end
     job = write_job(tmp_path / "job.toml", "run", batch_size=2, dispatcher_share=0.0)
     r = rvlp_run(job, 3, cwd=tmp_path)
     assert r.returncode == 0, r.stderr + r.stdout
     assert "resuming campaign" in r.stdout
     done = int(r.stdout.split("(one start at one mu): 18 units, ")[1].split()[0])
-    assert done >= 3        # three units of rank 1 were committed before the kill
+    assert done >= 1        # a unit of rank 1 was committed before the kill
     assert_same_store(reference, tmp_path / "run" / "store.h5")
