@@ -25,23 +25,26 @@ def _peak(est):
     return p if math.isfinite(p) else None
 
 
-def alternative_peaks(store, mu, bin_width, *, delta=None, seed=0):
+def alternative_peaks(store, est, bin_width, *, seed=0):
     """{choice: phi of the maximum of the default estimate's S} for the alternative choices (None
-    where that analysis has no usable bin). Point estimates only (the closed-form sigma_S of the
-    design estimate is what the locator weights with; no bootstrap)."""
-    kw = {} if delta is None else {"delta": delta}
-    res = store.results[mu]
+    where that analysis has no usable bin), re-using the deduplications of `est` (the report's
+    estimate of these runs). Point estimates only (the closed-form sigma_S of the design estimate
+    is what the locator weights with; no bootstrap)."""
+    mu = est.mu
     out = {}
     for name, bw in (("bin_width_half", 0.5 * bin_width), ("bin_width_double", 2.0 * bin_width)):
         try:
-            out[name] = _peak(estimate_omega(store, mu, bin_width=bw, n_boot=0, seed=seed,
-                                             single_linkage_check=False, **kw))
+            out[name] = _peak(estimate_omega(store, mu, bin_width=bw, n_boot=0, seed=seed, dedup=est.dedup,
+                                             single_linkage_check=False))
         except AnalysisError:
             out[name] = None
     try:
-        single = deduplicate(res.positions[res.settled], store.width, linkage="single", **kw)
+        single = est.dedup_single
+        if single is None:
+            res = store.results[mu]
+            single = deduplicate(res.positions[res.settled], store.width, linkage="single")
         out["single_linkage"] = _peak(estimate_omega(store, mu, bin_width=bin_width, n_boot=0, seed=seed,
-                                                     dedup=single, linkage="single", **kw))
+                                                     dedup=single, linkage="single"))
     except AnalysisError:
         out["single_linkage"] = None
     return out

@@ -109,6 +109,8 @@ class OmegaEstimate:
     n_unsettled: int = 0
     n_distinct: int = 0
     n_distinct_single: int | None = 0   # connected components (single linkage), for comparison; None: not computed
+    dedup: object = None                # the DedupResult the states are (re-used by re-analyses of the same runs)
+    dedup_single: object = None         # the single-linkage DedupResult (None: not computed)
     uncovered_population: float = 0.0   # lattice configurations in strata without settled runs
     notes: list = field(default_factory=list)
 
@@ -481,6 +483,7 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         n_planned=int(res.planned),
         n_rows=int(res.n_rows), n_settled=n_settled, n_unsettled=int(res.n_rows - n_settled),
         n_distinct=int(n_cls), n_distinct_single=None if single is None else int(single.n_states),
+        dedup=dedup, dedup_single=single,
         uncovered_population=uncovered, notes=notes)
 
 

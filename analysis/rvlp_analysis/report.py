@@ -274,7 +274,7 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
         """The same phi_rlp under the other analysis choices (bin width x0.5, x2; single linkage)."""
         if peaks[m][0] is None or m not in fits or fits[m].estimator != choices.ESTIMATOR:
             return None
-        alt = choices.alternative_peaks(store, m, bin_width, seed=seed)
+        alt = choices.alternative_peaks(store, next(e for e in estimates if e.mu == m), bin_width, seed=seed)
         return {"offsets": choices.offsets(peaks[m][0], alt), "peaks": alt}
 
     syst = {m: psys.systematic(peaks[m][0], m, fits[m].estimator if m in fits else None, phi_convention,
