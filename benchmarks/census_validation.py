@@ -2,7 +2,7 @@
 campaign's own sampling design.
 
     .venv/bin/python benchmarks/census_validation.py RUN_DIR [--starts 1 2 5 10] [--repeats 50]
-        [--strata 40] [--subset FILE.npz] [--figure FILE.png]
+        [--strata 40] [--subset FILE.npz] [--figure FILE.png] [--abundant 5 10 20]
 
 RUN_DIR is a census campaign (every lattice-stable configuration sedimented, e.g. N = 6:
 jobs/census_n6.toml): its deduplicated minima give the exact number of distinct states per phi bin
@@ -29,7 +29,7 @@ from rvlp_analysis import entropy as ent
 from rvlp_analysis import heterogeneity as het
 from rvlp_analysis import peak_systematic as psys
 from rvlp_analysis.dedup import deduplicate
-from rvlp_analysis.omega import estimate_omega
+from rvlp_analysis.omega import DEFAULT_ABUNDANT_HITS, design_estimator_name, estimate_omega, with_design
 from rvlp_analysis.store import Design
 from runtools import machine_line, parse_and_open
 
@@ -90,9 +90,10 @@ LOCATORS = {"new": ent.peak_location, "old": ent.top_bin_peak}
 
 
 def locator_rows(m, runs, hits, errors, covered, widths):
-    """Markdown rows (one per locator) and the calibration entry of one allocation."""
+    """Markdown rows (one per locator, or design estimate scored with the `new` locator) and the
+    calibration entry of one allocation (the LOCATORS on the default estimate only)."""
     rows, entry = [], {"starts_per_stratum": m, "runs": runs, "hits_per_minimum_median": round(hits, 4)}
-    for name in LOCATORS:
+    for name in errors:
         err = np.asarray(errors[name], float)
         fin = err[np.isfinite(err)]
         stats = {"replicates": len(err), "within_0.01": float(np.mean(np.abs(err) <= 0.01 + 1e-9)),
@@ -101,17 +102,22 @@ def locator_rows(m, runs, hits, errors, covered, widths):
                  "error_q975": float(np.percentile(fin, 97.5)) if len(fin) else None,
                  "ci_coverage": float(np.mean(covered[name])),
                  "ci_width_median": float(np.nanmedian(widths[name]))}
-        entry[name] = {k: (round(v, 5) if isinstance(v, float) else v) for k, v in stats.items()}
+        if name in LOCATORS:
+            entry[name] = {k: (round(v, 5) if isinstance(v, float) else v) for k, v in stats.items()}
         rows.append(f"| {m} | {name} | {100 * stats['within_0.01']:.0f} % | {stats['median_error']:+.4f} | "
                     f"[{stats['error_q025']:+.3f}, {stats['error_q975']:+.3f}] | "
                     f"{100 * stats['ci_coverage']:.0f} % | {stats['ci_width_median']:.3f} |")
     return rows, entry
 
 
-def intervals(est, name, cv_band=None):
+def intervals(est, name, cv_band=None, variants=None):
     """(value, lo, hi) per bin of one estimator: 95 % intervals (one-sided [lo, inf) where the
-    estimator has no finite value but a lower limit)."""
+    estimator has no finite value but a lower limit). `abundA` / `abundA_cv`: the design estimate
+    with the abundance split at A hits (variants[A], omega.with_design), uncorrected / corrected."""
     z = 1.96
+    if name.startswith("abund"):
+        a_, _, cv = name[5:].partition("_")
+        return intervals(variants[int(a_)], "design_cv" if cv else "design", cv_band)
     if name == "design":
         return est.design, est.design_lo95, est.design_hi95
     if name == "design_cv":
@@ -134,6 +140,24 @@ def intervals(est, name, cv_band=None):
 
 
 ESTIMATORS = ("design_cv", "design", "design_ht", "occ", "omega", "eq1", "chao", "first")
+
+
+def abundance_names(thresholds):
+    return tuple(n for a_ in thresholds for n in (f"abund{a_}_cv", f"abund{a_}"))
+
+
+def bias_rows(m, phi, truth, logs):
+    """Markdown rows: per occupied bin, mean ln(estimate / D) over the replicates where the
+    estimate is finite (and the fraction of replicates where it is), one column per estimator."""
+    rows = []
+    for j in np.nonzero(truth > 0)[0]:
+        cells = []
+        for v in logs.values():
+            col = np.asarray(v)[:, j]
+            fin = np.isfinite(col)
+            cells.append(f"{np.mean(col[fin]):+.2f} ({100 * fin.mean():.0f} %)" if fin.any() else f"— (0 %)")
+        rows.append(f"| {m} | {phi[j]:.3f} | {int(truth[j])} | " + " | ".join(cells) + " |")
+    return rows
 
 
 def figure(path, phi, truth, hill, cv, vals, true_peak, hill_peak, title):
@@ -200,12 +224,20 @@ def main(argv=None):
     ap.add_argument("--figure-starts", type=int, default=40, help="starts per stratum shown in --figure")
     ap.add_argument("--subset-mu", type=float, default=1.0, help="mu of the subset (default 1)")
     ap.add_argument("--cv-json", help="write the census CV(phi) table (json) here")
+    ap.add_argument("--abundant-hits", type=lambda t: None if t.lower() == "none" else int(t),
+                    default=DEFAULT_ABUNDANT_HITS, metavar="A|none",
+                    help="abundance threshold of the default design estimate scored as `design` (and "
+                         f"calibrated by --peak-json); default {DEFAULT_ABUNDANT_HITS}, none = unsplit")
+    ap.add_argument("--abundant", type=int, nargs="*", default=[],
+                    help="also score the design estimate with the abundance split at these thresholds A "
+                         "(states hit >= A times counted as seen; omega.design_estimate)")
     ap.add_argument("--peak-json", help="add this census's argmax-error calibration (the default "
                     "estimator, new and old locator) to this json table (analysis/rvlp_analysis/"
                     "phi_rlp_systematic.json)")
     a, store = parse_and_open(ap, argv)
     design, start_stratum = campaign_design(store, a.strata)
-    print(f"{machine_line()}; "
+    print(f"{machine_line()}; default design estimate scored as `design`: "
+          f"{design_estimator_name(a.abundant_hits)}; "
           f"census {a.run_dir}: N = {store.lattice.n}, {store.lattice.total:,} lattice configurations; "
           f"campaign design: {len(design.population)} strata (make_strata with {a.strata}), "
           f"populations {int(design.population.min())}–{int(design.population.max())}\n")
@@ -256,6 +288,7 @@ def main(argv=None):
             print(f"| {m} | {int(np.minimum(m, design.population).sum())} | {np.median(lam):.2f} "
                   f"[{np.percentile(lam, 10):.2f}, {np.percentile(lam, 90):.2f}] |")
         print()
+        names = ESTIMATORS + abundance_names(a.abundant)
         print("| starts/stratum | estimator | bins with a value (of occupied) | median est/truth | 16–84 % | "
               "φ of max S: mean ± s.d. | \\|error\\| ≤ 0.01 | 95 % interval covers truth (bins) |")
         print("|---|---|---|---|---|---|---|---|")
@@ -263,29 +296,41 @@ def main(argv=None):
         pair_rows = []
         fig_vals = {}
         loc_rows, loc_entries = [], []
+        bias_names = ("design",) + tuple(f"abund{a_}" for a_ in a.abundant)
+        bias_table = []
         for m in a.starts:
-            rows = {k: {"lr": [], "peak": [], "cov": [], "n": []} for k in ESTIMATORS}
+            rows = {k: {"lr": [], "peak": [], "cov": [], "n": []} for k in names}
             pairs = []
-            loc_err = {k: [] for k in LOCATORS}
-            loc_cov = {k: [] for k in LOCATORS}
-            loc_width = {k: [] for k in LOCATORS}
+            loc_names = tuple(LOCATORS) + tuple(f"abund{a_}" for a_ in a.abundant)
+            loc_err = {k: [] for k in loc_names}
+            loc_cov = {k: [] for k in loc_names}
+            loc_width = {k: [] for k in loc_names}
+            logs = {k: [] for k in bias_names}
             for _ in range(a.repeats):
                 sub = subsample(store, mu, design, start_stratum, m, rng)
-                est = estimate_omega(sub, mu, edges=edges, n_boot=a.n_boot, single_linkage_check=False)
+                est = estimate_omega(sub, mu, edges=edges, n_boot=a.n_boot, single_linkage_check=False,
+                                     abundant_hits=a.abundant_hits)
                 pairs.extend(est.n_pairs[est.n_runs > 0])
                 # phi_rlp exactly as the report computes it from the default estimate
-                s, e, boot, bad = ent.estimate_series(est, "design")
-                for name, locate in LOCATORS.items():
+                variants = {a_: with_design(est, sub, a_) for a_ in a.abundant}
+                scored = [(name, est, locate) for name, locate in LOCATORS.items()]
+                scored += [(f"abund{a_}", v, ent.peak_location) for a_, v in variants.items()]
+                for name, e_, locate in scored:
+                    s, e, boot, bad = ent.estimate_series(e_, "design")
                     pk, (lo, hi) = ent.peak_interval(phi, s, e, boot, bad, locator=locate)
                     loc_err[name].append(pk - true_peak)
                     loc_cov[name].append(bool(lo - 1e-9 <= true_peak <= hi + 1e-9))
                     loc_width[name].append(hi - lo)
+                for name, e_ in [("design", est)] + [(f"abund{a_}", v) for a_, v in variants.items()]:
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        logs[name].append(np.where(np.isfinite(e_.design) & (e_.design > 0) & (truth > 0),
+                                                   np.log(e_.design / np.where(truth > 0, truth, 1.0)), np.nan))
                 if m == a.figure_starts:
                     for k in ("design", "occ"):
                         fig_vals.setdefault(k, []).append(np.where(np.isfinite(getattr(est, k)) & (getattr(est, k) > 0),
                                                                    getattr(est, k), np.nan))
-                for k in ESTIMATORS:
-                    v, lo, hi = intervals(est, k, band)
+                for k in names:
+                    v, lo, hi = intervals(est, k, band, variants)
                     occupied = (truth > 0) & (est.n_runs > 0)
                     use = occupied & np.isfinite(v) & (v > 0)
                     rows[k]["lr"].extend(np.log10(v[use] / truth[use]))
@@ -299,7 +344,8 @@ def main(argv=None):
                                      loc_err, loc_cov, loc_width)
             loc_rows.extend(r_)
             loc_entries.append(entry)
-            for k in ESTIMATORS:
+            bias_table.extend(bias_rows(m, phi, truth, logs))
+            for k in names:
                 r = rows[k]
                 lr = np.asarray(r["lr"])
                 pk = np.asarray(r["peak"], float)
@@ -322,8 +368,15 @@ def main(argv=None):
               "95 % interval covers the true maximum | median interval width |")
         print("|---|---|---|---|---|---|---|")
         print("\n".join(loc_rows))
+        if a.abundant:
+            print("\nBias of log D^ per bin: mean ln(D^/D) over the replicates where D^ is finite (in brackets: "
+                  "the fraction of replicates where it is; design = the unsplit estimate, abundA = split at A hits)\n")
+            print("| starts/stratum | phi bin | states D | " + " | ".join(bias_names) + " |")
+            print("|---|---|---|" + "---|" * len(bias_names))
+            print("\n".join(bias_table))
         if a.peak_json:
-            psys.write_calibration(a.peak_json, store.lattice.n, mu, true_peak, true_maximum(phi, hill), loc_entries)
+            psys.write_calibration(a.peak_json, store.lattice.n, mu, true_peak, true_maximum(phi, hill), loc_entries,
+                                   estimator=design_estimator_name(a.abundant_hits))
         if a.figure and fig_vals:
             path = a.figure.replace(".png", f"_mu{mu:g}.png")
             figure(path, phi, truth, hill, cvb, fig_vals, true_peak, true_maximum(phi, hill),

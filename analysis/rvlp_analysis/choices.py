@@ -35,7 +35,7 @@ def alternative_peaks(store, est, bin_width, *, seed=0):
     for name, bw in (("bin_width_half", 0.5 * bin_width), ("bin_width_double", 2.0 * bin_width)):
         try:
             out[name] = _peak(estimate_omega(store, mu, bin_width=bw, n_boot=0, seed=seed, dedup=est.dedup,
-                                             single_linkage_check=False))
+                                             single_linkage_check=False, abundant_hits=est.abundant_hits))
         except AnalysisError:
             out[name] = None
     try:
@@ -44,7 +44,8 @@ def alternative_peaks(store, est, bin_width, *, seed=0):
             res = store.results[mu]
             single = deduplicate(res.positions[res.settled], store.width, linkage="single")
         out["single_linkage"] = _peak(estimate_omega(store, mu, bin_width=bin_width, n_boot=0, seed=seed,
-                                                     dedup=single, linkage="single"))
+                                                     dedup=single, linkage="single",
+                                                     abundant_hits=est.abundant_hits))
     except AnalysisError:
         out["single_linkage"] = None
     return out

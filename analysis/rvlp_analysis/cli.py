@@ -82,6 +82,30 @@ def _seed(text):
     return _number(text, minimum=0, integer=True)
 
 
+def _abundant_hits(text):
+    """--abundant-hits: an integer >= 2, or 'none' (no abundance split)."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 2:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 2 or 'none', got {text!r}")
+    return v
+
+
+class _Default:
+    """--abundant-hits not given: omega.DEFAULT_ABUNDANT_HITS (imported late: numba). Not a string,
+    so argparse does not pass it through the type."""
+
+    def __repr__(self):
+        return "omega.DEFAULT_ABUNDANT_HITS"
+
+
+_DEFAULT = _Default()
+
+
 def _models(args):
     """{"label": model} for tapping: the paper's fit, or a run's measured S (and its fit)."""
     from . import entropy as ent
@@ -102,9 +126,13 @@ def _models(args):
 
 
 def cmd_report(args):
+    from .omega import DEFAULT_ABUNDANT_HITS
     from .report import run_report
+    if args.abundant_hits is _DEFAULT:
+        args.abundant_hits = DEFAULT_ABUNDANT_HITS
     s = run_report(args.run_dir, bin_width=args.bin_width, n_boot=args.bootstrap, seed=args.seed,
-                   mus=args.mu, force=args.force, phi_convention=args.phi_convention)
+                   mus=args.mu, force=args.force, phi_convention=args.phi_convention,
+                   abundant_hits=args.abundant_hits)
     out = os.path.join(args.run_dir, "analysis")
     if args.json:
         # exactly the summary.json just written, for pipelines (`... --json | jq .phi_peak`)
@@ -117,6 +145,7 @@ def cmd_report(args):
             ps = "no estimate" if p is None else f"{what} = {p:.4f}" + (
                 "" if ci is None or None in ci else f" [{ci[0]:.4f}, {ci[1]:.4f}]")
             print(f"mu = {m:g}: {nd} distinct states, {ps}")
+        print(f"design estimate: {s['design_estimator']} (abundant_hits = {s['abundant_hits']})")
         print(f"wrote {out}/report.md, summary.json and {len(s['figures'])} figures")
     return 0
 
@@ -239,6 +268,10 @@ def build_parser():
     r.add_argument("--phi-convention", choices=["h2y", "band", "surface"], default="h2y",
                    help="volume fraction of a pack: h = 2<y> (default), a band from the floor to the "
                         "surface's lowest point, or the mean free-surface height (docs/analysis.md)")
+    r.add_argument("--abundant-hits", type=_abundant_hits, default=_DEFAULT, metavar="A|none",
+                   help="abundance split of the default design estimate: states hit >= A times in a bin are "
+                        "counted, the rest estimated (default: omega.DEFAULT_ABUNDANT_HITS; 'none' = the "
+                        "unsplit equal-basin estimate of issue 11; docs/analysis.md)")
     r.set_defaults(func=cmd_report)
 
     for name, func, helptext in (("tapping", cmd_tapping, "tap sequence and steady state (Eq. 2)"),

@@ -96,12 +96,16 @@ def corrected(est, band):
     UNcorrected estimate (Hill-2 <= D for any basins: CV = 0 is the one value no calibration is
     needed for, and bins of single-configuration basins have it) to the statistical upper limit
     at the high CV of the band. Bins without a repeat keep their lower limit (the equal-basin
-    one, which unequal basins only make more conservative) and no upper limit."""
+    one, which unequal basins only make more conservative) and no upper limit.
+    With the abundance split (omega.design_estimate, abundant_hits) only the estimated rare part
+    D^ - d_abundant is corrected: the abundant states are counted, not estimated."""
     _, mid_cv, hi_cv = band
-    v = est.design * (1.0 + mid_cv ** 2)
+    ab = getattr(est, "design_abundant", None)
+    ab = np.zeros(len(est.design)) if ab is None else ab
+    v = ab + (est.design - ab) * (1.0 + mid_cv ** 2)
     fin = np.isfinite(est.design)
     lo = np.where(fin, est.design_lo95, np.maximum(est.occ_lo95, est.n_obs))
-    hi = np.where(fin, est.design_hi95 * (1.0 + hi_cv ** 2), np.inf)
+    hi = np.where(fin, ab + (est.design_hi95 - ab) * (1.0 + hi_cv ** 2), np.inf)
     return v, lo, hi
 
 

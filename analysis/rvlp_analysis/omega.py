@@ -64,6 +64,10 @@ from .dedup import DELTA, deduplicate, deduplicate_linkages
 from .errors import AnalysisError, AnalysisWarning
 from .store import Store
 
+# the abundance threshold A of the default design estimate (None: the unsplit estimate of issue 11);
+# 5: chosen on the three censuses (docs/analysis.md, "Abundance split")
+DEFAULT_ABUNDANT_HITS = 5
+
 
 @dataclass
 class OmegaEstimate:
@@ -98,6 +102,12 @@ class OmegaEstimate:
     design_hi95: np.ndarray = None
     design_basin: np.ndarray = None  # c^: configurations per state seen by a run
     boot_design: np.ndarray = None  # (B, bins) log-normal parametric replicates (for phi_peak's CI)
+    design_estimator: str = "design"  # which design estimate the design* fields hold (DESIGN_ESTIMATORS)
+    abundant_hits: int | None = None  # its abundance threshold A (None: no split)
+    design_abundant: np.ndarray = None  # states counted as seen per bin (hit >= A times; 0 without the split)
+    design_equal: np.ndarray = None   # the unsplit equal-basin estimate (= design when abundant_hits is None)
+    design_equal_lo95: np.ndarray = None
+    design_equal_hi95: np.ndarray = None
     design_ht: np.ndarray = None    # the same with design-weighted runs: T^^2/(T^ + 2P^) (inf: no repeat)
     design_ht_lo95: np.ndarray = None
     design_ht_hi95: np.ndarray = None
@@ -345,8 +355,11 @@ def chao_lin(f, n, q):
 
 def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boot=200, seed=0,
                    flag_ratio=0.1, delta=DELTA, dedup=None, linkage="greedy",
-                   single_linkage_check=True) -> OmegaEstimate:
+                   single_linkage_check=True, abundant_hits=DEFAULT_ABUNDANT_HITS) -> OmegaEstimate:
     """Both estimators of Omega_mu(phi) for friction `mu` of `store`.
+
+    abundant_hits: the abundance threshold A of the default design estimate (`design_estimate`;
+    None: the unsplit equal-basin estimate of issue 11, kept in `design_equal` in any case).
 
     single_linkage_check=False skips the connected-components count kept for comparison
     (`n_distinct_single` is then None): on an exact census, where hundreds of configurations end
@@ -401,11 +414,9 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         edges = default_edges(cls_phi, bin_width)
     edges = np.asarray(edges, float)
     nb = len(edges) - 1
-    cb = np.clip(np.searchsorted(edges, cls_phi, side="right") - 1, -1, nb)
-    inside = (cb >= 0) & (cb < nb) & (cls_phi < edges[-1])
-    if not np.all(inside):
-        notes.append(f"mu = {mu:g}: {int((~inside).sum())} states outside the phi bins, ignored")
-    cbi = np.where(inside, cb, nb)          # overflow bin nb, dropped
+    cbi = _state_bins(cls_phi, edges)
+    if np.any(cbi == nb):
+        notes.append(f"mu = {mu:g}: {int((cbi == nb).sum())} states outside the phi bins, ignored")
     run_bin = cbi[cls]
 
     pair_cells = _PairCells(cls, strat, n_cls, k)
@@ -462,12 +473,10 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
     for j in range(nb):
         occ[j], occ_err[j] = occupancy_mle(n_runs[j], n_obs[j])
     boot_occ = occupancy_bootstrap(n_runs, occ, n_boot, rng)
-    des = design_estimate(cls, strat, pop, m, cbi, nb)
+    des_equal = design_estimate(cls, strat, pop, m, cbi, nb)
+    des = des_equal if abundant_hits is None else design_estimate(cls, strat, pop, m, cbi, nb,
+                                                                   abundant_hits=abundant_hits)
     des_ht = design_estimate(cls, strat, pop, m, cbi, nb, run_weights="ht")
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        sig_log = np.where(np.isfinite(des.est) & (des.est > 0), des.err / np.where(des.est > 0, des.est, 1.0), 0.0)
-        boot_design = des.est[None, :] * np.exp(sig_log[None, :] * rng.standard_normal((n_boot, nb))
-                                                - 0.5 * sig_log[None, :] ** 2)
     occ_lo95 = np.array([occupancy_lower(r, o) for r, o in zip(n_runs, n_obs)])
     return OmegaEstimate(
         mu=mu, edges=edges, first=first, pair=pair, omega=omega, omega_err=sd(boot),
@@ -475,8 +484,8 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         chao=chao, chao_err=chao_err, f1=f1, f2=f2, boot_omega=boot, eq1=first - pair,
         eq1_err=sd(boot_eq1), boot_eq1=boot_eq1, omega_lo95=omega_lo95,
         n_pairs=n_pairs.astype(np.int64), occ=occ, occ_err=occ_err, occ_lo95=occ_lo95,
-        boot_occ=boot_occ, design=des.est, design_err=des.err, design_lo95=des.lo95,
-        design_hi95=des.hi95, design_basin=des.basin, boot_design=boot_design,
+        boot_occ=boot_occ, **_design_fields(des, abundant_hits, n_boot, rng),
+        design_equal=des_equal.est, design_equal_lo95=des_equal.lo95, design_equal_hi95=des_equal.hi95,
         design_ht=des_ht.est, design_ht_lo95=des_ht.lo95, design_ht_hi95=des_ht.hi95,
         transition=np.bincount(strat * (nb + 1) + run_bin, minlength=k * (nb + 1)).reshape(k, nb + 1)[:, :nb],
         stratum_runs=np.bincount(store.starts.stratum[res.start_id], minlength=k),
@@ -485,6 +494,50 @@ def estimate_omega(store: Store, mu: float, *, edges=None, bin_width=0.01, n_boo
         n_distinct=int(n_cls), n_distinct_single=None if single is None else int(single.n_states),
         dedup=dedup, dedup_single=single,
         uncovered_population=uncovered, notes=notes)
+
+
+def _state_bins(state_phi, edges):
+    """Bin of every state (len(edges) - 1 = outside the bins, dropped)."""
+    nb = len(edges) - 1
+    cb = np.clip(np.searchsorted(edges, state_phi, side="right") - 1, -1, nb)
+    inside = (cb >= 0) & (cb < nb) & (state_phi < edges[-1])
+    return np.where(inside, cb, nb)
+
+
+def _design_fields(des, abundant_hits, n_boot, rng):
+    """The OmegaEstimate fields of one DesignEstimate, with its log-normal parametric replicates."""
+    nb = len(des.est)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        sig_log = np.where(np.isfinite(des.est) & (des.est > 0), des.err / np.where(des.est > 0, des.est, 1.0), 0.0)
+        boot = des.est[None, :] * np.exp(sig_log[None, :] * rng.standard_normal((n_boot, nb))
+                                         - 0.5 * sig_log[None, :] ** 2)
+    return dict(design=des.est, design_err=des.err, design_lo95=des.lo95, design_hi95=des.hi95,
+                design_basin=des.basin, boot_design=boot, design_abundant=des.abundant,
+                abundant_hits=abundant_hits, design_estimator=design_estimator_name(abundant_hits))
+
+
+def design_estimator_name(abundant_hits):
+    """'design' (unsplit equal-basin) or 'design_abundA' (abundance split at A hits)."""
+    return "design" if abundant_hits is None else f"design_abund{int(abundant_hits)}"
+
+
+def with_design(est: OmegaEstimate, store: Store, abundant_hits, *, seed=0) -> OmegaEstimate:
+    """A copy of `est` whose design* fields hold the design estimate with threshold `abundant_hits`
+    (same runs, states and bins; the other estimators unchanged): to compare thresholds without
+    re-running the deduplication and the bootstraps."""
+    from dataclasses import replace
+    res = store.results[est.mu]
+    ok = res.settled
+    strat = store.starts.stratum[res.start_id[ok]]
+    pop = store.design.population
+    m = np.bincount(strat, minlength=len(pop)).astype(float)
+    cls = est.dedup.labels
+    size = np.bincount(cls, minlength=est.dedup.n_states)
+    cbi = _state_bins(np.bincount(cls, weights=res.phi[ok], minlength=est.dedup.n_states) / size, est.edges)
+    des = design_estimate(cls, strat, pop, m, cbi, len(est.edges) - 1, abundant_hits=abundant_hits)
+    n_boot = 0 if est.boot_design is None else est.boot_design.shape[0]
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(round(est.mu * 1e6)), 13)))
+    return replace(est, **_design_fields(des, abundant_hits, n_boot, rng))
 
 
 def lattice_density(store: Store, edges):
@@ -506,6 +559,7 @@ class DesignEstimate:
     hi95: np.ndarray
     basin: np.ndarray      # c^ = 1 + sum_i x_i / n: mean basin size seen by a run (also without a repeat)
     first: np.ndarray      # T^ (Horvitz-Thompson number of configurations in the bin)
+    abundant: np.ndarray = None  # states counted as seen (hit >= abundant_hits times; 0 without the split)
 
 
 def run_other_weights(strat, population, m):
@@ -518,7 +572,7 @@ def run_other_weights(strat, population, m):
     return other, same
 
 
-def design_estimate(cls, strat, population, m, state_bin, nb, run_weights="equal"):
+def design_estimate(cls, strat, population, m, state_bin, nb, run_weights="equal", abundant_hits=None):
     """Design-aware equal-basin estimate of the number of states per bin.
 
     cls: state of every settled run; strat: its stratum; population[k] = N_k, m[k] = settled runs
@@ -531,56 +585,74 @@ def design_estimate(cls, strat, population, m, state_bin, nb, run_weights="equal
     the fractions differ); "ht" with the design weights N_k/m_k, which makes D^ = T^^2/(T^ + 2 P^).
     With unequal basins the "ht" form estimates the Hill number (sum c)^2 / sum c^2 = D / (1 + CV^2)
     of the bin at every coverage (CV: coefficient of variation of the basin sizes over the bin's
-    states); the "equal" form estimates the same if basin sizes do not depend on the stratum."""
+    states); the "equal" form estimates the same if basin sizes do not depend on the stratum.
+
+    abundant_hits=A (the abundance split, in the spirit of Chao & Lee's ACE): the states of a bin
+    hit by >= A settled runs are counted as seen, one each, and taken out of T^, x and n; the
+    remaining (rare) states, seen or not, get the equal-basin estimate of their own runs:
+      D^ = d_abundant + T^_rare / c^_rare.
+    A few huge basins then no longer set the basin size of the many small ones. The abundant
+    states add no variance (they are counted, not estimated): the linearisation runs over the rare
+    states only. A bin whose rare states were all hit once has D^ = inf (only bounded from below,
+    as any bin without a repeat); a bin without rare states has D^ = d_abundant exactly."""
     strat = np.asarray(strat)
     cls = np.asarray(cls)
     n_cls = len(state_bin)
     other, same = run_other_weights(strat, population, m)
     k = len(other)
-    w = other[strat]                                         # N_k/m_k: HT weight of a run
     key = cls * k + strat
     hk = np.bincount(key, minlength=n_cls * k).reshape(n_cls, k).astype(float)
     h = hk.sum(axis=1)
     v = np.ones(k) if run_weights == "equal" else other            # weight of a run of stratum k
     if run_weights not in ("equal", "ht"):
         raise ValueError(f"run_weights must be 'equal' or 'ht', got {run_weights!r}")
+    if abundant_hits is not None and int(abundant_hits) < 2:
+        raise ValueError(f"abundant_hits must be >= 2 (or None: no split), got {abundant_hits!r}")
     t_state = (hk * other[None, :]).sum(axis=1)              # HT configurations per state
     # per state: sum_i v_i x_i = sum_l v_l h_sl [(t_s - h_sl N_l/m_l) + (h_sl - 1)(N_l-1)/(m_l-1)]
     x_state = (v[None, :] * hk * ((t_state[:, None] - hk * other[None, :])
                                   + np.clip(hk - 1.0, 0, None) * same[None, :])).sum(axis=1)
     h_w = (hk * v[None, :]).sum(axis=1)                      # weighted runs per state
     sb = np.asarray(state_bin)
+    abundant = (h >= abundant_hits) if abundant_hits is not None else np.zeros(n_cls, bool)
     inside = sb < nb
-    nbins = lambda v: np.bincount(sb[inside], weights=v[inside], minlength=nb)[:nb]
+    rare = inside & ~abundant
+    nbins = lambda v, use=rare: np.bincount(sb[use], weights=v[use], minlength=nb)[:nb]
     n = nbins(h_w)
     x = nbins(x_state)
     t = nbins(t_state)
-    d = nbins(np.ones(n_cls))
-    repeat = nbins((h >= 2).astype(float)) > 0
-    out = DesignEstimate(*(np.zeros(nb) for _ in range(5)), first=t)
+    d = nbins(np.ones(n_cls), inside)                        # states seen (rare and abundant)
+    d_ab = nbins(np.ones(n_cls), inside & abundant)
+    d_rare = d - d_ab
+    repeat = nbins((h >= 2).astype(float)) > 0               # a rare state hit twice
+    out = DesignEstimate(*(np.zeros(nb) for _ in range(5)), first=nbins(t_state, inside), abundant=d_ab)
     with np.errstate(divide="ignore", invalid="ignore"):
         c = 1.0 + x / np.where(n > 0, n, 1.0)
-        est = t / c
-    # linearisation over observed states: D = t / (1 + x/n), z_s = dD/dt t_s + dD/dx x_s + dD/dn h_s
+        est = d_ab + t / c
+    # linearisation over observed rare states: D = d_ab + t / (1 + x/n),
+    # z_s = dD/dt t_s + dD/dx x_s + dD/dn h_s
     with np.errstate(divide="ignore", invalid="ignore"):
         dt_ = 1.0 / c
         dx_ = -t / (c * c * np.where(n > 0, n, 1.0))
         dn_ = t * x / (c * c * np.where(n > 0, n, 1.0) ** 2)
     var = np.zeros(nb)
     for j in np.nonzero(repeat)[0]:
-        sel = sb == j
+        sel = (sb == j) & rare
         z = dt_[j] * t_state[sel] + dx_[j] * x_state[sel] + dn_[j] * h_w[sel]
         var[j] = float(np.sum((z - z.mean()) ** 2)) * sel.sum() / max(sel.sum() - 1, 1)
     for j in range(nb):
         if d[j] == 0:
             continue
-        out.basin[j] = c[j]
+        out.basin[j] = c[j] if d_rare[j] > 0 else 0.0
+        if d_rare[j] == 0:                     # every state of the bin counted
+            out.est[j] = out.lo95[j] = out.hi95[j] = d[j]
+            continue
         if not repeat[j]:
             out.est[j] = out.err[j] = out.hi95[j] = np.inf
             out.lo95[j] = d[j]
             continue
         out.est[j], out.err[j] = est[j], np.sqrt(var[j])
-        extra = max(est[j] - d[j], 0.0)
+        extra = max(est[j] - d[j], 0.0)        # = D^_rare - d_rare
         if extra <= 1e-9 * max(est[j], 1.0) or var[j] <= 0:
             out.lo95[j] = out.hi95[j] = est[j]
         else:

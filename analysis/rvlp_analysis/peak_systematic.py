@@ -28,21 +28,33 @@ import os
 from . import heterogeneity as het
 
 CALIBRATION = os.path.join(os.path.dirname(__file__), "phi_rlp_systematic.json")
-CALIBRATED_ESTIMATOR = "design"
+# the design estimate of issue 11 (no abundance split): its entries carry no "estimator" key
+UNSPLIT = "design"
 
 
-def write_calibration(path, n, mu, true_peak, hill2_peak, allocations):
+def calibration_key(n, mu, estimator):
+    """Table key of one census's calibration for one design estimate (omega.design_estimator_name)."""
+    return het.census_key(n, mu) + ("" if estimator == UNSPLIT else f",{estimator}")
+
+
+def write_calibration(path, n, mu, true_peak, hill2_peak, allocations, estimator=UNSPLIT):
     """Add (or replace) one census's argmax-error calibration (`allocations`: one dict per starts
-    per stratum with the `new` and `old` locators' error statistics) in the table at `path`."""
-    het.update_table(path, het.census_key(n, mu),
-                     {"n": int(n), "mu": float(mu), "true_peak": round(float(true_peak), 5),
+    per stratum with the `new` and `old` locators' error statistics) of the design estimate
+    `estimator` in the table at `path`; the other estimators' entries are kept."""
+    het.update_table(path, calibration_key(n, mu, estimator),
+                     {"n": int(n), "mu": float(mu), "estimator": estimator, "true_peak": round(float(true_peak), 5),
                       "hill2_peak": round(float(hill2_peak), 5), "allocations": allocations})
 
 
-def nearest_censuses(table, mu):
-    """Keys of the censuses whose friction is nearest to `mu` (in log mu): heterogeneity and the
-    crystal bins depend on friction, so a low-mu phi_rlp is calibrated on the low-mu census."""
-    cens = {k: r for k, r in table.items() if k.startswith("N=")}
+def _estimator_of(row):
+    return row.get("estimator", UNSPLIT)
+
+
+def nearest_censuses(table, mu, estimator=UNSPLIT):
+    """Keys of the censuses calibrated for `estimator` whose friction is nearest to `mu` (in log
+    mu): heterogeneity and the crystal bins depend on friction, so a low-mu phi_rlp is calibrated on
+    the low-mu census."""
+    cens = {k: r for k, r in table.items() if k.startswith("N=") and _estimator_of(r) == estimator}
     if not cens:
         return []
     dist = {k: abs(math.log(r["mu"] / mu)) for k, r in cens.items()}
@@ -50,13 +62,17 @@ def nearest_censuses(table, mu):
     return sorted(k for k, d in dist.items() if d <= best + 1e-9)
 
 
-def heterogeneity_band(table, mu, locator="new"):
-    """(lo, hi, census keys used) of truth - estimate over the censuses nearest in mu."""
+def heterogeneity_band(table, mu, locator="new", estimator=UNSPLIT):
+    """(lo, hi, census keys used) of truth - estimate over the censuses nearest in mu. The Hill-2
+    offset (the unsplit estimate's limit at full coverage) is included for the unsplit estimate
+    only: with the abundance split every state of a census with >= A configurations is counted at
+    full coverage, so that limit is the true count (offset 0, in the band anyway)."""
     offsets, used = [0.0], []
-    for key in nearest_censuses(table, mu):
+    for key in nearest_censuses(table, mu, estimator):
         row = table[key]
         used.append(key)
-        offsets.append(row["true_peak"] - row["hill2_peak"])
+        if estimator == UNSPLIT:
+            offsets.append(row["true_peak"] - row["hill2_peak"])
         offsets.extend(-a[locator]["median_error"] for a in row["allocations"]
                        if a[locator]["median_error"] is not None)
     return min(offsets), max(offsets), used
@@ -86,11 +102,12 @@ def systematic(phi_rlp, mu, estimator, convention, table, analysis=None):
         return None, None, "no phi_rlp"
     if table is None:
         return None, None, "no calibration table"
-    if estimator != CALIBRATED_ESTIMATOR:
-        return None, None, (f"the band is calibrated for the {CALIBRATED_ESTIMATOR!r} estimate, "
+    calibrated = sorted({_estimator_of(r) for k, r in table.items() if k.startswith("N=")})
+    if estimator not in calibrated:
+        return None, None, (f"the band is calibrated for the {', '.join(map(repr, calibrated))} estimate, "
                             f"phi_rlp is of {estimator!r}")
     try:
-        h_lo, h_hi, used = heterogeneity_band(table, mu)
+        h_lo, h_hi, used = heterogeneity_band(table, mu, estimator=estimator)
         c_lo, c_hi = convention_band(table, phi_rlp, convention)
     except (KeyError, TypeError, ValueError) as exc:
         return None, None, f"calibration table unusable ({exc.__class__.__name__}: {exc})"

@@ -17,7 +17,7 @@ from . import choices
 from . import peak_systematic as psys
 from . import loose_end
 from .errors import AnalysisError, AnalysisNote, AnalysisWarning
-from .omega import default_edges, estimate_omega, lattice_density
+from .omega import DEFAULT_ABUNDANT_HITS, default_edges, design_estimator_name, estimate_omega, lattice_density
 from .phi_convention import with_convention
 from .reportlock import ReportLock
 from .store import open_store
@@ -129,17 +129,18 @@ def fit_verdict(fit, name):
     return None
 
 
-def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=False, phi_convention="h2y"):
+def run_report(run_dir, *, bin_width=0.01, n_boot=200, seed=0, mus=None, force=False, phi_convention="h2y",
+               abundant_hits=DEFAULT_ABUNDANT_HITS):
     run_dir = os.fspath(run_dir)
     if not os.path.isdir(run_dir):
         raise AnalysisError(f"{run_dir}: not a run directory")
     _check_writable(run_dir)
     with ReportLock(run_dir):        # one report writes analysis/ at a time
         return _run_report(run_dir, bin_width=bin_width, n_boot=n_boot, seed=seed, mus=mus, force=force,
-                           phi_convention=phi_convention)
+                           phi_convention=phi_convention, abundant_hits=abundant_hits)
 
 
-def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention):
+def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention, abundant_hits):
     raw = open_store(run_dir)
     store = with_convention(raw, phi_convention)
     out = os.path.join(run_dir, "analysis")
@@ -159,7 +160,7 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
             notes.append(msg)
             warnings.warn(msg, AnalysisWarning, stacklevel=2)
             continue
-        est = estimate_omega(store, m, bin_width=bin_width, n_boot=n_boot, seed=seed)
+        est = estimate_omega(store, m, bin_width=bin_width, n_boot=n_boot, seed=seed, abundant_hits=abundant_hits)
         notes.extend(est.notes)
         estimates.append(est)
         try:
@@ -277,7 +278,12 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
         alt = choices.alternative_peaks(store, next(e for e in estimates if e.mu == m), bin_width, seed=seed)
         return {"offsets": choices.offsets(peaks[m][0], alt), "peaks": alt}
 
-    syst = {m: psys.systematic(peaks[m][0], m, fits[m].estimator if m in fits else None, phi_convention,
+    by_mu = {e.mu: e for e in estimates}
+
+    def calibrated_name(m):       # the design fit is of the estimate's own design estimator
+        f = fits[m].estimator if m in fits else None
+        return by_mu[m].design_estimator if f == "design" else f
+    syst = {m: psys.systematic(peaks[m][0], m, calibrated_name(m), phi_convention,
                                peak_table, choice_spread(m)) for m in mus_done}
     if fitted_mu:
         figs["fig1b"] = figures.fig1b(os.path.join(out, FIGURE_FILES["fig1b"]), fitted_mu,
@@ -304,6 +310,8 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
         "phi_rlp_systematic_reason": [syst[m][2] for m in mus_done],
         "phi_rlp_systematic_source": psys.source(peak_table),
         "estimator": [fits[m].estimator if m in fits else None for m in mus_done],
+        "design_estimator": design_estimator_name(abundant_hits),
+        "abundant_hits": abundant_hits,
         "phi_peak_by_estimator": {repr(m): {k: (None if v is None else {"peak": fnum(v[0]), "ci": list(map(fnum, v[1]))})
                                             for k, v in robust[m].items()} for m in mus_done},
         "power_law": {repr(m): (None if m not in fits else
@@ -344,6 +352,8 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention)
                                 "design_lo95": [fnum(v) for v in e.design_lo95],
                                 "design_hi95": [fnum(v) for v in e.design_hi95],
                                 "design_basin": [fnum(v) for v in e.design_basin],
+                                "design_abundant": [int(v) for v in e.design_abundant],
+                                "design_equal": [fnum(v) for v in e.design_equal],
                                 "heterogeneity_corrected": corrected_series(e),
                                 "omega": e.omega.tolist(),
                                 "omega_err": e.omega_err.tolist(), "first": e.first.tolist(),
@@ -421,12 +431,13 @@ def _report_md(store, estimates, fits, summary, robust, loose):
              "bound on the number of states), Ω̂ = design-aware equal-basin estimate (bins where a "
              "state was hit twice), Ω_lb = max(Eq. (1), Hill-2 bound) (equal to T in bins without a "
              f"coincidence, which dominate its sum). Crystal: φ_f ≥ {CRYSTAL_PHI}.\n")
-    L.append("| μ | planned | settled | unsettled | distinct (single) | coincident pairs | Σ T | Σ Ω̂ | Σ Ω_lb | Σ Chao–Lin | bins with Eq. (1) < 0 | crystal | φ_f: min, 0.1 %, 1 %, median |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("| μ | planned | settled | unsettled | distinct (single) | coincident pairs | abundant | Σ T | Σ Ω̂ | Σ Ω_lb | Σ Chao–Lin | bins with Eq. (1) < 0 | crystal | φ_f: min, 0.1 %, 1 %, median |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for e in estimates:
         lz = loose[e.mu]
         L.append(f"| {e.mu:g} | {e.n_planned} | {e.n_settled} | {e.n_unsettled} ({100 * lz['unsettled_fraction']:.2f} %) | "
-                 f"{e.n_distinct} ({e.n_distinct_single}) | {int(e.n_pairs.sum()):,} | {e.first.sum():.3g} | "
+                 f"{e.n_distinct} ({e.n_distinct_single}) | {int(e.n_pairs.sum()):,} | {int(e.design_abundant.sum())} | "
+                 f"{e.first.sum():.3g} | "
                  f"{e.design[np.isfinite(e.design)].sum():.3g} | {e.omega.sum():.3g} | {e.chao.sum():.3g} | "
                  f"{int(((e.eq1 < 0) & (e.n_runs > 0)).sum())} of {int((e.n_runs > 0).sum())} | "
                  f"{100 * lz['crystal_fraction']:.1f} % | {lz['min']:.3f}, {lz['q001']:.3f}, {lz['q01']:.3f}, {lz['median']:.3f} |")
@@ -530,6 +541,14 @@ def _report_md(store, estimates, fits, summary, robust, loose):
              "D/(1 + CV²), below the true count D. summary.json's `heterogeneity_corrected` multiplies by "
              "(1 + CV²) with CV calibrated on exact censuses (band in `cv_band`). Bins where no state was "
              "hit twice only bound Ω from below (triangles in Fig. 1a).")
+    A = summary.get("abundant_hits")
+    L.append(f"- Default estimate of this report: `{summary['design_estimator']}`. " + (
+        "No abundance split (the unsplit equal-basin estimate)." if A is None else
+        f"Abundance split at A = {A} hits: the states of a bin hit by ≥ {A} runs are counted (one each, "
+        "no variance) and taken out; the equal-basin estimate is applied to the remaining, rare states "
+        "only, so a few huge basins (ordered structures) no longer set the basin size of the many "
+        f"small ones (column *abundant* above; `rvlp-analyze report --abundant-hits none` gives the "
+        "unsplit estimate).") + " docs/analysis.md, Estimator 0.")
     L.append("- The zeros φ_rvlp and φ_rcp of the fitted form are extrapolations where log Ω → 0 (one state "
              "per bin), sensitive to the bin width and to the few runs of the edge bins.")
     L.append("- Our DEM is a re-implementation (Silbert et al. 2001 contact model; parameters in /dem); "

@@ -30,7 +30,7 @@ def _peak(phi, val, err=None):
         return ent.peak_location(phi, s, err / val)
 
 
-def _replicates(m, repeats, seed=11):
+def _replicates(m, repeats, seed=11, abundant_hits=omega.DEFAULT_ABUNDANT_HITS):
     z = np.load(DATA)
     stratum, label, sphi, pop, edges = z["stratum"], z["label"], z["state_phi"], z["population"], z["edges"]
     nb = len(edges) - 1
@@ -44,13 +44,13 @@ def _replicates(m, repeats, seed=11):
         rows = np.concatenate([rng.choice(r, min(m, len(r)), replace=False) for r in rows_of])
         mk = np.bincount(stratum[rows], minlength=len(pop))
         u, cls = np.unique(label[rows], return_inverse=True)
-        des = omega.design_estimate(cls, stratum[rows], pop, mk, sb[u], nb)
+        des = omega.design_estimate(cls, stratum[rows], pop, mk, sb[u], nb, abundant_hits=abundant_hits)
         n_obs = np.bincount(sb[u], minlength=nb)
         n_runs = np.bincount(sb[label[rows]], minlength=nb)
         occ_lo = np.array([omega.occupancy_lower(n, d) if not np.isfinite(e) else d
                            for n, d, e in zip(n_runs, n_obs, des.est)])
         v, lo, hi = het.corrected(SimpleNamespace(design=des.est, design_lo95=des.lo95, design_hi95=des.hi95,
-                                                  occ_lo95=occ_lo, n_obs=n_obs), band)
+                                                  design_abundant=des.abundant, occ_lo95=occ_lo, n_obs=n_obs), band)
         yield phi, truth, des, n_runs, v, lo, hi
 
 
@@ -65,5 +65,7 @@ def test_design_estimator_finds_the_maximum_and_covers_under_equal_allocation():
         cover.extend(((lo <= truth) & (truth <= hi))[occupied])
     errs = np.asarray(errs)
     assert true_peak == np.float64(true_peak) and abs(true_peak - 0.637) < 0.002
-    assert np.mean(errs <= 0.01) >= 0.90          # measured 0.98 (0.92 with the pre-issue-11 top_bin_peak)
-    assert np.mean(cover) >= 0.88                 # measured 0.95 (95 % intervals with the systematic band)
+    # measured with the default abundance split (A = 5): 1.00 and 0.94; unsplit (abundant_hits=None):
+    # 0.98 (0.92 with the pre-issue-11 top_bin_peak) and 0.98
+    assert np.mean(errs <= 0.01) >= 0.90
+    assert np.mean(cover) >= 0.88                 # 95 % intervals with the systematic band
