@@ -51,7 +51,10 @@ def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
         ax.legend(fontsize=8, loc="lower left")
         ax.grid(alpha=0.3, which="both")
     axes[0].set_ylabel(r"states per bin of width 0.01")
-    title = ("Fig. 1a: dots = distinct minima (design-aware equal-basin, 95%); triangles = 95% lower\n"
+    hits = {e.abundant_hits for e in estimates}
+    split = "" if hits == {None} else \
+        f", abundance split at A = {'/'.join(str(h) for h in sorted(hits, key=lambda h: h or 0))} hits"
+    title = (f"Fig. 1a: dots = distinct minima (design-aware equal-basin{split}, 95%); triangles = 95% lower\n"
              "limit where no state was hit twice; thin lines = first term T (upper bound); dashed = fit")
     if n_panels == 1:
         axes[0].set_title(title, fontsize=8)

@@ -118,7 +118,8 @@ def test_tapping_and_eos_from_a_run(run_dir, capsys):
     assert d["2.0"]["distinct"] <= d["2.0"]["settled"]
 
 
-@pytest.mark.parametrize("kind", ["missing", "text", "hdf5", "truncated", "dupe", "nosettled", "flag", "convention"])
+@pytest.mark.parametrize("kind", ["missing", "text", "hdf5", "truncated", "dupe", "nosettled", "flag", "convention",
+                                  "abundant"])
 def test_bad_input_one_line_exit_2(run_dir, tmp_path, kind):
     d = tmp_path / "bad"
     d.mkdir()
@@ -145,6 +146,8 @@ def test_bad_input_one_line_exit_2(run_dir, tmp_path, kind):
         args = ["tapping", "--entropy", "paper", "--dphi", "-1"]
     elif kind == "convention":
         args = ["report", str(run_dir), "--phi-convention", "top"]
+    elif kind == "abundant":                 # A = 1 would count every state seen: no rare part
+        args = ["report", str(run_dir), "--abundant-hits", "1"]
     r = _run(*args)
     assert r.returncode == 2, (kind, r.stdout, r.stderr)
     lines = [l for l in r.stderr.splitlines() if not l.startswith("rvlp-analyze: warning:")]

@@ -99,6 +99,26 @@ def test_systematic_band_from_a_calibration_table(tmp_path):
     assert comp["convention"] == pytest.approx([0.75 * (1 / 1.045 - 1), 0.75 * (1.05 / 1.045 - 1)])
 
 
+def test_split_estimate_is_calibrated_on_its_own_entries_without_the_hill2_offset(tmp_path):
+    """Entries of the abundance-split estimate (key suffix, "estimator") serve that estimate only;
+    its band has no Hill-2 offset (the split tends to the true count at full coverage)."""
+    table = dict(_table(tmp_path))
+    table["N=8,mu=1,design_abund5"] = {"n": 8, "mu": 1.0, "estimator": "design_abund5", "true_peak": 0.681,
+                                       "hill2_peak": 0.638, "allocations": [{"new": {"median_error": -0.004}},
+                                                                           {"new": {"median_error": 0.002}}]}
+    band, comp, why = psys.systematic(0.74, 1.0, "design_abund5", "h2y", table)
+    assert why is None and comp["censuses"] == ["N=8,mu=1,design_abund5"]
+    assert comp["heterogeneity"] == pytest.approx([-0.002, 0.004])
+    _, comp, _ = psys.systematic(0.74, 1.0, "design", "h2y", table)        # the unsplit entries as before
+    assert "N=8,mu=1,design_abund5" not in comp["censuses"] and comp["heterogeneity"][1] == pytest.approx(0.043)
+    why = psys.systematic(0.74, 1.0, "design_abund3", "h2y", table)[2]
+    assert why.startswith("the band is calibrated for") and "design_abund5" in why
+    path = tmp_path / "w.json"
+    psys.write_calibration(str(path), 8, 1.0, 0.681, 0.638, [], estimator="design_abund5")
+    psys.write_calibration(str(path), 8, 1.0, 0.681, 0.638, [])
+    assert set(psys.load(str(path))) == {"N=8,mu=1,design_abund5", "N=8,mu=1"}
+
+
 def test_systematic_is_null_with_a_reason_where_it_cannot_be_computed(tmp_path):
     table = _table(tmp_path)
     assert psys.systematic(0.7, 1.0, "omega", "h2y", table)[2].startswith("the band is calibrated for")
@@ -117,6 +137,10 @@ def test_committed_calibration_table_has_the_censuses_and_the_conventions():
             assert a["new"]["replicates"] >= 50 and 0 <= a["new"]["within_0.01"] <= 1
     band, comp, why = psys.systematic(0.74, 1.0, "design", "h2y", table)
     assert why is None and band[0] <= 0 < band[1]
+    from rvlp_analysis.omega import DEFAULT_ABUNDANT_HITS, design_estimator_name
+    default = design_estimator_name(DEFAULT_ABUNDANT_HITS)        # the report's default is calibrated
+    band, comp, why = psys.systematic(0.74, 1.0, default, "h2y", table)
+    assert why is None and band[0] <= 0 < band[1] and all(k.endswith(default) for k in comp["censuses"])
 
 
 def test_analysis_choices_add_to_the_band(tmp_path):
