@@ -87,7 +87,7 @@ def main():
     if a.unloaded:
         runs.append(("unloaded", False, None))
     for label, preload, v in runs:
-        t0 = time.perf_counter()
+        t0, c1 = time.perf_counter(), time.process_time()
         r = relax(pk.positions, a.width, a.mu, band, params=params, kind=pk.kind, preload=preload,
                   preload_mu=mu_g, velocities=v)
         out = a.out or a.pack
@@ -99,6 +99,9 @@ def main():
               f"{label} | {r.phi_before:.4f} | {r.phi_after:.4f} | {r.delta_phi:+.5f} | "
               f"{r.mean_displacement:.2g} | {r.max_displacement:.2g} | {100 * r.moved_fraction:.1f} % | {r.status} "
               f"({r.sim_time:.1f} τ) | {r.mu_min:.3g} | {'yes' if put else 'no'} | {time.perf_counter() - t0:.0f} |", flush=True)
+        if preload:
+            print(f"  preloaded network at mu {mu_g:g}: {r.preload_residual:.3g} mg unbalanced; preload + DEM "
+                  f"{time.process_time() - c1:.0f} s CPU; load {os.getloadavg()[0]:.1f}", flush=True)
         if a.figures:
             from rvlp_hpc.growth.plot import plot_overlay
             tag = label.split()[0] + ("_kick" if v is not None else "")

@@ -20,6 +20,7 @@ infeasibility of a nearly admissible pack is the slow case.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -79,6 +80,37 @@ def contact_network(positions, width: float, tol: float = CONTACT_TOL) -> Contac
         i=np.concatenate([i, fl]).astype(np.int64), j=np.concatenate([j, np.full(fl.size, -1)]).astype(np.int64),
         normal=np.vstack([d / r[:, None], np.tile([0.0, 1.0], (fl.size, 1))]),
         gap=np.concatenate([r - 1.0, p[fl, 1] - 0.5]))
+
+
+def without_closed_rows(net: ContactNetwork) -> ContactNetwork:
+    """``net`` without the horizontal contacts of closed rows: a row of disks at one height whose
+    horizontal contacts form a ring around the periodic box (a cycle; e.g. the floor row of an
+    integer width, which the growth completes).  The ring's overlaps sum to zero in a box of fixed
+    width, so elastic disks whose contacts all stay closed (the compatible forces of the preloaded
+    start, preload.compatible_forces) carry no force on it, while rigid disks can: a floor disk
+    loaded off-centre by one disk above is balanced by the rigid programme through ring forces the
+    preloaded start cannot have (measured: the 10^4-disk pack whose relaxation collapsed from
+    exactly such a disk; docs/growth.md).  Dropping them is conservative (the DEM could load the
+    ring by opening one of its contacts); the programmes that prune and certify packs for the
+    DEM use this network."""
+    from scipy.sparse.csgraph import connected_components
+
+    flat = np.flatnonzero((net.j >= 0) & (np.abs(net.normal[:, 1]) <= ROW_TOL))
+    if flat.size == 0:
+        return net
+    graph = sp.csr_matrix((np.ones(flat.size), (net.i[flat], net.j[flat])), shape=(net.n, net.n))
+    _, label = connected_components(graph, directed=False)
+    edges = np.bincount(label[net.i[flat]], minlength=label.max() + 1)
+    nodes = np.bincount(label[np.unique(np.concatenate([net.i[flat], net.j[flat]]))], minlength=label.max() + 1)
+    ring = edges[label[net.i[flat]]] >= nodes[label[net.i[flat]]]     # a row with a cycle: it wraps the box
+    if not ring.any():
+        return net
+    keep = np.ones(len(net), bool)
+    keep[flat[ring]] = False
+    return dataclasses.replace(net, **{k: getattr(net, k)[keep] for k in ("i", "j", "normal", "gap")})
+
+
+ROW_TOL = 1e-9     # D: horizontal contacts and disks of one row (the growth's rows are exact to ~1e-15)
 
 
 def equilibrium_matrix(net: ContactNetwork):
@@ -421,12 +453,12 @@ def prune_to_admissible(positions, width: float, mu: float, *, partner=None, max
     p = np.asarray(positions, float)
     if plan is not None:
         from rvlp_hpc.growth.slabs import slab_pass
-        res = slab_pass(contact_network(p, width), mu, plan, partner=partner, solver=solver)
+        res = slab_pass(without_closed_rows(contact_network(p, width)), mu, plan, partner=partner, solver=solver)
         return ~res.removed, res.prune_rounds
     keep = np.ones(len(p), bool)
     for rounds in range(max_rounds):
         idx = np.flatnonzero(keep)
-        net = contact_network(p[idx], width)
+        net = without_closed_rows(contact_network(p[idx], width))
         g, b = cone_matrix(net, mu)
         slack = _residual_programme(net, mu, g, b, solver)[2]     # one programme decides and locates
         if slack.sum() <= RESIDUAL_TOL:
@@ -495,7 +527,7 @@ def certify_statics(positions, width: float, mu: float, *, with_margins: bool = 
     from rvlp_hpc.growth import slabs
 
     t0 = time.perf_counter()
-    net = contact_network(positions, width)
+    net = without_closed_rows(contact_network(positions, width))
     if isinstance(plan, str) and plan == "auto":
         plan = slabs.SlabPlan.auto(width) if net.n > WHOLE_PACK_MAX else None
     if plan is None:

@@ -48,6 +48,7 @@ class RelaxResult:
     message: str = ""
     bridges_intact: float = math.nan   # fraction of grown bridges whose alpha-beta contact survives
     preload_mu: float = math.nan       # started from a force network admissible at this mu (NaN: unloaded)
+    preload_residual: float = math.nan  # mg: total force the preloaded network leaves unbalanced
 
     @property
     def delta_phi(self) -> float:
@@ -116,9 +117,9 @@ def relax(positions, width: float, mu: float, band: tuple, *, model=None, params
         params = SettleParams()
     positions = np.asarray(positions, float)
     lo, hi = band
-    start, springs = positions, None
+    start, springs, residual = positions, None, math.nan
     if preload:
-        start, springs, _ = preloaded(positions, width, model, preload_mu)
+        start, springs, residual = preloaded(positions, width, model, preload_mu)
     res = settle(start, model, width=float(width), params=params, springs=springs, velocities=velocities)
     disp = periodic_displacement(positions, res.positions, width)
     ok = np.all(np.isfinite(res.positions))
@@ -140,4 +141,5 @@ def relax(positions, width: float, mu: float, band: tuple, *, model=None, params
         contacts_ft=np.asarray(c.ft), message=str(getattr(res, "message", "")),
         bridges_intact=(bridge_contacts_intact(res.positions, kind, width)
                         if kind is not None and ok else math.nan),
-        preload_mu=float(model.mu if preload_mu is None else preload_mu) if preload else math.nan)
+        preload_mu=float(model.mu if preload_mu is None else preload_mu) if preload else math.nan,
+        preload_residual=float(residual))

@@ -126,7 +126,8 @@ def write_relaxed(path, result, *, overwrite: bool = False) -> str:
                        moved_fraction=result.moved_fraction, coordination=result.coordination,
                        steps=result.steps, sim_time=result.sim_time, wall_time=result.wall_time,
                        scene=result.scene, message=result.message,
-                       bridges_intact=result.bridges_intact, preload_mu=result.preload_mu)
+                       bridges_intact=result.bridges_intact, preload_mu=result.preload_mu,
+                       preload_residual=result.preload_residual)
     return f"/relaxed/{name}"
 
 

@@ -180,3 +180,69 @@ def test_preloaded_relaxation_of_an_admissible_pack_stays_put():
                 preload=True)
     assert pre.preload_mu == 10.0 and pre.status == "settled"
     assert pre.mean_displacement < 2e-3 and abs(pre.delta_phi) < 1e-3
+
+
+def ring_with_groove():
+    """A closed floor row (6 touching disks around a box of width 6) and a disk in the groove of
+    disks 2 and 3 (contacts at theta = 30 degrees from the vertical)."""
+    floor = np.column_stack([0.5 + np.arange(6.0), np.full(6, 0.5)])
+    return np.vstack([floor, [[3.0, 0.5 + math.sqrt(3) / 2]]])
+
+
+def test_closed_floor_row_carries_no_force_for_elastic_disks():
+    """Rigid disks balance the groove frictionlessly through the ring's compression; a closed ring of
+    elastic disks whose contacts stay closed cannot be compressed in a box of fixed width (its
+    overlaps sum to zero), so without it the groove needs mu = tan(theta/2) = tan(15 deg), as
+    two floor disks apart do (test_groove_mu_min_and_forces) -- the same verdict as the compatible
+    forces of the preloaded start."""
+    from rvlp_hpc.growth.certify import without_closed_rows
+    from rvlp_hpc.growth.preload import compatible_forces
+    net = contact_network(ring_with_groove(), 6.0)
+    flat = (net.j >= 0) & (np.abs(net.normal[:, 1]) < 1e-9)
+    assert flat.sum() == 6                          # the ring, across the periodic seam too
+    assert least_friction(net) == 0.0               # rigid: the ring holds the groove apart
+    elastic = without_closed_rows(net)
+    assert len(elastic) == len(net) - 6
+    mu_exact = math.tan(math.radians(15))
+    assert least_friction(elastic, rel_tol=1e-3) == pytest.approx(mu_exact, rel=2e-3)
+    for mu, balanced in ((0.9 * mu_exact, False), (1.1 * mu_exact, True)):
+        assert admissible(elastic, mu).feasible == balanced
+        slack = compatible_forces(net, mu, 2e5)[3]
+        assert (slack.sum() <= 1e-6) == balanced
+    # an open row (a gap at the seam) keeps its contacts: nothing to drop, and the chain's ends
+    # cannot push back, so the rigid groove needs the same friction
+    open_row = contact_network(ring_with_groove(), 6.5)
+    assert len(without_closed_rows(open_row)) == len(open_row)
+    assert least_friction(open_row, rel_tol=1e-3) == pytest.approx(mu_exact, rel=2e-3)
+
+
+def test_preloaded_start_keeps_near_pairs_open(monkeypatch):
+    """The preload's displacement is the pack's elastic sag; with 10x softer disks (k_n = 2e4 mg/D)
+    a 300-disk pack sags by ~0.03 D, which closes pairs that do not touch in the grown pack (the
+    10^4-disk failure at k_n = 2e5: 14 pairs, ~460 mg).  Held at zero overlap (preload.NEAR_GAP),
+    they stay open and the first DEM step is in balance; with the hold switched off they close."""
+    from rvlp_hpc.dem import ContactModel, SettleParams, settle
+    from rvlp_hpc.growth import GrowthParams, grow
+    from rvlp_hpc.growth import preload
+    pack = grow(GrowthParams(n=300, width=10, seed=1, p_bridge=0.35, mu_max=5, admissible_mu=5))
+    net = contact_network(pack.positions, 10.0)
+    model = ContactModel(mu=10.0, kn=2e4, gamma_t=50.0)
+    fn, ft, _, slack = preload.compatible_forces(net, 5.0, model.kn, interior=0.5)
+    assert slack.sum() < 1e-4
+    network = set(zip(net.i.tolist(), net.j.tolist()))
+
+    def first_step(near_gap):
+        monkeypatch.setattr(preload, "NEAR_GAP", near_gap)
+        pos, springs, mismatch = preload.preloaded_start(net, fn, ft, model.kn, model.kt)
+        assert mismatch < 1e-5
+        sag = np.hypot(*(pos - net.positions).T).max()
+        step = settle(pos, model, width=10.0, params=SettleParams(max_steps=1), springs=springs)
+        new = [f for i, j, f in zip(step.contacts.i, step.contacts.j, step.contacts.fn)
+               if (max(i, j), min(i, j)) not in network and (i, j) not in network]
+        return sag, np.hypot(*step.forces.T), new
+
+    sag, force, new = first_step(0.0)
+    assert sag > 0.02 and new and max(new) > 10.0 and force.max() > 10.0
+    sag, force, new = first_step(0.02)
+    assert sag > 0.02 and not new
+    assert force.max() < 1.0 and force.mean() < 0.05
