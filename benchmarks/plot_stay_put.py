@@ -8,6 +8,11 @@ from the pack files (statics: their /certificate) and the bench_stay_put logs (t
 Every (pack, log row) is one point: phi in the pack's band (filled: certified = admissible at mu
 and stays put; cross: not), mu_min of the statics on the right axis.  Colours: the relaxation's mu.
 Also prints the table behind the figure.
+
+    .venv/bin/python benchmarks/plot_stay_put.py --forces PACK.h5 MU OUT.png [MAX_HEIGHT]
+
+draws the force network of the pack's stored DEM relaxation at MU (/relaxed/mu_<MU>, e.g. from
+bench_stay_put --pack/--out): the relaxed disks and the DEM's contact forces, line width ∝ F_n.
 """
 from __future__ import annotations
 
@@ -47,7 +52,34 @@ def read(pairs):
     return rows
 
 
+def relaxed_forces(path, mu, png, max_height=None):
+    """The DEM force network of /relaxed/mu_<mu> (growth.plot.plot_force_network)."""
+    from rvlp_hpc.growth.certify import ContactNetwork
+    from rvlp_hpc.growth.plot import plot_force_network
+    from rvlp_hpc.growth.store import read_pack, read_relaxed
+    pk, grown = read_pack(path)
+    r = read_relaxed(path, mu)
+    pos, i, j = r["positions"], r["contacts_i"].astype(np.int64), r["contacts_j"].astype(np.int64)
+    lo, hi = np.maximum(i, j), np.where(j >= 0, np.minimum(i, j), -1)    # the plot's convention: j below i
+    d = np.tile([0.0, 1.0], (i.size, 1))
+    disk = hi >= 0
+    dd = pos[lo[disk]] - pos[hi[disk]]
+    dd[:, 0] -= pk.width * np.round(dd[:, 0] / pk.width)
+    d[disk] = dd / np.hypot(dd[:, 0], dd[:, 1])[:, None]
+    net = ContactNetwork(n=len(pos), width=pk.width, positions=pos, i=lo, j=hi, normal=d, gap=np.zeros(i.size))
+    fn = r["contacts_fn"]
+    plot_force_network(png, net, fn, pk.kind,
+                       f"N = {pk.n}, W = {pk.width:g}, φ = {float(grown['phi_band']):.4f}, grown at μ_g = {pk.params.admissible_mu:g}, relaxed at μ = {mu:g}\n"
+                       f"({r['status']}, Δφ = {r['delta_phi']:+.5f}, mean displacement {r['mean_displacement']:.2g} D): "
+                       f"DEM contact forces, line width ∝ F_n (max {fn.max():.0f} mg)", max_height=max_height)
+    print(f"wrote {png}: {i.size} contacts, F_n max {fn.max():.3g} mg, median {np.median(fn):.3g} mg")
+
+
 def main():
+    if sys.argv[1:2] == ["--forces"]:
+        a = sys.argv[2:]
+        relaxed_forces(a[0], float(a[1]), a[2], float(a[3]) if len(a) > 3 else None)
+        return
     png, paths = sys.argv[1], sys.argv[2:]
     rows = read(paths)
     print("| N | W | μ | grown at | bridge fraction | φ | μ_min | admissible | DEM | Δφ | mean disp. (D) | certified |")

@@ -187,7 +187,7 @@ def run_certify(args) -> int:
         raise UserError(f"--certify needs --mu, a finite friction coefficient > 0 (got {args.mu!r})")
     pack, attrs = read_pack(args.certify)
     cert, net, fn = certify_statics(pack.positions, pack.width, args.mu)
-    print(f"{cert.n} disks, {cert.contacts} contacts (gap <= 1e-6 D, floor included); LPs {cert.lp_time:.1f} s "
+    print(f"{cert.n} disks, {cert.contacts} contacts (gap <= 1e-6 D, floor included, closed rows' horizontal contacts left out); LPs {cert.lp_time:.1f} s "
           f"({cert.method}{': margin a lower bound, residual an upper bound' if cert.method != 'whole pack' else ''})")
     if cert.admissible:
         print(f"statically admissible at mu = {args.mu:g}: yes; margin (max-min normal force) "
