@@ -228,7 +228,10 @@ def _solve_window(gw, bw, objective, floor, solver):
             return x, zero, True, math.nan
     # the residual forces are passed down: with the least load among the least-residual ones
     xr, sw = least_residual(gw, bw, solver, force_cost=RESIDUAL_FORCE_COST)
-    return xr, sw, bool(sw.sum() <= RESIDUAL_TOL), math.nan
+    # balanced iff every disk is, to the solver's accuracy: a window of ~3000 disks whose least-load
+    # programme stopped short ("almost") leaves a residual spread thin over many disks (measured:
+    # 8.8e-5 mg in total, no disk above 1e-6 mg, on a 10^4-disk pack admissible at 5 and at 10)
+    return xr, sw, bool(sw.max(initial=0.0) <= RESIDUAL_TOL), math.nan
 
 
 def _least_load(gw, bw, floor, solver):
