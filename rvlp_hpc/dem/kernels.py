@@ -464,76 +464,61 @@ def contact_list(d, pl, width, c):
 
 
 # ------------------------------------------------------------------------------------ time loop
-@njit(cache=True, error_model="numpy")
-def run(d, pl, width, c, ctl, rec):
-    """Integrate until at rest, unstable, or ``ctl.max_steps``; the arrays of ``d`` are updated in place.
+# The loop is split at the list rebuilds: ``advance`` integrates with one pair list until a drift
+# needs a new one (or the run ends), ``run`` rebuilds and calls it again.  A pair list reassigned
+# inside the step loop is a loop-carried variable, and Numba then increments and decrements the
+# reference counts of its four arrays on every step (16 atomic calls per step, 10 % of a frictional
+# step, measured with perf); an argument of ``advance`` is never reassigned, so the step loop has none.
+NEED_LIST = -1         # advance() stopped after a drift that needs a new pair list
 
-    ``rec`` (R, n, 6) receives (x, y, vx, vy, omega, theta) after every ``ctl.rec_every`` steps,
-    until full (pass shape (0, n, 6) for none; x is not wrapped in the record).
-    Returns a RunOutcome; its mfx, mfy, mtq are the net forces and torques averaged over the final
-    quiet window (when settled; rattlers' horizontal force and torque excluded).
-    """
+# run()'s per-disk work arrays, allocated once per run and handed to every advance() call.
+Work = namedtuple("Work", "fx fy tq x0 y0 free xw yw sfx sfy stq")
+
+
+@njit(cache=True, error_model="numpy")
+def advance(d, pl, width, c, ctl, rec, w, step, quiet, maxdel, elastic, emax, resume):
+    """Steps of ``run`` with the pair list ``pl`` until a drift needs a new list (returns NEED_LIST
+    with that step's drift done and its forces not yet computed: call again with ``resume`` after the
+    rebuild), the run is at rest or unstable, or ``ctl.max_steps``.
+    Returns (status, reason, step, quiet, maxdel, elastic), the loop state to carry to the next call."""
     x, y, th, vx, vy, om = d.x, d.y, d.th, d.vx, d.vy, d.om
-    # the records' fields as locals; ``pl`` is rebuilt only when the list is (a record built per
-    # step costs atomic reference counts of its arrays: 5 % of a frictionless step, measured)
+    fx, fy, tq, x0, y0, free = w.fx, w.fy, w.tq, w.x0, w.y0, w.free
+    xw, yw, sfx, sfy, stq = w.xw, w.yw, w.sfx, w.sfy, w.stq
     dt, max_steps, check_interval, rest_ke = ctl.dt, ctl.max_steps, ctl.check_interval, ctl.rest_ke
     rest_force, window_checks, max_overlap = ctl.rest_force, ctl.window_checks, ctl.max_overlap
-    skin, use_cells, rec_every = ctl.skin, ctl.use_cells, ctl.rec_every
+    rec_every = ctl.rec_every
     frictional = c.frictional
     n = x.shape[0]
-    fx = np.zeros(n)
-    fy = np.zeros(n)
-    tq = np.zeros(n)
-    x0 = x.copy()
-    y0 = y.copy()
-    lim2 = (0.5 * skin) ** 2
+    lim2 = (0.5 * ctl.skin) ** 2
     hw = 0.5 * width
     hdt = 0.5 * dt
     hdti = 0.5 * dt * INV_I
-    e0 = total_energy(d, pl, width, c)
-    emax = e0 + ctl.energy_tol * n
-    maxdel = compute_forces(d, pl, fx, fy, tq, width, c, dt, False)
-    quiet = 0
-    rebuilds = 0
-    free = np.ones(n, np.bool_)
-    xw = x.copy()
-    yw = y.copy()
-    sfx = np.zeros(n)
-    sfy = np.zeros(n)
-    stq = np.zeros(n)
     rest_disp2 = ctl.rest_disp * ctl.rest_disp
-    elastic = 0.0
-    step = 0
     status = STATUS_STEP_LIMIT
     reason = REASON_NONE
-    while step < max_steps:
-        step += 1
-        need = False
-        for i in range(n):
-            vx[i] += hdt * fx[i]
-            vy[i] += hdt * fy[i]
-            x[i] += dt * vx[i]
-            y[i] += dt * vy[i]
-            ddx = x[i] - x0[i]
-            ddy = y[i] - y0[i]
-            if ddx * ddx + ddy * ddy > lim2:
-                need = True
-        if frictional:
-            for i in range(n):
-                om[i] += hdti * tq[i]
-                th[i] += dt * om[i]
-        if need:
-            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-                status = STATUS_UNSTABLE
-                reason = REASON_NAN
+    while True:
+        if not resume:
+            if step >= max_steps:
                 break
-            wrap_x(x, width)   # wrapped by whole widths: the minimum image keeps xw, x0 valid
-            npi, npj = build_list(x, y, width, skin, use_cells)
-            hx, hy = carry_history(n, pl.pi, pl.pj, pl.hx, pl.hy, npi, npj)
-            pl = PairList(npi, npj, hx, hy)
-            x0[:] = x
-            y0[:] = y
-            rebuilds += 1
+            step += 1
+            need = False
+            for i in range(n):
+                vx[i] += hdt * fx[i]
+                vy[i] += hdt * fy[i]
+                x[i] += dt * vx[i]
+                y[i] += dt * vy[i]
+                ddx = x[i] - x0[i]
+                ddy = y[i] - y0[i]
+                if ddx * ddx + ddy * ddy > lim2:
+                    need = True
+            if frictional:
+                for i in range(n):
+                    om[i] += hdti * tq[i]
+                    th[i] += dt * om[i]
+            if need:
+                status = NEED_LIST
+                break
+        resume = False
         check = step % check_interval == 0
         if check:      # the rest test's contact flags and the spring energy come with the forces
             dmax, elastic = compute_forces_and_contacts(d, pl, fx, fy, tq, width, c, dt, free)
@@ -644,9 +629,50 @@ def run(d, pl, width, c, ctl, rec):
                     stq[i] = 0.0 if (free[i] and y[i] < 0.5) else tq[i]
             else:
                 quiet = 0
+    return status, reason, step, quiet, maxdel, elastic
+
+
+@njit(cache=True, error_model="numpy")
+def run(d, pl, width, c, ctl, rec):
+    """Integrate until at rest, unstable, or ``ctl.max_steps``; the arrays of ``d`` are updated in place.
+
+    ``rec`` (R, n, 6) receives (x, y, vx, vy, omega, theta) after every ``ctl.rec_every`` steps,
+    until full (pass shape (0, n, 6) for none; x is not wrapped in the record).
+    Returns a RunOutcome; its mfx, mfy, mtq are the net forces and torques averaged over the final
+    quiet window (when settled; rattlers' horizontal force and torque excluded).
+    """
+    x, y = d.x, d.y
+    n = x.shape[0]
+    w = Work(np.zeros(n), np.zeros(n), np.zeros(n), x.copy(), y.copy(), np.ones(n, np.bool_),
+             x.copy(), y.copy(), np.zeros(n), np.zeros(n), np.zeros(n))
+    e0 = total_energy(d, pl, width, c)
+    emax = e0 + ctl.energy_tol * n
+    maxdel = compute_forces(d, pl, w.fx, w.fy, w.tq, width, c, ctl.dt, False)
+    quiet = 0
+    rebuilds = 0
+    elastic = 0.0
+    step = 0
+    resume = False
+    while True:
+        status, reason, step, quiet, maxdel, elastic = advance(d, pl, width, c, ctl, rec, w, step, quiet,
+                                                               maxdel, elastic, emax, resume)
+        if status != NEED_LIST:
+            break
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+            status = STATUS_UNSTABLE
+            reason = REASON_NAN
+            break
+        wrap_x(x, width)   # wrapped by whole widths: the minimum image keeps xw, x0 valid
+        npi, npj = build_list(x, y, width, ctl.skin, ctl.use_cells)
+        hx, hy = carry_history(n, pl.pi, pl.pj, pl.hx, pl.hy, npi, npj)
+        pl = PairList(npi, npj, hx, hy)
+        w.x0[:] = x
+        w.y0[:] = y
+        rebuilds += 1
+        resume = True
     wrap_x(x, width)
     if status != STATUS_SETTLED:
-        sfx[:] = np.nan
-        sfy[:] = np.nan
-        stq[:] = np.nan
-    return RunOutcome(status, reason, step, pl, fx, fy, tq, rebuilds, sfx, sfy, stq)
+        w.sfx[:] = np.nan
+        w.sfy[:] = np.nan
+        w.stq[:] = np.nan
+    return RunOutcome(status, reason, step, pl, w.fx, w.fy, w.tq, rebuilds, w.sfx, w.sfy, w.stq)
