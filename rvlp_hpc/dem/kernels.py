@@ -35,6 +35,7 @@ from collections import namedtuple
 
 import numpy as np
 from numba import njit
+from numba.extending import overload
 
 from rvlp_hpc.dem.model import MASS, MOMENT_OF_INERTIA
 
@@ -47,6 +48,9 @@ REASON_NONE, REASON_NAN, REASON_OVERLAP, REASON_ENERGY = 0, 1, 2, 3
 
 # The contact law's coefficients (ContactModel.coefficients() builds it).
 Coefficients = namedtuple("Coefficients", "kn kt gn gt mu hertz frictional")
+# The same record for the Hertz law, a type of its own: the kernels are compiled once per law, so the
+# Hooke kernel has no branch on the law per contact and its Hertz factor s = 1 folds away.
+HertzCoefficients = namedtuple("HertzCoefficients", Coefficients._fields)
 # The run's numerical control (SettleParams + scene, see sediment._control); rest_ke < 0: no rest test.
 Control = namedtuple("Control", "dt max_steps check_interval rest_ke rest_force rest_disp window_checks "
                                 "max_overlap energy_tol skin use_cells rec_every")
@@ -59,11 +63,22 @@ RunOutcome = namedtuple("RunOutcome", "status reason steps pairs fx fy tq rebuil
 
 
 # ------------------------------------------------------------------------------------ sub-models
+def is_hertz(c):
+    """The law of a coefficient record; in compiled code a constant of its type."""
+    return isinstance(c, HertzCoefficients)
+
+
+@overload(is_hertz, inline="always")
+def _is_hertz(c):
+    hertz = getattr(c, "instance_class", None) is HertzCoefficients
+    return lambda c: hertz
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def normal_force(delta, vn, meff, c):
     """Elastic (Hooke k_n delta, or Hertz k_n delta sqrt(delta)) minus damping m_eff gamma_n v_n
     (times sqrt(delta) for Hertz), clipped at zero.  Returns (fn, s), s the Hertz factor."""
-    s = math.sqrt(delta) if c.hertz else 1.0
+    s = math.sqrt(delta) if is_hertz(c) else 1.0
     fn = s * (c.kn * delta - meff * c.gn * vn)
     if fn < 0.0:
         fn = 0.0
@@ -104,7 +119,7 @@ def tangential_force(vtx, vty, nx, ny, hx, hy, fn, s, meff, c, dt, update):
 @njit(cache=True, inline="always", error_model="numpy")
 def spring_energy(delta, h2, c):
     """Energy in a contact's normal spring (overlap delta) and tangential spring (|xi|^2 = h2)."""
-    if c.hertz:
+    if is_hertz(c):
         return 0.4 * c.kn * delta * delta * math.sqrt(delta) + 0.5 * c.kt * math.sqrt(delta) * h2
     return 0.5 * c.kn * delta * delta + 0.5 * c.kt * h2
 

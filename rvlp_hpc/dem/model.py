@@ -83,8 +83,8 @@ class ContactModel:
 
     def coefficients(self):
         """The kernels' record of this law (rvlp_hpc.dem.kernels.Coefficients)."""
-        from rvlp_hpc.dem.kernels import Coefficients
-        return Coefficients(self.kn, self.kt, self.gamma_n, self.gamma_t, self.mu, self.law == "hertz",
+        from rvlp_hpc.dem.kernels import Coefficients, HertzCoefficients
+        return (HertzCoefficients if self.law == "hertz" else Coefficients)(self.kn, self.kt, self.gamma_n, self.gamma_t, self.mu, self.law == "hertz",
                             self.frictional)
 
     def stability_limit(self, overlap: float = 0.0) -> float:
