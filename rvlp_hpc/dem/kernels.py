@@ -1,7 +1,7 @@
 """Numba kernels of the DEM: contact sub-models, neighbour lists, and the whole time loop.
 
 Everything per step runs inside :func:`run` (one ``@njit`` call per sedimentation, no Python per
-step).  The contact law is written once, as small inlined sub-models in the style of LAMMPS'
+step; its step loop is :func:`advance`, called again after every list rebuild).  The contact law is written once, as small inlined sub-models in the style of LAMMPS'
 ``gran_sub_mod_*`` (:func:`normal_force`, :func:`tangential_force`, :func:`spring_energy`),
 composed by :func:`contact_force` for a contact with unit normal n; a disk pair and the floor are
 the same contact with different normals and effective masses (:func:`pair_term`,
@@ -16,7 +16,8 @@ Either list is a Verlet list: it is rebuilt when some disk has moved more than s
 last build, so every pair that can touch is in it.  The tangential history lives with the list
 entries and is carried over (merge of the old and new lists, both sorted by i*N + j) on rebuild.
 
-Parameters travel as two records: :class:`Coefficients` (the contact law) and :class:`Control`
+Parameters travel as two records: :class:`Coefficients` (the contact law; :class:`HertzCoefficients`
+for the Hertz law, so each law gets its own compiled kernels) and :class:`Control`
 (time step, rest criterion, bounds, scene); the state as :class:`Disks` and :class:`PairList`.
 
 Conventions (identical to LAMMPS ``pair gran/hooke/history`` + ``fix nve/sphere``):
@@ -47,7 +48,7 @@ STATUS_SETTLED, STATUS_STEP_LIMIT, STATUS_UNSTABLE = 0, 1, 2
 REASON_NONE, REASON_NAN, REASON_OVERLAP, REASON_ENERGY = 0, 1, 2, 3
 
 # The contact law's coefficients (ContactModel.coefficients() builds it).
-Coefficients = namedtuple("Coefficients", "kn kt gn gt mu hertz frictional")
+Coefficients = namedtuple("Coefficients", "kn kt gn gt mu frictional")
 # The same record for the Hertz law, a type of its own: the kernels are compiled once per law, so the
 # Hooke kernel has no branch on the law per contact and its Hertz factor s = 1 folds away.
 HertzCoefficients = namedtuple("HertzCoefficients", Coefficients._fields)

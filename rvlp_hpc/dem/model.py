@@ -82,10 +82,10 @@ class ContactModel:
         return self.mu > 0.0
 
     def coefficients(self):
-        """The kernels' record of this law (rvlp_hpc.dem.kernels.Coefficients)."""
+        """The kernels' record of this law (rvlp_hpc.dem.kernels.Coefficients or HertzCoefficients)."""
         from rvlp_hpc.dem.kernels import Coefficients, HertzCoefficients
-        return (HertzCoefficients if self.law == "hertz" else Coefficients)(self.kn, self.kt, self.gamma_n, self.gamma_t, self.mu, self.law == "hertz",
-                            self.frictional)
+        law = HertzCoefficients if self.law == "hertz" else Coefficients
+        return law(self.kn, self.kt, self.gamma_n, self.gamma_t, self.mu, self.frictional)
 
     def stability_limit(self, overlap: float = 0.0) -> float:
         """Largest stable dt (tau) of the integrator for one damped contact of the lightest pair.
