@@ -1,7 +1,7 @@
 """Numba kernels of the DEM: contact sub-models, neighbour lists, and the whole time loop.
 
 Everything per step runs inside :func:`run` (one ``@njit`` call per sedimentation, no Python per
-step).  The contact law is written once, as small inlined sub-models in the style of LAMMPS'
+step; its step loop is :func:`advance`, called again after every list rebuild).  The contact law is written once, as small inlined sub-models in the style of LAMMPS'
 ``gran_sub_mod_*`` (:func:`normal_force`, :func:`tangential_force`, :func:`spring_energy`),
 composed by :func:`contact_force` for a contact with unit normal n; a disk pair and the floor are
 the same contact with different normals and effective masses (:func:`pair_term`,
@@ -16,7 +16,8 @@ Either list is a Verlet list: it is rebuilt when some disk has moved more than s
 last build, so every pair that can touch is in it.  The tangential history lives with the list
 entries and is carried over (merge of the old and new lists, both sorted by i*N + j) on rebuild.
 
-Parameters travel as two records: :class:`Coefficients` (the contact law) and :class:`Control`
+Parameters travel as two records: :class:`Coefficients` (the contact law; :class:`HertzCoefficients`
+for the Hertz law, so each law gets its own compiled kernels) and :class:`Control`
 (time step, rest criterion, bounds, scene); the state as :class:`Disks` and :class:`PairList`.
 
 Conventions (identical to LAMMPS ``pair gran/hooke/history`` + ``fix nve/sphere``):
@@ -35,6 +36,7 @@ from collections import namedtuple
 
 import numpy as np
 from numba import njit
+from numba.extending import overload
 
 from rvlp_hpc.dem.model import MASS, MOMENT_OF_INERTIA
 
@@ -46,7 +48,10 @@ STATUS_SETTLED, STATUS_STEP_LIMIT, STATUS_UNSTABLE = 0, 1, 2
 REASON_NONE, REASON_NAN, REASON_OVERLAP, REASON_ENERGY = 0, 1, 2, 3
 
 # The contact law's coefficients (ContactModel.coefficients() builds it).
-Coefficients = namedtuple("Coefficients", "kn kt gn gt mu hertz frictional")
+Coefficients = namedtuple("Coefficients", "kn kt gn gt mu frictional")
+# The same record for the Hertz law, a type of its own: the kernels are compiled once per law, so the
+# Hooke kernel has no branch on the law per contact and its Hertz factor s = 1 folds away.
+HertzCoefficients = namedtuple("HertzCoefficients", Coefficients._fields)
 # The run's numerical control (SettleParams + scene, see sediment._control); rest_ke < 0: no rest test.
 Control = namedtuple("Control", "dt max_steps check_interval rest_ke rest_force rest_disp window_checks "
                                 "max_overlap energy_tol skin use_cells rec_every")
@@ -59,11 +64,22 @@ RunOutcome = namedtuple("RunOutcome", "status reason steps pairs fx fy tq rebuil
 
 
 # ------------------------------------------------------------------------------------ sub-models
+def is_hertz(c):
+    """The law of a coefficient record; in compiled code a constant of its type."""
+    return isinstance(c, HertzCoefficients)
+
+
+@overload(is_hertz, inline="always")
+def _is_hertz(c):
+    hertz = getattr(c, "instance_class", None) is HertzCoefficients
+    return lambda c: hertz
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def normal_force(delta, vn, meff, c):
     """Elastic (Hooke k_n delta, or Hertz k_n delta sqrt(delta)) minus damping m_eff gamma_n v_n
     (times sqrt(delta) for Hertz), clipped at zero.  Returns (fn, s), s the Hertz factor."""
-    s = math.sqrt(delta) if c.hertz else 1.0
+    s = math.sqrt(delta) if is_hertz(c) else 1.0
     fn = s * (c.kn * delta - meff * c.gn * vn)
     if fn < 0.0:
         fn = 0.0
@@ -104,7 +120,7 @@ def tangential_force(vtx, vty, nx, ny, hx, hy, fn, s, meff, c, dt, update):
 @njit(cache=True, inline="always", error_model="numpy")
 def spring_energy(delta, h2, c):
     """Energy in a contact's normal spring (overlap delta) and tangential spring (|xi|^2 = h2)."""
-    if c.hertz:
+    if is_hertz(c):
         return 0.4 * c.kn * delta * delta * math.sqrt(delta) + 0.5 * c.kt * math.sqrt(delta) * h2
     return 0.5 * c.kn * delta * delta + 0.5 * c.kt * h2
 
@@ -464,76 +480,61 @@ def contact_list(d, pl, width, c):
 
 
 # ------------------------------------------------------------------------------------ time loop
-@njit(cache=True, error_model="numpy")
-def run(d, pl, width, c, ctl, rec):
-    """Integrate until at rest, unstable, or ``ctl.max_steps``; the arrays of ``d`` are updated in place.
+# The loop is split at the list rebuilds: ``advance`` integrates with one pair list until a drift
+# needs a new one (or the run ends), ``run`` rebuilds and calls it again.  A pair list reassigned
+# inside the step loop is a loop-carried variable, and Numba then increments and decrements the
+# reference counts of its four arrays on every step (16 atomic calls per step, 10 % of a frictional
+# step, measured with perf); an argument of ``advance`` is never reassigned, so the step loop has none.
+NEED_LIST = -1         # advance() stopped after a drift that needs a new pair list
 
-    ``rec`` (R, n, 6) receives (x, y, vx, vy, omega, theta) after every ``ctl.rec_every`` steps,
-    until full (pass shape (0, n, 6) for none; x is not wrapped in the record).
-    Returns a RunOutcome; its mfx, mfy, mtq are the net forces and torques averaged over the final
-    quiet window (when settled; rattlers' horizontal force and torque excluded).
-    """
+# run()'s per-disk work arrays, allocated once per run and handed to every advance() call.
+Work = namedtuple("Work", "fx fy tq x0 y0 free xw yw sfx sfy stq")
+
+
+@njit(cache=True, error_model="numpy")
+def advance(d, pl, width, c, ctl, rec, w, step, quiet, maxdel, elastic, emax, resume):
+    """Steps of ``run`` with the pair list ``pl`` until a drift needs a new list (returns NEED_LIST
+    with that step's drift done and its forces not yet computed: call again with ``resume`` after the
+    rebuild), the run is at rest or unstable, or ``ctl.max_steps``.
+    Returns (status, reason, step, quiet, maxdel, elastic), the loop state to carry to the next call."""
     x, y, th, vx, vy, om = d.x, d.y, d.th, d.vx, d.vy, d.om
-    # the records' fields as locals; ``pl`` is rebuilt only when the list is (a record built per
-    # step costs atomic reference counts of its arrays: 5 % of a frictionless step, measured)
+    fx, fy, tq, x0, y0, free = w.fx, w.fy, w.tq, w.x0, w.y0, w.free
+    xw, yw, sfx, sfy, stq = w.xw, w.yw, w.sfx, w.sfy, w.stq
     dt, max_steps, check_interval, rest_ke = ctl.dt, ctl.max_steps, ctl.check_interval, ctl.rest_ke
     rest_force, window_checks, max_overlap = ctl.rest_force, ctl.window_checks, ctl.max_overlap
-    skin, use_cells, rec_every = ctl.skin, ctl.use_cells, ctl.rec_every
+    rec_every = ctl.rec_every
     frictional = c.frictional
     n = x.shape[0]
-    fx = np.zeros(n)
-    fy = np.zeros(n)
-    tq = np.zeros(n)
-    x0 = x.copy()
-    y0 = y.copy()
-    lim2 = (0.5 * skin) ** 2
+    lim2 = (0.5 * ctl.skin) ** 2
     hw = 0.5 * width
     hdt = 0.5 * dt
     hdti = 0.5 * dt * INV_I
-    e0 = total_energy(d, pl, width, c)
-    emax = e0 + ctl.energy_tol * n
-    maxdel = compute_forces(d, pl, fx, fy, tq, width, c, dt, False)
-    quiet = 0
-    rebuilds = 0
-    free = np.ones(n, np.bool_)
-    xw = x.copy()
-    yw = y.copy()
-    sfx = np.zeros(n)
-    sfy = np.zeros(n)
-    stq = np.zeros(n)
     rest_disp2 = ctl.rest_disp * ctl.rest_disp
-    elastic = 0.0
-    step = 0
     status = STATUS_STEP_LIMIT
     reason = REASON_NONE
-    while step < max_steps:
-        step += 1
-        need = False
-        for i in range(n):
-            vx[i] += hdt * fx[i]
-            vy[i] += hdt * fy[i]
-            x[i] += dt * vx[i]
-            y[i] += dt * vy[i]
-            ddx = x[i] - x0[i]
-            ddy = y[i] - y0[i]
-            if ddx * ddx + ddy * ddy > lim2:
-                need = True
-        if frictional:
-            for i in range(n):
-                om[i] += hdti * tq[i]
-                th[i] += dt * om[i]
-        if need:
-            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-                status = STATUS_UNSTABLE
-                reason = REASON_NAN
+    while True:
+        if not resume:
+            if step >= max_steps:
                 break
-            wrap_x(x, width)   # wrapped by whole widths: the minimum image keeps xw, x0 valid
-            npi, npj = build_list(x, y, width, skin, use_cells)
-            hx, hy = carry_history(n, pl.pi, pl.pj, pl.hx, pl.hy, npi, npj)
-            pl = PairList(npi, npj, hx, hy)
-            x0[:] = x
-            y0[:] = y
-            rebuilds += 1
+            step += 1
+            need = False
+            for i in range(n):
+                vx[i] += hdt * fx[i]
+                vy[i] += hdt * fy[i]
+                x[i] += dt * vx[i]
+                y[i] += dt * vy[i]
+                ddx = x[i] - x0[i]
+                ddy = y[i] - y0[i]
+                if ddx * ddx + ddy * ddy > lim2:
+                    need = True
+            if frictional:
+                for i in range(n):
+                    om[i] += hdti * tq[i]
+                    th[i] += dt * om[i]
+            if need:
+                status = NEED_LIST
+                break
+        resume = False
         check = step % check_interval == 0
         if check:      # the rest test's contact flags and the spring energy come with the forces
             dmax, elastic = compute_forces_and_contacts(d, pl, fx, fy, tq, width, c, dt, free)
@@ -644,9 +645,50 @@ def run(d, pl, width, c, ctl, rec):
                     stq[i] = 0.0 if (free[i] and y[i] < 0.5) else tq[i]
             else:
                 quiet = 0
+    return status, reason, step, quiet, maxdel, elastic
+
+
+@njit(cache=True, error_model="numpy")
+def run(d, pl, width, c, ctl, rec):
+    """Integrate until at rest, unstable, or ``ctl.max_steps``; the arrays of ``d`` are updated in place.
+
+    ``rec`` (R, n, 6) receives (x, y, vx, vy, omega, theta) after every ``ctl.rec_every`` steps,
+    until full (pass shape (0, n, 6) for none; x is not wrapped in the record).
+    Returns a RunOutcome; its mfx, mfy, mtq are the net forces and torques averaged over the final
+    quiet window (when settled; rattlers' horizontal force and torque excluded).
+    """
+    x, y = d.x, d.y
+    n = x.shape[0]
+    w = Work(np.zeros(n), np.zeros(n), np.zeros(n), x.copy(), y.copy(), np.ones(n, np.bool_),
+             x.copy(), y.copy(), np.zeros(n), np.zeros(n), np.zeros(n))
+    e0 = total_energy(d, pl, width, c)
+    emax = e0 + ctl.energy_tol * n
+    maxdel = compute_forces(d, pl, w.fx, w.fy, w.tq, width, c, ctl.dt, False)
+    quiet = 0
+    rebuilds = 0
+    elastic = 0.0
+    step = 0
+    resume = False
+    while True:
+        status, reason, step, quiet, maxdel, elastic = advance(d, pl, width, c, ctl, rec, w, step, quiet,
+                                                               maxdel, elastic, emax, resume)
+        if status != NEED_LIST:
+            break
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+            status = STATUS_UNSTABLE
+            reason = REASON_NAN
+            break
+        wrap_x(x, width)   # wrapped by whole widths: the minimum image keeps xw, x0 valid
+        npi, npj = build_list(x, y, width, ctl.skin, ctl.use_cells)
+        hx, hy = carry_history(n, pl.pi, pl.pj, pl.hx, pl.hy, npi, npj)
+        pl = PairList(npi, npj, hx, hy)
+        w.x0[:] = x
+        w.y0[:] = y
+        rebuilds += 1
+        resume = True
     wrap_x(x, width)
     if status != STATUS_SETTLED:
-        sfx[:] = np.nan
-        sfy[:] = np.nan
-        stq[:] = np.nan
-    return RunOutcome(status, reason, step, pl, fx, fy, tq, rebuilds, sfx, sfy, stq)
+        w.sfx[:] = np.nan
+        w.sfy[:] = np.nan
+        w.stq[:] = np.nan
+    return RunOutcome(status, reason, step, pl, w.fx, w.fy, w.tq, rebuilds, w.sfx, w.sfy, w.stq)
