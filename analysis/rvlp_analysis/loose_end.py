@@ -26,6 +26,8 @@ An extrapolated zero ABOVE the bin of the loosest minimum (S is defined per bin)
 wherever a minimum was found: if the whole 95 % interval lies above that bin (significant),
 phi_rvlp is null with the contradiction as the reason (the extrapolated value stays in
 `zero_extrapolated` for diagnosis); if only the point does, it is quoted with the tension noted.
+A zero more than MAX_EXTRAPOLATION (0.02) below the bin of the loosest minimum is an extrapolation
+over bins without a single run: null, status `extrapolated` (the value stays in `zero_extrapolated`).
 The other flank model's zero is the `systematic` offset (the model choice), beside the
 statistical interval.
 """
@@ -44,6 +46,7 @@ ZERO_SEARCH = 0.3                    # the zero is looked for at most this far b
 WIDTH_TARGET = 0.02                  # issue 13 acceptance: 95 % interval <= 0.02 wide at mu >= 1
 MODELS = {"linear": 1, "quadratic": 2}
 LRT_P = 0.05                         # the quadratic is used if it beats the linear flank at this level
+MAX_EXTRAPOLATION = 0.02             # a zero further than this below the loosest minimum's bin is not measured
 MAX_OPEN = 0.025                     # replicates allowed without a zero (else the interval is open)
 
 
@@ -285,6 +288,15 @@ def measure_phi_rvlp(est, phi_peak, loosest_minimum, *, seed=0) -> LooseEnd:
     if above and ci[0] > lm_top:      # significant: the whole interval lies above it
         out.status = "contradiction"
         out.reason = f"contradiction: {above}, but S >= 0 wherever a minimum was found"
+        return out
+    # nor is a zero far below every minimum found: the bins in between hold no run at all, so the
+    # flank is extrapolated over a range the data say nothing about (not a measurement)
+    lm_bottom = None if lm_top is None else lm_top - width
+    if lm_bottom is not None and z < lm_bottom - MAX_EXTRAPOLATION:
+        out.status = "extrapolated"
+        out.reason = (f"the {scatter} reaches zero at {z:.3f} [{ci[0]:.3f}, {ci[1]:.3f}], "
+                      f"{lm_bottom - z:.3f} below the bin of the loosest minimum found ({lm:.3f}): an "
+                      f"extrapolation over bins without a single run, not a measurement; " + _not_reached(out))
         return out
     below = [r for r in out.unresolved if r.get("model_below_bound")]
     out.status, out.phi_rvlp, out.ci = "measured", float(z), ci

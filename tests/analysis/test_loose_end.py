@@ -118,6 +118,18 @@ def test_store_with_loose_isolated_minima_reports_the_contradiction(tmp_path):
     assert any(r["model_below_bound"] for r in got.unresolved)
 
 
+def test_zero_far_below_every_minimum_is_an_extrapolation(tmp_path):
+    """The same linear flank (zero at 0.655), but no state looser than 0.685: the fitted zero lies
+    0.03 below the loosest minimum, across bins without a run -- null, status extrapolated, the
+    value kept for diagnosis; with the states down to the zero it is measured (test above)."""
+    cut = lambda x: np.where(x < 0.685, -np.inf, _linear_s(x))
+    got, _ = _measure(tmp_path, cut, 0.005)
+    assert got.loosest_minimum >= 0.685
+    assert got.status == "extrapolated" and got.phi_rvlp is None and got.ci is None
+    assert got.zero_extrapolated == pytest.approx(LINEAR_ZERO, abs=0.006)
+    assert "extrapolation over bins without a single run" in got.reason and "S >= " in got.reason
+
+
 def test_no_peak_gives_null():
     class Est:
         mu, edges = 1.0, np.array([0.6, 0.61])
