@@ -15,6 +15,14 @@ heights costs about in proportion to it: too many correlated dimensions for its 
   indexed set is entered once per x-anchor cell of its top window (`anchor_cells`, radius delta only)
   or once (group 0); a query probes its top disk's cell in both shifted x grids. A bucket's entries
   are sorted by the window column, so only those within r of the query's value are scanned.
+* Sub-cells (large indexes, `default_subcells`). Inside a bucket the entries are sorted by the
+  cells of `nsub` more columns first, then by the window column: a query sweeps 3^nsub windows
+  per bucket (its sub-cells +-1), skipping the entries of the other sub-cells without a hash
+  lookup. The windows of a fixed set of hashed cells grow with the density of the indexed set
+  (1,365 entries per query and grid at 1.7e6 indexed synthetic minima, 342 at 4.3e5): one
+  sub-cell column halves them.
+* Scan. The first three filter columns are tested without branches and the survivors'
+  positions compacted into a small buffer, which the remaining tests then read.
 * Keys. (group, cells) are mixed into a 64-bit key; two tuples sharing a key only merge buckets,
   which adds candidates, never loses one, so the result is exact whatever the hash.
 
@@ -27,6 +35,10 @@ import numpy as np
 from numba import njit
 
 NF = 8                                   # columns copied next to the entries (contiguous scan)
+MAX_SUB = 3                              # sub-cell columns inside a bucket: 3^nsub windows per bucket
+SUB1_FROM = 1_500_000                    # indexed configurations from which one sub-cell column
+_DIGIT_BITS = 20                         # bits per sub-cell digit of an entry's code
+_DIGIT = 1 << _DIGIT_BITS
 MAX_HASHED = 6                           # a query probes 3^nb cells per x grid: at most 729
 _MULT = np.uint64(0x9E3779B97F4A7C15)    # 2^64 / golden ratio: multiplicative hashing
 _OFFSET = 2 ** 61                        # cells are clipped to +-2^60: offset them to positive
@@ -183,37 +195,38 @@ def _entries(sig, tidx, gptr, gkey, grouped, nb, w):
     return ent_t, ent_k
 
 
-@njit(cache=True)
-def _first_at_least(v, lo, hi, x):
-    """The first index in [lo, hi) of the sorted v[lo:hi] with v >= x (hi if none)."""
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if v[mid] < x:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
 class HeightGrid:
     """The index of one set `tidx` of regular configurations for queries at radius r."""
 
-    def __init__(self, sig, tidx, r, nb, grouped=False, gptr=None, gkey=None):
+    def __init__(self, sig, tidx, r, nb, grouped=False, gptr=None, gkey=None, nsub=None):
         m = sig.shape[1]
         self.sig, self.tidx, self.r = sig, np.asarray(tidx, np.int64), float(r)
         self.nb = nb = min(nb, m, MAX_HASHED)
         self.grouped = grouped
         self.w = self.r * (1 + 1e-6)
         self.wcol = nb if m > nb else (0 if m else -1)
-        self.fcols = np.arange(nb + 1, min(m, nb + 1 + NF), dtype=np.int64)
+        nsub = default_subcells(len(self.tidx)) if nsub is None else nsub
+        self.scols = np.arange(nb + 1, min(m, nb + 1 + min(nsub, MAX_SUB)), dtype=np.int64)
+        self.fcols = np.arange(nb + 1 + len(self.scols), min(m, nb + 1 + len(self.scols) + NF), dtype=np.int64)
         if gptr is None:
             gptr, gkey = np.zeros(1, np.int64), np.zeros(0, np.int64)
         self.gptr, self.gkey = gptr, gkey
         ent_t, ent_k = _entries(sig, self.tidx, gptr, gkey, grouped, nb, self.w)
         cfg = self.tidx[ent_t]
         v = sig[cfg, self.wcol] if self.wcol >= 0 else np.zeros(len(ent_t))
-        o = np.lexsort((v, ent_k))
+        self.base = np.zeros(len(self.scols), np.int64)
+        ent_c = np.zeros(len(ent_t), np.int64)
+        if len(self.scols) and len(cfg):
+            cells = np.floor(sig[self.tidx][:, self.scols] / self.w)
+            lo, hi = cells.min(axis=0), cells.max(axis=0)
+            if np.all(hi - lo <= _DIGIT - 4):          # else no sub-cells (absurd heights)
+                self.base = lo.astype(np.int64) - 2
+                ent_c = _subcodes(sig, cfg, self.scols, self.w, self.base)
+            else:
+                self.scols = self.scols[:0]
+        o = np.lexsort((v, ent_c, ent_k))
         self.ent_t, self.ent_v, ent_k = ent_t[o], np.ascontiguousarray(v[o]), ent_k[o]
+        self.ent_c = np.ascontiguousarray(ent_c[o])
         # column-major: the first filter column of a window is one contiguous run; gathered
         # column by column (no temporary of every column of every entry: 1.7 GB at 10^7 minima)
         self.ent_f = np.empty((len(self.fcols), len(o)))
@@ -223,6 +236,8 @@ class HeightGrid:
         cut = np.flatnonzero(ent_k[1:] != ent_k[:-1]) + 1
         self.ustart = np.concatenate([[0], cut, [len(ent_k)]]).astype(np.int64)
         self.tk, self.tv = _table(ent_k[self.ustart[:-1]] if len(ent_k) else ent_k)
+        # queries, bucket lookups, buckets hit, window entries scanned, past 3 filter columns, past NF
+        self.stats = np.zeros(6, np.int64)
 
     def query(self, q, probe=None, max_pairs=-1):
         """Every pair (a in q, b in tidx) with |sig_a - sig_b| < r in every column (and, grouped,
@@ -241,16 +256,62 @@ class HeightGrid:
         for gi in range(2 if self.grouped else 1):
             keys = _query_keys(self.sig, q, probe, gi, self.grouped, self.nb, self.w)
             va = self.sig[q, self.wcol] if self.wcol >= 0 else np.zeros(len(q))
-            qs = q[np.lexsort((va, keys))]
+            qc = _subcodes(self.sig, q, self.scols, self.w, self.base, True)
+            qs = q[np.lexsort((va, qc, keys))]
             budget = -1 if max_pairs < 0 else max_pairs - sum(len(x) for x in outs_a)
             a, b, complete = _query_run(self.sig, qs, probe, gi, self.grouped, self.nb, self.w, self.r,
-                                        self.wcol, self.fcols, self.tk, self.tv, self.ustart, self.ent_t,
-                                        self.ent_v, self.ent_f, self.tidx, self.gptr, self.gkey, budget)
+                                        self.wcol, self.scols, self.base, self.fcols, self.tk, self.tv,
+                                        self.ustart, self.ent_t, self.ent_c, self.ent_v, self.ent_f, self.tidx,
+                                        self.gptr, self.gkey, budget, self.stats)
             if not complete:
                 return None
             outs_a.append(a)
             outs_b.append(b)
         return np.concatenate(outs_a), np.concatenate(outs_b)
+
+
+def default_subcells(n_indexed):
+    """Sub-cell columns of an index of `n_indexed` configurations: none below SUB1_FROM (the
+    3^nsub window searches per bucket cost more than the entries they skip), one above (the
+    windows grow with the density). Measured on the synthetic benchmark sets: docs/benchmarks.md,
+    "Analysis at depth: 2-4e6 minima"."""
+    return 0 if n_indexed < SUB1_FROM else 1
+
+
+@njit(cache=True)
+def _subcodes(sig, rows, scols, w, base, clip=False):
+    """Mixed-radix code of the sub-cells floor(v / w) - base of the columns `scols` (digits of
+    _DIGIT_BITS bits). Entries' digits are >= 2 and <= _DIGIT - 3 (checked by the caller); a
+    query's digits are clipped to [1, _DIGIT - 2], so that a digit +-1 never carries into the next
+    one, and a clipped digit only adds candidates (it matches no entry or a neighbouring cell)."""
+    out = np.zeros(len(rows), np.int64)
+    for k in range(len(rows)):
+        code = 0
+        for d in range(len(scols)):
+            c = _cell(sig[rows[k], scols[d]], w) - base[d]
+            if clip:
+                c = min(max(c, 1), _DIGIT - 2)
+            code |= c << (_DIGIT_BITS * d)
+        out[k] = code
+    return out
+
+
+@njit(cache=True)
+def _advance2(c, v, lo, hi, ct, x):
+    """The first index in [lo, hi) with (c, v) >= (ct, x) lexicographically, (c, v)[lo:hi]
+    sorted: gallop from lo (the previous position of a forward sweep), then bisect."""
+    step = 1
+    while lo + step <= hi - 1 and (c[lo + step - 1] < ct or (c[lo + step - 1] == ct and v[lo + step - 1] < x)):
+        lo += step
+        step *= 2
+    h = min(lo + step, hi)
+    while lo < h:
+        mid = (lo + h) >> 1
+        if c[mid] < ct or (c[mid] == ct and v[mid] < x):
+            lo = mid + 1
+        else:
+            h = mid
+    return lo
 
 
 @njit(cache=True)
@@ -264,17 +325,6 @@ def _query_keys(sig, q, probe, gi, grouped, nb, w):
             cells[d] = _cell(sig[a, d], w)
         keys[k] = _key(probe[a, gi] if grouped else 0, cells, nb)
     return keys
-
-
-@njit(cache=True)
-def _advance(v, lo, hi, x):
-    """The first index in [lo, hi) with v >= x, v[lo:hi] sorted: gallop from lo (the previous
-    position of a forward sweep), then bisect."""
-    step = 1
-    while lo + step <= hi - 1 and v[lo + step - 1] < x:
-        lo += step
-        step *= 2
-    return _first_at_least(v, lo, min(lo + step, hi), x)
 
 
 @njit(cache=True)
@@ -308,19 +358,37 @@ def _found_in_grid0(sig, a, b, probe, nb, w, r, wcol, gptr, gkey):
 
 
 @njit(cache=True)
-def _query_run(sig, qs, probe, gi, grouped, nb, w, r, wcol, fcols, tk, tv, ustart, ent_t, ent_v, ent_f,
-               tidx, gptr, gkey, max_pairs):
+def _query_run(sig, qs, probe, gi, grouped, nb, w, r, wcol, scols, base, fcols, tk, tv, ustart, ent_t, ent_c,
+               ent_v, ent_f, tidx, gptr, gkey, max_pairs, stats):
     """The pairs of the sorted queries `qs` through x grid `gi` (HeightGrid.query), and False
-    instead of all of them once there are more than `max_pairs` (>= 0)."""
+    instead of all of them once there are more than `max_pairs` (>= 0). Adds to `stats` the
+    queries, bucket lookups, buckets hit, window entries scanned and the entries past the first 3
+    and all NF filter columns (HeightGrid.stats)."""
     m = sig.shape[1]
     nf = len(fcols)
+    ns = len(scols)
+    nsw = 3 ** ns
+    off = np.zeros(nsw, np.int64)               # code offsets of the 3^ns neighbouring sub-cells
+    for o in range(nsw):
+        c = o
+        for d in range(ns):
+            off[o] += ((c % 3) - 1) << (_DIGIT_BITS * d)
+            c //= 3
+    s0 = np.empty(nsw, np.int64)
+    s1 = np.empty(nsw, np.int64)
     cap = max(16, len(qs))
     out_a = np.empty(cap, np.int64)
     out_b = np.empty(cap, np.int64)
     cnt = 0
     cells = np.empty(max(nb, 1), np.int64)
     cur = np.empty(max(nb, 1), np.int64)
+    CH = 256
+    buf = np.empty(CH, np.int64)
+    f0 = ent_f[0] if nf > 2 else ent_v
+    f1 = ent_f[1] if nf > 2 else ent_v
+    f2 = ent_f[2] if nf > 2 else ent_v
     nprobe = 3 ** nb
+    stats[0] += len(qs)
     i = 0
     while i < len(qs):
         a0 = qs[i]
@@ -336,54 +404,76 @@ def _query_run(sig, qs, probe, gi, grouped, nb, w, r, wcol, fcols, tk, tv, ustar
                 cur[d] = cells[d] + (c % 3) - 1
                 c //= 3
             bkt = _lookup(tk, tv, _key(g, cur, nb))
+            stats[1] += 1
             if bkt < 0:
                 continue
+            stats[2] += 1
             lo, hi = ustart[bkt], ustart[bkt + 1]
-            s0, s1 = lo, lo
-            for k in range(i, j):            # va ascending: both window ends move forwards
+            for o in range(nsw):
+                s0[o] = lo
+                s1[o] = lo
+            for k in range(i, j):            # (sub-code, va) ascending: every window end moves forwards
                 a = qs[k]
-                if wcol >= 0:
-                    va = sig[a, wcol]
-                    s0 = _advance(ent_v, s0, hi, va - r)
-                    s1 = _advance(ent_v, max(s0, s1), hi, np.nextafter(va + r, np.inf))
-                else:
-                    s0, s1 = lo, hi
-                # the first three filter columns without branches (most entries fail one of
-                # them: a mispredicted branch per entry would cost more than the three tests)
-                q0 = sig[a, fcols[0]] if nf > 0 else 0.0
-                q1 = sig[a, fcols[1]] if nf > 1 else 0.0
+                qc = 0
+                for d in range(ns):
+                    x = _cell(sig[a, scols[d]], w) - base[d]
+                    qc |= min(max(x, 1), _DIGIT - 2) << (_DIGIT_BITS * d)
+                va = sig[a, wcol] if wcol >= 0 else 0.0
+                # the first three filter columns without branches, compacted into buf (most
+                # entries fail one of them: a mispredicted branch per entry would cost more)
+                q0 = sig[a, fcols[0]] if nf > 2 else 0.0
+                q1 = sig[a, fcols[1]] if nf > 2 else 0.0
                 q2 = sig[a, fcols[2]] if nf > 2 else 0.0
-                for e in range(s0, s1):
-                    if nf > 2:
-                        if not ((abs(ent_f[0, e] - q0) < r) & (abs(ent_f[1, e] - q1) < r)
-                                & (abs(ent_f[2, e] - q2) < r)):
-                            continue
-                    ok = True
-                    for f in range(nf):              # contiguous: the entries' own copies
-                        if abs(ent_f[f, e] - sig[a, fcols[f]]) >= r:
-                            ok = False
-                            break
-                    if not ok:
-                        continue
-                    # the complete height test (also what the window and filter columns passed)
-                    b = tidx[ent_t[e]]
-                    for d in range(m):
-                        if abs(sig[a, d] - sig[b, d]) >= r:
-                            ok = False
-                            break
-                    if not ok or (gi == 1 and _found_in_grid0(sig, a, b, probe, nb, w, r, wcol, gptr, gkey)):
-                        continue
-                    if cnt == max_pairs:
-                        return out_a[:0], out_b[:0], False
-                    if cnt == cap:
-                        cap *= 2
-                        na = np.empty(cap, np.int64)
-                        nb_ = np.empty(cap, np.int64)
-                        na[:cnt] = out_a[:cnt]
-                        nb_[:cnt] = out_b[:cnt]
-                        out_a, out_b = na, nb_
-                    out_a[cnt] = a
-                    out_b[cnt] = b
-                    cnt += 1
+                for o in range(nsw):
+                    if wcol >= 0:
+                        ct = qc + off[o]
+                        s0[o] = _advance2(ent_c, ent_v, s0[o], hi, ct, va - r)
+                        s1[o] = _advance2(ent_c, ent_v, max(s0[o], s1[o]), hi, ct, np.nextafter(va + r, np.inf))
+                        e_lo, e_hi = s0[o], s1[o]
+                    else:
+                        e_lo, e_hi = lo, hi
+                    stats[3] += e_hi - e_lo
+                    for e0 in range(e_lo, e_hi, CH):
+                        e1 = min(e0 + CH, e_hi)
+                        nc = 0
+                        if nf > 2:
+                            for e in range(e0, e1):
+                                buf[nc] = e
+                                nc += np.int64((abs(f0[e] - q0) < r) & (abs(f1[e] - q1) < r) & (abs(f2[e] - q2) < r))
+                        else:
+                            for e in range(e0, e1):
+                                buf[nc] = e
+                                nc += 1
+                        stats[4] += nc
+                        for t in range(nc):
+                            e = buf[t]
+                            ok = True
+                            for f in range(3 if nf > 2 else 0, nf):     # contiguous: the entries' own copies
+                                if abs(ent_f[f, e] - sig[a, fcols[f]]) >= r:
+                                    ok = False
+                                    break
+                            if not ok:
+                                continue
+                            stats[5] += 1
+                            # the complete height test (also what the window and filter columns passed)
+                            b = tidx[ent_t[e]]
+                            for d in range(m):
+                                if abs(sig[a, d] - sig[b, d]) >= r:
+                                    ok = False
+                                    break
+                            if not ok or (gi == 1 and _found_in_grid0(sig, a, b, probe, nb, w, r, wcol, gptr, gkey)):
+                                continue
+                            if cnt == max_pairs:
+                                return out_a[:0], out_b[:0], False
+                            if cnt == cap:
+                                cap *= 2
+                                na = np.empty(cap, np.int64)
+                                nb_ = np.empty(cap, np.int64)
+                                na[:cnt] = out_a[:cnt]
+                                nb_[:cnt] = out_b[:cnt]
+                                out_a, out_b = na, nb_
+                            out_a[cnt] = a
+                            out_b[cnt] = b
+                            cnt += 1
         i = j
     return out_a[:cnt], out_b[:cnt], True

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from rvlp_analysis import dedup, synthetic
+from rvlp_analysis import dedup, heightgrid, synthetic
 from rvlp_analysis.errors import AnalysisError
 
 W, D = 4.0, dedup.DELTA
@@ -463,12 +463,14 @@ def _ties_set(rng):
     return pos[rng.permutation(len(pos))]
 
 
-@pytest.mark.parametrize("hash_dims", [0, 1, 3, 6])
-def test_grid_returns_every_pair_within_the_radius(hash_dims):
+@pytest.mark.parametrize("hash_dims,subcells", [(0, 0), (1, 0), (3, 0), (6, 0), (0, 2), (1, 3), (3, 1), (3, 2), (6, 3)])
+def test_grid_returns_every_pair_within_the_radius(hash_dims, subcells, monkeypatch):
     """The grid hash without x-anchor cells returns exactly the pairs whose sorted heights all
     differ by < radius (a brute-force Chebyshev scan), each once, at radius delta and 2 delta, for
-    0 hashed heights (one bucket: every key collides), 1, 3 and 6; with crystal translates
-    (many identical heights in one bucket) and planted pairs at delta -/+ eps."""
+    0 hashed heights (one bucket: every key collides), 1, 3 and 6, with 0 to 3 sub-cell columns
+    inside the buckets; with crystal translates (many identical heights in one bucket) and planted
+    pairs at delta -/+ eps."""
+    monkeypatch.setattr(heightgrid, "default_subcells", lambda n_indexed: subcells)
     rng = np.random.default_rng(18)
     pos = _ties_set(rng)
     s = _search(pos, hash_dims=hash_dims, grouped=False)
@@ -494,18 +496,22 @@ def test_min_pair_distance_against_the_definition():
     assert np.isinf(dedup.min_pair_distance(np.zeros((2, 1, 2)), 4.0)).all()
 
 
-def test_grid_on_odd_geometry_is_exact():
-    """Heights far from the origin (negative, 1e9: cells near the clip), a width that is not a
-    multiple of delta, and a box too narrow for x-anchor cells (ncx < 2): labels = brute force."""
+@pytest.mark.parametrize("subcells", [0, 2])
+def test_grid_on_odd_geometry_is_exact(subcells, monkeypatch):
+    """Heights far from the origin (negative, 1e9: cells near the clip; half of the set 1e6 higher:
+    sub-cells spanning more than their digits, so none), a width that is not a multiple of delta,
+    and a box too narrow for x-anchor cells (ncx < 2): labels = brute force, with and without
+    sub-cells."""
+    monkeypatch.setattr(heightgrid, "default_subcells", lambda n_indexed: subcells)
     rng = np.random.default_rng(22)
-    for width, shift in ((4.1, -37.3), (4.0, 1e9), (0.7, 3.0)):
+    for width, shift in ((4.1, -37.3), (4.0, 1e9), (4.0, "split"), (0.7, 3.0)):
         n_disks = 20 if width > 1 else 3
         if width > 1:
             base = synthetic.ballistic_packings(60, rng=rng, width=width)
         else:
             base = np.stack([rng.uniform(0, width, (60, 3)), np.cumsum(rng.uniform(0.45, 0.9, (60, 3)), axis=1)], -1)
         pos = synthetic.jitter(base[rng.integers(0, 60, 200)], 0.45 * D, width, rng)
-        pos[..., 1] += shift
+        pos[..., 1] += np.where(np.arange(200) % 2, 1e6, 0.0)[:, None] if shift == "split" else shift
         assert pos.shape[1] == n_disks
         s = dedup._Search(dedup._check(pos, width, D), width, D)
         assert s.grouped == (width > 1)
@@ -536,14 +542,17 @@ def test_anchor_grouped_pairs_keep_every_edge():
 
 
 @pytest.mark.parametrize("direct_pairs", [0, 16, 10 ** 9])
-@pytest.mark.parametrize("hash_dims,grouped,first_block", [(3, True, 64), (1, True, 4), (0, False, 8), (6, False, 2)])
-def test_edge_free_exact_with_every_grid_and_deep_blocks(hash_dims, grouped, first_block, direct_pairs, monkeypatch):
-    """Both linkages = brute force with 0 to 6 hashed heights, with and without x-anchor cells,
-    and tiny first blocks (2, 4, 8: blocks double without a cap, so the unmatched members of a
+@pytest.mark.parametrize("hash_dims,grouped,first_block,subcells",
+                         [(3, True, 64, 0), (1, True, 4, 2), (0, False, 8, 1), (6, False, 2, 3), (3, True, 16, 2)])
+def test_edge_free_exact_with_every_grid_and_deep_blocks(hash_dims, grouped, first_block, subcells, direct_pairs,
+                                                         monkeypatch):
+    """Both linkages = brute force with 0 to 6 hashed heights, 0 to 3 sub-cell columns inside the
+    buckets, with and without x-anchor cells, and tiny first blocks (2, 4, 8: blocks double without a cap, so the unmatched members of a
     block recurse many levels deep); a block's new minima clustered by the recursion only
     (direct_pairs 0), directly from their pairs whenever they have few (16, the default: the
     crystal families take the recursion) and always directly (10^9)."""
     monkeypatch.setattr(dedup, "DIRECT_PAIRS", direct_pairs)
+    monkeypatch.setattr(heightgrid, "default_subcells", lambda n_indexed: subcells)
     rng = np.random.default_rng(20)
     pos = _ties_set(rng)
     ref = _reference(pos)
