@@ -348,8 +348,9 @@ def chao_lin(f, n, q):
     grad[0] += g1
     if len(f) > 1:
         grad[1] += g2
-    cov = np.diag(f) - np.outer(f, f) / est
-    var = float(grad @ cov @ grad)
+    # grad' (diag(f) - f f'/est) grad without the dense matrix: f has one entry per hit count, so a
+    # crystal state hit 6.5e4 times made it 31 GB (deep extension store)
+    var = float(grad @ (grad * f) - (grad @ f) ** 2 / est)
     return float(est), float(np.sqrt(max(var, 0.0)))
 
 

@@ -313,3 +313,23 @@ def test_exact_occupancy_chain_equals_the_numpy_form_bit_for_bit():
         return p[d]
     for n, d, D in ((1, 1, 1.0), (10, 3, 3.5), (200, 150, 400.25), (1000, 30, 31.0), (50, 50, 1e4)):
         assert omega._p_at_least_exact(n, d, D) == numpy_chain(n, d, D)
+
+
+def test_chao_lin_variance_needs_no_dense_matrix():
+    """The delta-method variance equals grad' (diag(f) - f f'/D) grad (the dense form, small f),
+    and a bin with one state hit 10^6 times (f of length 10^6) costs O(len f), not a 10^6 x 10^6 matrix."""
+    from rvlp_analysis.omega import chao_lin
+    f = np.array([7.0, 3.0, 2.0, 0.0, 1.0])
+    est, err = chao_lin(f, 30, 0.2)
+    a, b = 30 / 29, 0.2 / 0.8
+    den = 2 * a * f[1] + b * f[0]
+    grad = np.ones(5)
+    grad[0] += (2 * f[0] * den - f[0] ** 2 * b) / den ** 2
+    grad[1] += -f[0] ** 2 * 2 * a / den ** 2
+    dense = grad @ (np.diag(f) - np.outer(f, f) / est) @ grad
+    assert est == pytest.approx(f.sum() + f[0] ** 2 / den, rel=1e-12)
+    assert err == pytest.approx(np.sqrt(dense), rel=1e-12)
+    big = np.zeros(10 ** 6)
+    big[[0, 1, -1]] = [5.0, 2.0, 1.0]
+    est_b, err_b = chao_lin(big, 10 ** 6 + 9, 0.3)
+    assert np.isfinite(est_b) and np.isfinite(err_b) and est_b > 8
