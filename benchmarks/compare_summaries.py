@@ -12,7 +12,6 @@ phi_rvlp and the loose end); a bin without a coincidence is drawn as its lower l
 import argparse
 import json
 import math
-import sys
 from pathlib import Path
 
 import matplotlib
@@ -21,20 +20,15 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 
-def _fail(msg):
-    print(f"compare_summaries: error: {msg}", file=sys.stderr)
-    sys.exit(2)
-
-
-def load(spec, mu):
+def load(spec, mu, fail):
     path, _, label = spec.partition(":")
     try:
         s = json.loads(Path(path).read_text())
     except (OSError, ValueError) as e:
-        _fail(f"{path}: not a readable summary.json ({e.__class__.__name__})")
+        fail(f"{path}: not a readable summary.json ({e.__class__.__name__})")
     key = next((k for k in s.get("omega", {}) if math.isclose(float(k), mu)), None)
     if key is None:
-        _fail(f"{path}: no mu = {mu:g} (has {', '.join(s.get('omega', {})) or 'none'})")
+        fail(f"{path}: no mu = {mu:g} (has {', '.join(s.get('omega', {})) or 'none'})")
     o = s["omega"][key]
     i = next(j for j, m in enumerate(s["mu"]) if math.isclose(m, mu))   # per-mu lists
     runs = np.asarray(o["n_runs"], float)
@@ -62,8 +56,8 @@ def main(argv=None):
     ap.add_argument("--out-md", help="markdown table")
     a = ap.parse_args(argv)
     if len(a.summaries) < 2:
-        _fail("give at least two summaries to compare")
-    data = [load(s, a.mu) for s in a.summaries]
+        ap.error("give at least two summaries to compare")
+    data = [load(s, a.mu, ap.error) for s in a.summaries]
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
     for d, c in zip(data, plt.cm.tab10.colors):
         ok = np.isfinite(d["est"]) & (d["est"] > 0)
