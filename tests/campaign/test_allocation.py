@@ -183,7 +183,8 @@ def test_unequal_extension_keeps_every_row_and_equals_a_fresh_run(tmp_path, refe
 def test_kill_during_an_unequal_extension_resumes_to_the_fresh_store(tmp_path, reference, extended_fresh):
     shutil.copytree(reference.parent, tmp_path / "run")
     job = extended_job(tmp_path / "job.toml")
-    rvlp_run_killed_all(job, 2, cwd=tmp_path, fault="sediment.committed:2:1")
+    # rank 1's first commit (a later one may never come when the few new units run fast)
+    rvlp_run_killed_all(job, 2, cwd=tmp_path, fault="sediment.committed:1:1")
     r = rvlp_run(job, 1, cwd=tmp_path)                         # and another number of ranks
     assert r.returncode == 0, r.stderr + r.stdout
     assert_same_store(extended_fresh, tmp_path / "run" / "store.h5")

@@ -300,7 +300,9 @@ def test_status_of_a_complete_campaign_does_not_depend_on_progress_json(tmp_path
 @pytest.mark.skipif(BACKEND != "shards", reason="shards publish store.h5 at checkpoints")
 def test_status_after_kill_counts_the_committed_rows_not_the_published(tmp_path):
     job = write_job(tmp_path / "job.toml", "run", checkpoint_interval=3600.0, batch_size=1)
-    rvlp_run_killed_all(job, 2, cwd=tmp_path, fault="sediment.committed:5:1")
+    # rank 1's first commit: on a quiet machine the 18 fast sedimentations may end before rank 1's
+    # fifth (the CI flake of session 6); one committed row not yet published is all the test needs
+    rvlp_run_killed_all(job, 2, cwd=tmp_path, fault="sediment.committed:1:1")
     committed = 0
     for shard in (tmp_path / "run" / "shards").glob("rank-*.h5"):
         with h5py.File(shard, "r") as f:
