@@ -71,10 +71,22 @@ class Plan:
         return self.allocation @ mp.gain
 
 
-def target_bins(mp_centers, n_runs, phi_peak, target):
+def peak_contenders(lo95, hi95):
+    """Bins that could hold the maximum of S: a two-sided 95 % interval whose upper end reaches the
+    largest lower end of any bin. The bootstrap of phi_rlp jumps to such a bin wherever it lies (at
+    low mu a bin 0.05 below the window, resolved by a few dozen runs, widened the interval to 0.05),
+    so a plan that sharpens the maximum must serve it too."""
+    lo, hi = np.asarray(lo95, float), np.asarray(hi95, float)
+    two_sided = np.isfinite(lo) & np.isfinite(hi) & (lo > 0)
+    if not two_sided.any():
+        return np.zeros(len(lo), bool)
+    return two_sided & (hi >= lo[two_sided].max())
+
+
+def target_bins(mp_centers, n_runs, phi_peak, target, contenders=None):
     """Which bins the objective counts: `all` every bin with runs, `peak` those within the peak
-    window of the maximum of S, `loose` those looser than the maximum (every occupied bin if the
-    maximum is not located)."""
+    window of the maximum of S and the `contenders` (bins elsewhere that could hold the maximum),
+    `loose` those looser than the maximum (every occupied bin if the maximum is not located)."""
     occupied = n_runs > 0
     if target == "all":
         return occupied
@@ -83,7 +95,8 @@ def target_bins(mp_centers, n_runs, phi_peak, target):
             return np.zeros_like(occupied)
         return occupied
     if target == "peak":
-        return occupied & (np.abs(mp_centers - phi_peak) <= PEAK_HALF_WIDTH + 1e-12)
+        rivals = np.zeros_like(occupied) if contenders is None else np.asarray(contenders, bool)
+        return occupied & ((np.abs(mp_centers - phi_peak) <= PEAK_HALF_WIDTH + 1e-12) | rivals)
     # the loose end starts below the peak's window (a flat top must not count as "loose")
     return occupied & (mp_centers < phi_peak - PEAK_HALF_WIDTH - 1e-12)
 
@@ -110,8 +123,9 @@ def mu_plan(store: Store, mu: float, target: str, bin_width: float) -> MuPlan:
                                         est.n_obs.astype(float))
     runs = est.stratum_runs.astype(float)
     gain = np.where(runs[:, None] > 0, est.transition / np.where(runs > 0, runs, 1.0)[:, None], 0.0)
-    return MuPlan(mu, est.centers, n, states, two_sided, target_bins(est.centers, n, phi_peak, target),
-                  gain, phi_peak)
+    rivals = peak_contenders(est.design_lo95, est.design_hi95)
+    return MuPlan(mu, est.centers, n, states, two_sided,
+                  target_bins(est.centers, n, phi_peak, target, rivals), gain, phi_peak)
 
 
 # -- the optimisation ------------------------------------------------------------------------------

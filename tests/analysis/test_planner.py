@@ -62,6 +62,37 @@ def test_loose_target_goes_to_the_only_stratum_that_reaches_the_loose_end(tmp_pa
     assert peak.allocation.sum() == 120 and peak.objective_after < peak.objective_before
 
 
+def test_peak_contenders_by_hand():
+    """A bin far from the window joins the peak target when its 95 % upper end reaches the largest
+    lower end of any bin; one-sided bins (no repeat) and empty bins do not."""
+    lo = np.array([0.0, 12.0, 40.0, 300.0, 310.0, 100.0, 20.0])
+    hi = np.array([0.0, np.inf, 900.0, 330.0, 340.0, 309.0, 30.0])
+    assert planner.peak_contenders(lo, hi).tolist() == [False, False, True, True, True, False, False]
+    centers = np.array([0.70, 0.72, 0.73, 0.76, 0.77, 0.78, 0.85])
+    n = np.array([0, 5, 9, 500, 400, 200, 3])
+    rivals = planner.peak_contenders(lo, hi)
+    assert planner.target_bins(centers, n, 0.765, "peak", rivals).tolist() == \
+        [False, False, True, True, True, True, False]             # the window 0.745-0.785, and 0.73
+    assert planner.target_bins(centers, n, 0.765, "peak").tolist() == \
+        [False, False, False, True, True, True, False]            # without contenders: the window only
+    assert planner.target_bins(centers, n, 0.765, "loose", rivals).tolist() == \
+        [False, True, True, False, False, False, False]           # `loose` ignores them
+    assert not planner.peak_contenders([np.nan, 3.0], [np.inf, np.inf]).any()
+
+
+def test_peak_target_serves_a_contender_outside_the_window(tmp_path):
+    """Stratum 2 alone reaches a bin at 0.705 whose few runs (8, two repeats) leave its upper bound
+    above the peak's: the peak plan must pay for it (the low-mu case of the deep scan)."""
+    contender = [(0.705, f"c-{i}") for i in (0, 0, 1, 1, 2, 3, 4, 5)]
+    store = write(tmp_path, [peak_runs(40, "p0"), peak_runs(40, "p1"), contender + peak_runs(32, "p2")])
+    plan = planner.plan_allocation(store, 120, target="peak")
+    mp = plan.per_mu[0]
+    b = int(np.argmin(np.abs(mp.centers - 0.705)))
+    assert abs(mp.phi_peak - 0.76) < 0.02 and mp.target[b] and mp.two_sided[b]
+    assert plan.allocation.sum() == 120 and plan.allocation.argmax() == 2
+    assert plan.objective_after < plan.objective_before
+
+
 def test_two_equal_loose_bins_split_the_budget_evenly(tmp_path):
     store = write(tmp_path, [loose_runs(6, 0.655, "a") + peak_runs(34, "p0"),
                              loose_runs(6, 0.675, "b") + peak_runs(34, "p1"), peak_runs(40, "p2")])
