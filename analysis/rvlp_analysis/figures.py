@@ -59,8 +59,8 @@ def fig1a(path, lattice_centers, lattice_counts, estimates, fits):
     if n_panels == 1:
         axes[0].set_title(title, fontsize=8)
     else:
-        fig.suptitle(title.replace("\n", " "), fontsize=9)
-    fig.tight_layout()
+        fig.suptitle(title, fontsize=9)         # two lines: on one the wide figure clipped it
+    fig.tight_layout(rect=None if n_panels == 1 else (0, 0, 1, 0.94))
     return _save(fig, path)
 
 
