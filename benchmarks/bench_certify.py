@@ -13,6 +13,8 @@ bisection), wall time against N on one core; the DEM verdict is not included (se
 whole-pack programmes: admissibility at MU, the margin, and feasibility at 0.99 x the slab mu_min
 (must be infeasible if the slab mu_min is within 1 % of the whole pack's; the whole pack is feasible
 at the slab mu_min by construction).
+--prune-ab N W MU_G P_BRIDGE [local|merge ...]: the slab pruning at MU_G of one growth with the
+local windows (SlabPlan default) and with the merging of whole slabs, side by side: removals per CPU s.
 --large N ...: the stay-put pack at scale: growth at mu_max = 5 (p_bridge 0.35, W = sqrt N), pruning
 to admissible at 5 slab by slab, and the certificate at mu = 10 (slabs), CPU time of each part.
 --series: packs grown and made admissible at mu = 5, certified at mu = 10 (statics and the DEM
@@ -196,8 +198,9 @@ def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35):
         w = round(math.sqrt(n))
         t0 = time.perf_counter()
         pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g))
-        plan = slabs.SlabPlan.auto(w)
-        (keep, rounds), tp = _cpu(prune_to_admissible, pk.positions, w, mu_g, partner=pk.bridge_partner(), plan=plan)
+        plan = slabs.SlabPlan.auto(w)        # the certificate's; the pruning's as in grow()
+        (keep, rounds), tp = _cpu(prune_to_admissible, pk.positions, w, mu_g, partner=pk.bridge_partner(),
+                                  plan=slabs.SlabPlan.auto(w, slabs.PRUNE_SLAB_DISKS))
         pk = pk.subset(keep)
         print(f"  N {n}: growth {tg:.1f} s CPU, pruning {tp:.0f} s CPU ({int((~keep).sum())} disks, {rounds} rounds); "
               f"load {os.getloadavg()[0]:.1f}", flush=True)
@@ -208,9 +211,37 @@ def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35):
               f"{time.perf_counter() - t0:.0f} | {os.getloadavg()[0]:.1f} |", flush=True)
 
 
+def prune_ab(n, w, mu_g, p_bridge, schemes=("local", "merge")):
+    """The slab pruning of one growth (mu_max = mu_g) with the local windows (SlabPlan default) and
+    with the merging of whole slabs (local=()), side by side: disks removed, windows solved, CPU,
+    removals per CPU second."""
+    import dataclasses
+    import os
+
+    from rvlp_hpc.growth import slabs
+    from rvlp_hpc.growth.certify import contact_network, without_closed_rows
+
+    pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g))
+    net = without_closed_rows(contact_network(pk.positions, w))
+    auto = slabs.SlabPlan.auto(w)
+    print(f"machine: {platform.node()}; N {n}, W {w:g}, p_bridge {p_bridge:g}, grown at mu_max {mu_g:g} "
+          f"({tg:.1f} s CPU), pruned at {mu_g:g}, slabs {auto.height:.3g} + {auto.buffer:.3g} D\n")
+    print("| scheme | removed | rounds | windows solved | merged | local | CPU (s) | removals / CPU s | load |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for scheme in schemes:
+        plan = auto if scheme == "local" else dataclasses.replace(auto, local=())
+        r, t = _cpu(slabs.slab_pass, net, mu_g, plan, partner=pk.bridge_partner())
+        m = int(r.removed.sum())
+        print(f"| {scheme} {plan.local} | {m} | {r.prune_rounds} | {r.slabs} | {r.merges} | {r.local_windows} | "
+              f"{t:.0f} | {m / t:.3g} | {os.getloadavg()[0]:.1f} |", flush=True)
+
+
 def main():
     import os
     args = sys.argv[1:]
+    if args[:1] == ["--prune-ab"]:      # N W MU_G P_BRIDGE [local|merge ...]
+        prune_ab(int(float(args[1])), float(args[2]), float(args[3]), float(args[4]), tuple(args[5:]) or ("local", "merge"))
+        return
     if args[:1] == ["--compare"]:
         compare(args[1:])
         return

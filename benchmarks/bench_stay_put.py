@@ -44,7 +44,11 @@ def main():
     ap.add_argument("--figures", default=None, metavar="PREFIX",
                     help="write PREFIX_forces.png (the certified pack's force network) and PREFIX_overlay_<run>.png")
     ap.add_argument("--view-height", type=float, default=None, help="figures: show y <= this (D)")
+    ap.add_argument("--progress", action="store_true", help="print the slab pruning's removals as they happen")
     a = ap.parse_args()
+    if a.progress:
+        import logging
+        logging.basicConfig(level=logging.INFO, format="  %(message)s")
     mu_g = a.margin * a.mu
     t0, c0 = time.perf_counter(), time.process_time()
     if a.pack:
@@ -92,8 +96,13 @@ def main():
                   preload_mu=mu_g, velocities=v)
         out = a.out or a.pack
         if out and label == "preloaded":      # stored: `rvlp grow --certify OUT --mu MU` then uses this verdict
-            from rvlp_hpc.growth.store import write_relaxed
+            from rvlp_hpc.growth.store import write_certificate, write_relaxed
             write_relaxed(out, r, overwrite=True)
+            if not a.no_certificate:          # the statics above with this DEM verdict, as --certify stores it
+                import dataclasses
+                write_certificate(out, dataclasses.replace(cert, dem_status=r.status, delta_phi=r.delta_phi,
+                                                           mean_displacement=r.mean_displacement,
+                                                           dem_mu_min=r.mu_min))
         put = r.status == "settled" and abs(r.delta_phi) <= STAY_PUT_DPHI and r.mean_displacement <= STAY_PUT_DISP
         print(f"| {a.mu:g} | {a.margin:g} | {a.p_bridge:g} | {pk.n} | {pk.stats['pruned_disks']} | {pk.bridge_fraction:.3f} | "
               f"{label} | {r.phi_before:.4f} | {r.phi_after:.4f} | {r.delta_phi:+.5f} | "

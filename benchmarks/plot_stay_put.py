@@ -9,6 +9,12 @@ Every (pack, log row) is one point: phi in the pack's band (filled: certified = 
 and stays put; cross: not), mu_min of the statics on the right axis.  Colours: the relaxation's mu.
 Also prints the table behind the figure.
 
+Points recorded as a table of `bench_certify.py --series` (columns N grown, N kept, W, p_bridge,
+bridge fraction, φ, admissible, μ_min, DEM, Δφ, mean displacement, certified; e.g. the one in
+docs/growth.md) are added with `--table FILE.md MU` (the first such table in FILE; MU: its μ):
+
+    .venv/bin/python benchmarks/plot_stay_put.py OUT.png PACK.h5=LOG.txt ... --table docs/growth.md 10
+
     .venv/bin/python benchmarks/plot_stay_put.py --forces PACK.h5 MU OUT.png [MAX_HEIGHT]
 
 draws the force network of the pack's stored DEM relaxation at MU (/relaxed/mu_<MU>, e.g. from
@@ -52,6 +58,33 @@ def read(pairs):
     return rows
 
 
+def read_series_table(path, mu):
+    """The rows of the first bench_certify --series table in a markdown file (φ a number)."""
+    rows, inside = [], False
+    for line in open(path, encoding="utf-8"):
+        f = [x.strip().strip("*").replace("−", "-") for x in line.strip().strip("|").split("|")]
+        if line.startswith("| N grown | N kept"):
+            inside = True
+            continue
+        if inside and not line.startswith("|"):
+            break
+        if not inside or len(f) != 12 or set(f[0]) <= set("-"):
+            continue
+        try:
+            phi = float(f[5])
+        except ValueError:      # "– (no band left)"
+            continue
+        adm = f[6].lower() in ("yes", "true")
+        mu_min = float(f[7]) if f[7] not in ("–", "") else math.nan
+        rows.append(dict(mu=float(mu), n=int(f[1]), width=float(f[2]), phi=phi, bridges=float(f[4]),
+                         mu_g=0.5 * float(mu), mu_min=mu_min, admissible=adm, dem=f[8].split()[0],  # grown at mu/2
+                         dphi=float(f[9]), disp=float(f[10]), stays_put=f[11] == "yes", certified=f[11] == "yes",
+                         path=path))
+    if not rows:
+        raise SystemExit(f"plot_stay_put: no bench_certify --series table in {path}")
+    return rows
+
+
 def relaxed_forces(path, mu, png, max_height=None):
     """The DEM force network of /relaxed/mu_<mu> (growth.plot.plot_force_network)."""
     from rvlp_hpc.growth.certify import ContactNetwork
@@ -80,8 +113,12 @@ def main():
         a = sys.argv[2:]
         relaxed_forces(a[0], float(a[1]), a[2], float(a[3]) if len(a) > 3 else None)
         return
-    png, paths = sys.argv[1], sys.argv[2:]
-    rows = read(paths)
+    png, paths, tables = sys.argv[1], sys.argv[2:], []
+    while "--table" in paths:
+        k = paths.index("--table")
+        tables.append((paths[k + 1], float(paths[k + 2])))
+        del paths[k:k + 3]
+    rows = read(paths) + [r for t in tables for r in read_series_table(*t)]
     print("| N | W | μ | grown at | bridge fraction | φ | μ_min | admissible | DEM | Δφ | mean disp. (D) | certified |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in sorted(rows, key=lambda r: (r["mu"], r["n"], r["bridges"])):

@@ -94,9 +94,9 @@ def grow(params: GrowthParams) -> Pack:
                 stats={k: int(v) for k, v in zip(STAT_NAMES, stats)})
     if math.isfinite(params.admissible_mu):
         from rvlp_hpc.growth.certify import WHOLE_PACK_MAX, prune_to_admissible
-        from rvlp_hpc.growth.slabs import SlabPlan
+        from rvlp_hpc.growth.slabs import PRUNE_SLAB_DISKS, SlabPlan
         # large packs are checked slab by slab (linear cost; the pack left is admissible either way)
-        plan = SlabPlan.auto(pack.width) if pack.n > WHOLE_PACK_MAX else None
+        plan = SlabPlan.auto(pack.width, PRUNE_SLAB_DISKS) if pack.n > WHOLE_PACK_MAX else None
         keep, rounds = prune_to_admissible(pack.positions, pack.width, params.admissible_mu,
                                            partner=pack.bridge_partner(), plan=plan)
         pack = pack.subset(keep)

@@ -24,7 +24,9 @@ programme's sparse LDL^T factorisation grows like N^1.7 (docs/benchmarks.md).
 """
 from __future__ import annotations
 
+import logging
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,9 +37,13 @@ from rvlp_hpc.growth.certify import (DEFAULT_SOLVER, RESIDUAL_TOL, _forces, cone
                                      _normal_floor_rows, max_min_normal, mobilised_friction, solve_lp)
 
 SLAB_DISKS = 2500          # disks per slab of the automatic plan (a programme of ~2 s CPU)
+PRUNE_SLAB_DISKS = 1000    # ... of the pruning in grow(): an infeasible window is solved again per removal,
+                           # so smaller windows (programme cost ~ disks^1.7); the local windows (12 D)
+                           # make up for the thinner buffer
 RESIDUAL_FORCE_COST = 1e-5  # per mg in a slab's residual programme: its forces are passed down, so the least
                             # loaded of the least-residual ones (1e-3 traded slack for force, 1e-7 left them arbitrary)
 DISKS_PER_AREA = 0.95      # a loose pack (phi ~ 0.75) has ~0.95 disks per D^2
+log = logging.getLogger("rvlp_hpc.growth.slabs")   # pruning progress (one line per removal, INFO)
 
 
 @dataclass(frozen=True)
@@ -48,10 +54,17 @@ class SlabPlan:
     height: float
     buffer: float
     merge: int = 3
+    local: tuple = (12.0,)     # pruning: radii (D) of the neighbourhoods above the unbalanced disks of an
+                               # infeasible slab freed instead of merging whole slabs (slab_pass); () = merge
 
     def __post_init__(self):
         if isinstance(self.merge, bool) or not isinstance(self.merge, int) or self.merge < 0:
             raise UserError(f"slab merge must be an integer >= 0, got {self.merge!r}")
+        radii = tuple(self.local) if isinstance(self.local, (tuple, list)) else None
+        if radii is None or not all(isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r)
+                                    and r > 0 for r in radii):
+            raise UserError(f"slab local radii must be finite numbers > 0 D, got {self.local!r}")
+        object.__setattr__(self, "local", tuple(float(r) for r in radii))
         for name, low in (("height", 0.5), ("buffer", 0.0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < low:
@@ -77,6 +90,9 @@ class SlabPass:
     exact: bool = True      # the verdict is the whole pack's (feasible, or infeasible from the top)
     removed: np.ndarray | None = None   # pruning (``partner`` given): the disks removed
     prune_rounds: int = 0   # windows that removed disks
+    merges: int = 0         # windows solved merged with slabs above (of ``slabs``)
+    local_windows: int = 0  # pruning: windows solved with the disks above near the unbalanced ones freed
+    local_rounds: int = 0   # pruning rounds decided that way, without a merge
 
     @property
     def residual(self) -> float:
@@ -111,7 +127,13 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
     window the disks certify.cluster_culprits picks are removed with their partners, and the sweep
     resumes at the highest slab whose fixed forces touched a removed disk (only that region is solved
     again), until every window is feasible: ``SlabPass.removed`` is then the pruning, and the kept
-    disks' assembled forces are admissible."""
+    disks' assembled forces are admissible.  With ``plan.local`` a slab infeasible on its own is
+    not merged with whole slabs above: the disks above within ``radius`` D of its unbalanced disks
+    are freed and solved with it (their own loads from further up fixed), for each radius in turn;
+    if that window is feasible its forces are kept (the freed disks stay balanced), else the culprits
+    its residual names are removed.  Either way every window ends feasible, so the kept pack is
+    admissible as before; what changes is the size of the programmes (a few hundred disks freed
+    instead of up to three whole slabs)."""
     from rvlp_hpc.growth.certify import cluster_culprits
 
     if objective not in ("load", "margin"):
@@ -129,24 +151,35 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
     slack = np.zeros(n)
     alive, calive = np.ones(n, bool), np.ones(c, bool)
     ok, proven, margin, solved, rounds = True, False, math.inf if objective == "margin" else math.nan, 0, 0
+    merges = local_windows = local_rounds = 0
+    cpu0 = time.process_time()
     last = int(slab.max()) if n else -1
     k = 0
     while k <= last:
-        k0 = k
+        k0, local = k, None
         while True:
             xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x,
-                                                          objective, margin, solver, alive, calive)
+                                                          objective, margin, solver, alive, calive, net)
             solved += 1
+            merges += k0 < k
             if feasible or k0 == 0 or k - k0 >= plan.merge:
+                break
+            if partner is not None and plan.local and k0 == k:
+                # pruning: free only the disks above near the unbalanced ones first (a small programme)
+                for radius in plan.local:
+                    near = _near_above(net, slab, alive, k, _unbalanced(n, wd, sw), radius)
+                    xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x,
+                                                                  objective, margin, solver, alive, calive,
+                                                                  net, near)
+                    solved += 1
+                    local_windows += 1
+                    if feasible:
+                        break
+                local = True
                 break
             k0 -= 1
         if not feasible and partner is not None:
-            bad = np.zeros(n, bool)
-            bad[wd[sw > RESIDUAL_TOL]] = True
-            if not bad.any():
-                bad[wd[sw >= 0.5 * sw.max()]] = True
-            live = calive.copy()
-            drop = cluster_culprits(net.i[live], net.j[live], bad)
+            drop = cluster_culprits(net.i[calive], net.j[calive], _unbalanced(n, wd, sw))
             mate = np.asarray(partner)[drop]
             drop = np.concatenate([drop, mate[mate >= 0]])
             alive[drop] = False
@@ -155,6 +188,11 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
             calive[gone] = False
             x[gone], x[c + gone] = 0.0, 0.0
             rounds += 1
+            local_rounds += bool(local)
+            how = "a local" if local else ("a merged" if k0 < k else "its own")
+            log.info("slab %d: %d disks removed (y %.1f-%.1f D) after %s window of %d disks; %d removed in all, "
+                     "%.0f s CPU", k, drop.size, y[drop].min(), y[drop].max(), how, wd.size, int((~alive).sum()),
+                     time.process_time() - cpu0)
             k = int(min(k0, owner[gone].min())) if gone.size else k0   # re-solve what leaned on them
             continue
         if objective == "margin" and feasible:
@@ -166,7 +204,7 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
         nv = var.size      # keep the forces of the contacts of the window's own slabs
         keep = owner[var] <= k
         x[var[keep]], x[c + var[keep]] = xw[:nv][keep], xw[nv:][keep]
-        mine = (slab[wd] >= k0) & (slab[wd] <= k)
+        mine = slab[wd] <= k     # the window's slabs (and the disks above a local window freed)
         slack[wd[mine]] = sw[mine]
         k += 1
     fn, ft = _forces(x, c, mu)
@@ -174,21 +212,51 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
     r = g @ x - b
     imbalance = float(np.max(np.abs(r[bal]))) if ok and bal.any() else math.nan
     return SlabPass(ok, fn, ft, slack, margin if ok else math.nan, solved, imbalance, ok or proven,
-                    ~alive, rounds)
+                    ~alive, rounds, merges, local_windows, local_rounds)
 
 
-def _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x, objective, floor, solver, alive, calive):
+def _unbalanced(n, wd, sw):
+    """Mask over the n disks: the window's disks that need a residual force (if the interior point
+    spread it thinner than RESIDUAL_TOL, those carrying at least half the largest)."""
+    bad = np.zeros(n, bool)
+    bad[wd[sw > RESIDUAL_TOL]] = True
+    if not bad.any():
+        bad[wd[sw >= 0.5 * sw.max()]] = True
+    return bad
+
+
+def _near_above(net, slab, alive, k, bad, radius):
+    """The live disks of the slabs above k within ``radius`` D (centres, periodic in x) of a disk of
+    ``bad`` (mask)."""
+    p = net.positions
+    cand = np.flatnonzero(alive & (slab < k) & (p[:, 1] <= p[bad, 1].max() + radius))
+    if cand.size == 0:
+        return cand
+    dx = np.abs(p[cand, None, 0] - p[None, bad, 0])
+    dx = np.minimum(dx, net.width - dx)
+    d2 = dx * dx + (p[cand, None, 1] - p[None, bad, 1]) ** 2
+    return cand[(d2 <= radius * radius).any(axis=1)]
+
+
+def _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x, objective, floor, solver, alive, calive, net,
+                 freed=None):
     """The window of slabs k0..k and the buffer below them (disks still ``alive``), with the forces
-    of the contacts owned by slabs above k0 as loads.  Returns (cone coordinates, slack, feasible,
-    margin, var contacts, window disks)."""
+    of the contacts of the disks above k0 as loads.  ``freed``: disks above k0 solved with the window
+    (their balances kept, their contacts free unless they touch a disk above that is not freed).
+    Returns (cone coordinates, slack, feasible, margin, var contacts, window disks)."""
     c = owner.size
     lo = top - (k + 1) * plan.height
-    wd = np.flatnonzero((((slab >= k0) & (slab <= k)) | ((slab > k) & (y >= lo - plan.buffer))) & alive)
+    inwin = (((slab >= k0) & (slab <= k)) | ((slab > k) & (y >= lo - plan.buffer))) & alive
+    fixed = alive & (slab < k0)          # disks whose contact forces are fixed: their balances hold
+    if freed is not None:
+        inwin[freed], fixed[freed] = True, False
+    wd = np.flatnonzero(inwin)
     if wd.size == 0:
         return np.zeros(0), np.zeros(0), True, math.inf, np.zeros(0, np.int64), wd
     touch = np.unique(inc[wd].indices)
     touch = touch[calive[touch]]
-    above = owner[touch] < k0
+    cj = net.j[touch]
+    above = fixed[net.i[touch]] | ((cj >= 0) & fixed[np.maximum(cj, 0)])
     var, load = touch[~above], touch[above]
     rows = (3 * wd[:, None] + np.arange(3)).ravel()
     gr = g[rows]

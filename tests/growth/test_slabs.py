@@ -8,7 +8,7 @@ import pytest
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.growth import GrowthParams, grow, slabs
 from rvlp_hpc.growth.certify import (admissible, certify_statics, contact_network, least_friction, normal_margin,
-                                     prune_to_admissible)
+                                     prune_to_admissible, without_closed_rows)
 
 
 def test_stack_passes_the_weight_down_exactly():
@@ -102,6 +102,9 @@ def test_slabs_agree_with_the_whole_pack_on_an_inadmissible_pack():
     keep_s, rounds = prune_to_admissible(pk.positions, 20.0, 10.0, partner=pk.bridge_partner(),
                                          plan=slabs.SlabPlan(5.0, 2.5))
     assert rounds > 0 and np.array_equal(keep_s, keep)
+    merged = slabs.slab_pass(without_closed_rows(net), 10.0, slabs.SlabPlan(5.0, 2.5, local=()),
+                             partner=pk.bridge_partner())      # the merging scheme: the same pruning
+    assert np.array_equal(~merged.removed, keep) and merged.merges > 0 and merged.local_windows == 0
     assert admissible(contact_network(pk.positions[keep_s], 20.0), 10.0).feasible
 
 
@@ -113,7 +116,60 @@ def test_plan_validation_and_auto_plan():
         slabs.SlabPlan(5.0, -1.0)
     with pytest.raises(UserError, match="slab merge"):
         slabs.SlabPlan(5.0, 1.0, merge=-1)
+    for bad in ((0.0,), (math.inf,), (True,), "3", None):
+        with pytest.raises(UserError, match="slab local radii"):
+            slabs.SlabPlan(5.0, 1.0, local=bad)
+    assert slabs.SlabPlan(5.0, 1.0, local=[2, 4]).local == (2.0, 4.0)
     plan = slabs.SlabPlan.auto(100.0)
     assert plan.height == pytest.approx(slabs.SLAB_DISKS / (slabs.DISKS_PER_AREA * 100.0))
     assert plan.buffer == pytest.approx(plan.height / 2)
     assert slabs.SlabPlan.auto(10_000.0).height == 4.0
+
+
+def _columns_with_a_bad_disk(width=40.0, columns=36, height=20, theta=math.radians(75)):
+    """Square columns of touching disks on an open floor row (admissible frictionless: the weight
+    goes straight down), and a disk alpha resting on the right side of the last column at theta from
+    the vertical with no other contact (a single offset contact cannot balance a weight at any mu),
+    its bridge partner beta alone on the floor.  alpha, beta are the last two disks."""
+    x, y = np.meshgrid(0.5 + np.arange(columns), 0.5 + np.arange(height))
+    p = np.column_stack([x.ravel(), y.ravel()])
+    r = np.array([columns - 0.5, 9.5])                    # the support of alpha, in the middle of the pack
+    alpha = r + [math.sin(theta), math.cos(theta)]
+    beta = [width - 1.5, 0.5]
+    p = np.vstack([p, alpha, beta])
+    partner = np.full(len(p), -1)
+    partner[-2], partner[-1] = len(p) - 1, len(p) - 2
+    return p, partner
+
+
+def test_local_pruning_removes_a_bad_bridge_without_merging():
+    """The bad disk sits in the middle slab: the slab alone is infeasible, a window of the disks above
+    within 3 D of it is infeasible too, so the bridge is removed without merging whole slabs; the
+    merging scheme (local=()) removes the same two disks after merging; the rest is admissible."""
+    p, partner = _columns_with_a_bad_disk()
+    net = contact_network(p, 40.0)
+    assert not admissible(net, 1.0).feasible and set(admissible(net, 1.0).unbalanced.tolist()) == {len(p) - 2}
+    local = slabs.slab_pass(net, 1.0, slabs.SlabPlan(4.0, 1.0, local=(3.0,)), partner=partner)
+    merged = slabs.slab_pass(net, 1.0, slabs.SlabPlan(4.0, 1.0, local=()), partner=partner)
+    assert np.flatnonzero(local.removed).tolist() == [len(p) - 2, len(p) - 1]
+    assert np.array_equal(local.removed, merged.removed)
+    assert local.merges == 0 and local.local_windows == 1 and local.local_rounds == 1 == local.prune_rounds
+    assert merged.merges >= 1 and merged.local_windows == 0
+    kept = contact_network(p[~local.removed], 40.0)
+    assert admissible(kept, 1.0).feasible
+    keep, _ = prune_to_admissible(p, 40.0, 1.0, partner=partner, plan=slabs.SlabPlan(4.0, 1.0))
+    assert np.array_equal(keep, ~local.removed)
+
+
+def test_local_window_keeps_what_the_loads_above_can_balance():
+    """A spurious slab failure (the groove of test_groove_needs_its_supports_in_the_buffer: the top
+    disk's least-load forces lean on more friction than the floor disks can give) is resolved by
+    freeing the disk above (local window), without removing anything or merging."""
+    s = 0.6
+    p = np.array([[5 - s, 0.5], [5 + s, 0.5], [5.0, 0.5 + math.sqrt(1 - s * s)]])
+    net = contact_network(p, 10.0)
+    mu = 1.05 * math.tan(math.asin(s) / 2)
+    res = slabs.slab_pass(net, mu, slabs.SlabPlan(0.5, 0.0, local=(2.0,)), partner=np.full(3, -1))
+    assert res.feasible and not res.removed.any() and res.merges == 0 and res.local_windows == 1
+    assert np.sort(res.fn) == pytest.approx([0.5, 0.5, 1.5, 1.5], abs=1e-6)
+    _check_admissible_forces(mu, res)
