@@ -50,7 +50,7 @@ def query(self, q, probe=None, max_pairs=-1):
     stats["queries"][cur[0]] = stats["queries"].get(cur[0], 0) + len(q)
     if out is not None:
         stats["pairs"][cur[0]] = stats["pairs"].get(cur[0], 0) + len(out[0])
-    g = stats.setdefault("grid", {}).setdefault(cur[0], np.zeros(4, np.int64))
+    g = stats.setdefault("grid", {}).setdefault(cur[0], np.zeros(6, np.int64))
     g += self.stats
     self.stats[:] = 0
     return out
@@ -77,6 +77,8 @@ for k, (t, c) in sorted(phases.items(), key=lambda kv: str(kv[0])):
 for k, d in stats.items():
     print(f"  {k}: {d}")
 for k, g in stats.get("grid", {}).items():
-    q = max(g[0], 1)
-    print(f"  grid {k}: per query: lookups {g[1]/q:.1f}, hits {g[2]/q:.1f}, window entries {g[3]/q:.1f}")
+    q = max(stats["queries"].get(k, 0), 1)      # g[0] counts a query once per x-grid pass
+    print(f"  grid {k}: per query (all its x-grid passes): lookups {g[1]/q:.1f}, hits {g[2]/q:.1f}, window entries {g[3]/q:.1f}, "
+          f"past 3 filter columns {g[4]/q:.1f}, past all filter columns {g[5]/q:.1f}; CPU per query "
+          f"{1e6 * phases.get((k, 'grid query'), (0, 0))[0] / q:.2f} us")
 print(f"  hash_dims {HD}")

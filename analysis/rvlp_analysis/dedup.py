@@ -458,10 +458,12 @@ class _Search:
     (in the check order of `heightgrid.check_order`), the x-anchor cells, and the candidate search
     (`pairs`: a grid hash, `heightgrid.HeightGrid`) with the exact test (`verify`).
 
-    hash_dims: sorted heights hashed into the grid (3: 27 probes per query and x grid); `grouped`
-    (default) adds the x-anchor cells to the keys of the radius-delta searches."""
+    hash_dims: sorted heights hashed into the grid (None: heightgrid.GROUPED_HASHED = 2 with x-anchor
+    cells and x words, 9 probes per query and x grid; UNGROUPED_HASHED = 3 without); `grouped`
+    (default) adds the x-anchor cells to the keys and the x words to the scan of the radius-delta
+    searches."""
 
-    def __init__(self, p, width, delta, hash_dims=3, grouped=True):
+    def __init__(self, p, width, delta, hash_dims=None, grouped=True):
         self.p, self.width, self.delta = p, width, delta
         self.regular = min_pair_distance(p, width) >= 2 * delta
         self.ranks = heightgrid.check_order(p.shape[1])
@@ -472,6 +474,7 @@ class _Search:
         self.grouped = grouped and ncx >= 2
         if self.grouped:
             self.probe, self.gptr, self.gkey = heightgrid.anchor_cells(p, width, delta)
+            self.xw = heightgrid.x_words(p, width, delta)
 
     def pairs(self, tidx, q, radius, max_pairs=-1):
         """Every pair (a in q, b in tidx) of regular configurations whose sorted heights all differ
@@ -482,9 +485,11 @@ class _Search:
         if len(tidx) == 0 or len(q) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         if self.grouped and radius <= self.delta:
-            grid = heightgrid.HeightGrid(self.sig, tidx, radius, self.hash_dims, True, self.gptr, self.gkey)
+            nb = heightgrid.GROUPED_HASHED if self.hash_dims is None else self.hash_dims
+            grid = heightgrid.HeightGrid(self.sig, tidx, radius, nb, True, self.gptr, self.gkey, xw=self.xw)
             return grid.query(q, self.probe, max_pairs)
-        return heightgrid.HeightGrid(self.sig, tidx, radius, self.hash_dims).query(q, None, max_pairs)
+        nb = heightgrid.UNGROUPED_HASHED if self.hash_dims is None else self.hash_dims
+        return heightgrid.HeightGrid(self.sig, tidx, radius, nb).query(q, None, max_pairs)
 
     def verify(self, i, j, k=1, reg_sig=True):
         """The pairs (i, j) with H(A_i, A_j) < k delta (for k > 1 also their H^2). The sorted-height
@@ -699,7 +704,7 @@ def _single_fast(s: _Search, labels, k, reps, pair_chunk=1 << 16, small=32):
 def _edge_free(p, width, delta, hash_dims, linkages):
     """{linkage: DedupResult} of the edge-free searches; the single linkage starts from the greedy
     clusters, so asking for both costs one greedy search."""
-    s = _Search(p, width, delta, 3 if hash_dims is None else hash_dims)
+    s = _Search(p, width, delta, hash_dims)
     labels, k, reps = _greedy_fast(s)
     n_irregular = int((~s.regular).sum())
     out = {"greedy": DedupResult(labels, k, None, s.n_candidates, n_irregular, "greedy")}
@@ -726,7 +731,8 @@ def deduplicate(positions, width: float = 4.0, delta: float = DELTA, *, hash_dim
     Exact: identical labels to `brute_force(..., linkage=linkage)`. With edges=False (default) the
     labels are found without the complete edge set and `edges` of the result is None; edges=True
     runs the complete edge search (`x_anchors` applies to it only) and returns every verified pair.
-    hash_dims: sorted heights hashed (edge-free: grid cells, default 3, at most 6; complete
+    hash_dims: sorted heights hashed (edge-free: grid cells, default 2 with x-anchor cells and 3
+    without (radius 2 delta), at most 6; complete
     search: k-d tree dimensions, default 6); a speed parameter, the labels do not depend on it.
     See the module docstring for both algorithms.
     """

@@ -3,8 +3,9 @@
 For regular configurations (disks pairwise >= 2 delta apart) A ~ B implies that the sorted heights
 agree to < delta in every component (dedup.signature), and that A's top disk and its partner in B
 share an x-anchor cell (dedup._anchor_groups). The index turns both necessary conditions into hash
-keys, so that a query costs the same whatever the size of the indexed set (a k-d tree on the sorted
-heights costs about in proportion to it: too many correlated dimensions for its pruning).
+keys: a query reads its probed windows, whose entries grow with the density of the indexed set
+(about linearly: cheap entries, see x words), not the whole set (a k-d tree on the sorted heights
+costs about in proportion to it: too many correlated dimensions for its pruning).
 
 * Columns. `sig` holds the sorted heights in *check order* (`check_order`): the top height, then
   every third rank downwards, then the rest; the first `nb` columns are hashed, column `nb` orders a
@@ -15,14 +16,21 @@ heights costs about in proportion to it: too many correlated dimensions for its 
   indexed set is entered once per x-anchor cell of its top window (`anchor_cells`, radius delta only)
   or once (group 0); a query probes its top disk's cell in both shifted x grids. A bucket's entries
   are sorted by the window column, so only those within r of the query's value are scanned.
-* Sub-cells (large indexes, `default_subcells`). Inside a bucket the entries are sorted by the
+* x words (radius delta, `x_words`). Each entry carries a 64-bit word of the x-anchor cells of
+  three more height ranks (m-2, m-3, m-4), each query the matching word of its own disks of those
+  ranks: A ~ B needs a common bit in each of the three fields. The scan tests that first, without
+  branches: one AND per entry, ~3 % of the scanned synthetic entries pass (the first three height
+  columns passed ~12 %), so an entry costs ~2 ns and 2 hashed heights (9 buckets per x grid) beat 3
+  (27): the windows, not the entries, were the cost (docs/benchmarks.md, "Analysis at depth").
+* Sub-cells (large indexes without x words, `default_subcells`). Inside a bucket the entries are sorted by the
   cells of `nsub` more columns first, then by the window column: a query sweeps 3^nsub windows
   per bucket (its sub-cells +-1), skipping the entries of the other sub-cells without a hash
   lookup. The windows of a fixed set of hashed cells grow with the density of the indexed set
   (1,365 entries per query and grid at 1.7e6 indexed synthetic minima, 342 at 4.3e5): one
   sub-cell column halves them.
-* Scan. The first three filter columns are tested without branches and the survivors'
-  positions compacted into a small buffer, which the remaining tests then read.
+* Scan. The x words (or, without them, the first three filter columns) are tested without
+  branches and the survivors' positions compacted into a small buffer, which the remaining tests
+  then read.
 * Keys. (group, cells) are mixed into a 64-bit key; two tuples sharing a key only merge buckets,
   which adds candidates, never loses one, so the result is exact whatever the hash.
 
@@ -39,6 +47,8 @@ MAX_SUB = 3                              # sub-cell columns inside a bucket: 3^n
 SUB1_FROM = 1_500_000                    # indexed configurations from which one sub-cell column
 _DIGIT_BITS = 20                         # bits per sub-cell digit of an entry's code
 _DIGIT = 1 << _DIGIT_BITS
+GROUPED_HASHED = 2                       # default hashed heights with x-anchor cells and x words (radius delta)
+UNGROUPED_HASHED = 3                     # default hashed heights without them (radius 2 delta)
 MAX_HASHED = 6                           # a query probes 3^nb cells per x grid: at most 729
 _MULT = np.uint64(0x9E3779B97F4A7C15)    # 2^64 / golden ratio: multiplicative hashing
 _OFFSET = 2 ** 61                        # cells are clipped to +-2^60: offset them to positive
@@ -157,6 +167,66 @@ def anchor_cells(p, width, delta):
     return probe, gptr, gkey
 
 
+X_FIELD_BITS = 21                        # bits per field of an x word (a cell c sets bit c % 21)
+X_FIELDS = 3                             # fields per 64-bit word: height ranks m-2, m-3, m-4
+_X_FIELD = (1 << X_FIELD_BITS) - 1
+_XF0 = np.uint64(_X_FIELD)
+_XF1 = np.uint64(_X_FIELD << X_FIELD_BITS)
+_XF2 = np.uint64(_X_FIELD << (2 * X_FIELD_BITS))
+
+
+@njit(cache=True)
+def x_words(p, width, delta):
+    """(entry word, query word) of every configuration: x-anchor cells of three more disks as bits,
+    a necessary condition for A ~ B (regular, radius delta) tested with one AND per entry.
+
+    Field f is about height rank k = m-2-f (the anchors below the top one, which the keys use). As
+    for the top anchor (`anchor_cells`): A's disk of rank k has its partner in B within 2 delta
+    (1 + 1e-9) of B's rank-k height, at periodic |dx| < delta, so the two share a cell of one of the
+    two shifted x grids. The query word of A sets, in field f, the bits of its rank-k disk's cell in
+    both grids; the entry word of B the bits of both grids' cells of every disk of B's rank-k
+    window. A ~ B implies (entry(B) & query(A)) has a bit in every field (cell c sets bit c % 21:
+    a shared cell is a shared bit whatever the grid size; merged cells only add candidates).
+    Fields without a rank (m < 4) have bit 0 set in both words (always pass)."""
+    n, m = p.shape[0], p.shape[1]
+    ncx = int(np.floor(width / (2 * delta * (1 + 1e-9))))
+    w = width / max(ncx, 1)
+    ew = np.zeros(n, np.uint64)
+    qw = np.zeros(n, np.uint64)
+    top = np.empty(X_FIELDS + 1, np.int64)        # the X_FIELDS + 1 highest disks, highest first
+    for c in range(n):
+        nt = 0
+        for d in range(m):                        # insertion into the short sorted list (no sort of all)
+            y = p[c, d, 1]
+            if nt < len(top) or y > p[c, top[nt - 1], 1]:
+                t = min(nt, len(top) - 1)
+                while t > 0 and p[c, top[t - 1], 1] < y:
+                    top[t] = top[t - 1]
+                    t -= 1
+                top[t] = d
+                nt = min(nt + 1, len(top))
+        e_c = np.uint64(0)
+        q_c = np.uint64(0)
+        for f in range(X_FIELDS):
+            shift = np.uint64(X_FIELD_BITS * f)
+            k = m - 2 - f
+            if k < 0 or ncx < 2:
+                e_c |= np.uint64(1) << shift
+                q_c |= np.uint64(1) << shift
+                continue
+            dk = top[m - 1 - k]                   # rank k = the (m-1-k)-th highest (ties: any)
+            s_k = p[c, dk, 1]
+            for g in range(2):
+                q_c |= np.uint64(1) << (shift + np.uint64(_xcell(p[c, dk, 0], g, w, ncx, width) % X_FIELD_BITS))
+            for d in range(m):
+                if abs(p[c, d, 1] - s_k) < 2 * delta * (1 + 1e-9):
+                    for g in range(2):
+                        e_c |= np.uint64(1) << (shift + np.uint64(_xcell(p[c, d, 0], g, w, ncx, width) % X_FIELD_BITS))
+        ew[c] = e_c
+        qw[c] = q_c
+    return ew, qw
+
+
 @njit(cache=True)
 def _xcell(x, g, w, ncx, width):
     xx = x - g * 0.5 * w
@@ -198,14 +268,14 @@ def _entries(sig, tidx, gptr, gkey, grouped, nb, w):
 class HeightGrid:
     """The index of one set `tidx` of regular configurations for queries at radius r."""
 
-    def __init__(self, sig, tidx, r, nb, grouped=False, gptr=None, gkey=None, nsub=None):
+    def __init__(self, sig, tidx, r, nb, grouped=False, gptr=None, gkey=None, nsub=None, xw=None):
         m = sig.shape[1]
         self.sig, self.tidx, self.r = sig, np.asarray(tidx, np.int64), float(r)
         self.nb = nb = min(nb, m, MAX_HASHED)
         self.grouped = grouped
         self.w = self.r * (1 + 1e-6)
         self.wcol = nb if m > nb else (0 if m else -1)
-        nsub = default_subcells(len(self.tidx)) if nsub is None else nsub
+        nsub = default_subcells(len(self.tidx), xw is not None) if nsub is None else nsub
         self.scols = np.arange(nb + 1, min(m, nb + 1 + min(nsub, MAX_SUB)), dtype=np.int64)
         self.fcols = np.arange(nb + 1 + len(self.scols), min(m, nb + 1 + len(self.scols) + NF), dtype=np.int64)
         if gptr is None:
@@ -233,10 +303,15 @@ class HeightGrid:
         cfg_o = cfg[o]
         for f, c in enumerate(self.fcols):
             self.ent_f[f] = sig[cfg_o, c]
+        # x words (radius <= delta only, `x_words`): the entries' copies, contiguous like ent_v
+        self.use_x = xw is not None
+        self.ent_x = np.ascontiguousarray(xw[0][cfg_o]) if self.use_x else np.zeros(0, np.uint64)
+        self.qw = xw[1] if self.use_x else np.zeros(0, np.uint64)
         cut = np.flatnonzero(ent_k[1:] != ent_k[:-1]) + 1
         self.ustart = np.concatenate([[0], cut, [len(ent_k)]]).astype(np.int64)
         self.tk, self.tv = _table(ent_k[self.ustart[:-1]] if len(ent_k) else ent_k)
-        # queries, bucket lookups, buckets hit, window entries scanned, past 3 filter columns, past NF
+        # queries, bucket lookups, buckets hit, window entries scanned, past the first (branch-free)
+        # test (x words, or without them the first 3 filter columns), past all NF filter columns
         self.stats = np.zeros(6, np.int64)
 
     def query(self, q, probe=None, max_pairs=-1):
@@ -262,7 +337,8 @@ class HeightGrid:
             a, b, complete = _query_run(self.sig, qs, probe, gi, self.grouped, self.nb, self.w, self.r,
                                         self.wcol, self.scols, self.base, self.fcols, self.tk, self.tv,
                                         self.ustart, self.ent_t, self.ent_c, self.ent_v, self.ent_f, self.tidx,
-                                        self.gptr, self.gkey, budget, self.stats)
+                                        self.gptr, self.gkey, self.use_x, self.ent_x, self.qw, budget,
+                                        self.stats)
             if not complete:
                 return None
             outs_a.append(a)
@@ -270,12 +346,13 @@ class HeightGrid:
         return np.concatenate(outs_a), np.concatenate(outs_b)
 
 
-def default_subcells(n_indexed):
+def default_subcells(n_indexed, x_words=False):
     """Sub-cell columns of an index of `n_indexed` configurations: none below SUB1_FROM (the
     3^nsub window searches per bucket cost more than the entries they skip), one above (the
-    windows grow with the density). Measured on the synthetic benchmark sets: docs/benchmarks.md,
-    "Analysis at depth: 2-4e6 minima"."""
-    return 0 if n_indexed < SUB1_FROM else 1
+    windows grow with the density); none with x words at any size (a scanned entry costs one AND,
+    so the extra windows never pay). Measured on the synthetic benchmark sets: docs/benchmarks.md,
+    "Analysis at depth"."""
+    return 0 if x_words or n_indexed < SUB1_FROM else 1
 
 
 @njit(cache=True)
@@ -359,11 +436,13 @@ def _found_in_grid0(sig, a, b, probe, nb, w, r, wcol, gptr, gkey):
 
 @njit(cache=True)
 def _query_run(sig, qs, probe, gi, grouped, nb, w, r, wcol, scols, base, fcols, tk, tv, ustart, ent_t, ent_c,
-               ent_v, ent_f, tidx, gptr, gkey, max_pairs, stats):
+               ent_v, ent_f, tidx, gptr, gkey, use_x, ent_x, qw, max_pairs, stats):
     """The pairs of the sorted queries `qs` through x grid `gi` (HeightGrid.query), and False
     instead of all of them once there are more than `max_pairs` (>= 0). Adds to `stats` the
-    queries, bucket lookups, buckets hit, window entries scanned and the entries past the first 3
-    and all NF filter columns (HeightGrid.stats)."""
+    queries, bucket lookups, buckets hit, window entries scanned and the entries past the first
+    test and all NF filter columns (HeightGrid.stats). With `use_x` the first test is the x words'
+    (one AND of two words per entry, ~3 % of the entries pass on the synthetic sets), else the
+    first three filter columns."""
     m = sig.shape[1]
     nf = len(fcols)
     ns = len(scols)
@@ -424,6 +503,8 @@ def _query_run(sig, qs, probe, gi, grouped, nb, w, r, wcol, scols, base, fcols, 
                 q0 = sig[a, fcols[0]] if nf > 2 else 0.0
                 q1 = sig[a, fcols[1]] if nf > 2 else 0.0
                 q2 = sig[a, fcols[2]] if nf > 2 else 0.0
+                qx = qw[a] if use_x else np.uint64(0)
+                f_from = 0 if use_x else (3 if nf > 2 else 0)
                 for o in range(nsw):
                     if wcol >= 0:
                         ct = qc + off[o]
@@ -436,7 +517,12 @@ def _query_run(sig, qs, probe, gi, grouped, nb, w, r, wcol, scols, base, fcols, 
                     for e0 in range(e_lo, e_hi, CH):
                         e1 = min(e0 + CH, e_hi)
                         nc = 0
-                        if nf > 2:
+                        if use_x:
+                            for e in range(e0, e1):
+                                xb = ent_x[e] & qx
+                                buf[nc] = e
+                                nc += np.int64(((xb & _XF0) != 0) & ((xb & _XF1) != 0) & ((xb & _XF2) != 0))
+                        elif nf > 2:
                             for e in range(e0, e1):
                                 buf[nc] = e
                                 nc += np.int64((abs(f0[e] - q0) < r) & (abs(f1[e] - q1) < r) & (abs(f2[e] - q2) < r))
@@ -448,7 +534,7 @@ def _query_run(sig, qs, probe, gi, grouped, nb, w, r, wcol, scols, base, fcols, 
                         for t in range(nc):
                             e = buf[t]
                             ok = True
-                            for f in range(3 if nf > 2 else 0, nf):     # contiguous: the entries' own copies
+                            for f in range(f_from, nf):     # contiguous: the entries' own copies
                                 if abs(ent_f[f, e] - sig[a, fcols[f]]) >= r:
                                     ok = False
                                     break

@@ -470,7 +470,7 @@ def test_grid_returns_every_pair_within_the_radius(hash_dims, subcells, monkeypa
     0 hashed heights (one bucket: every key collides), 1, 3 and 6, with 0 to 3 sub-cell columns
     inside the buckets; with crystal translates (many identical heights in one bucket) and planted
     pairs at delta -/+ eps."""
-    monkeypatch.setattr(heightgrid, "default_subcells", lambda n_indexed: subcells)
+    monkeypatch.setattr(heightgrid, "default_subcells", lambda n_indexed, x_words=False: subcells)
     rng = np.random.default_rng(18)
     pos = _ties_set(rng)
     s = _search(pos, hash_dims=hash_dims, grouped=False)
@@ -502,7 +502,7 @@ def test_grid_on_odd_geometry_is_exact(subcells, monkeypatch):
     sub-cells spanning more than their digits, so none), a width that is not a multiple of delta,
     and a box too narrow for x-anchor cells (ncx < 2): labels = brute force, with and without
     sub-cells."""
-    monkeypatch.setattr(heightgrid, "default_subcells", lambda n_indexed: subcells)
+    monkeypatch.setattr(heightgrid, "default_subcells", lambda n_indexed, x_words=False: subcells)
     rng = np.random.default_rng(22)
     for width, shift in ((4.1, -37.3), (4.0, 1e9), (4.0, "split"), (0.7, 3.0)):
         n_disks = 20 if width > 1 else 3
@@ -552,7 +552,7 @@ def test_edge_free_exact_with_every_grid_and_deep_blocks(hash_dims, grouped, fir
     (direct_pairs 0), directly from their pairs whenever they have few (16, the default: the
     crystal families take the recursion) and always directly (10^9)."""
     monkeypatch.setattr(dedup, "DIRECT_PAIRS", direct_pairs)
-    monkeypatch.setattr(heightgrid, "default_subcells", lambda n_indexed: subcells)
+    monkeypatch.setattr(heightgrid, "default_subcells", lambda n_indexed, x_words=False: subcells)
     rng = np.random.default_rng(20)
     pos = _ties_set(rng)
     ref = _reference(pos)
@@ -598,3 +598,32 @@ def test_leader_kernel_equals_the_reference_greedy():
         is_rep, rep = dedup._greedy_reps(n, np.where(flip, j, i), np.where(flip, i, j))
         assert int(is_rep.sum()) == k
         assert np.array_equal(np.searchsorted(np.flatnonzero(is_rep), rep), ref)
+
+
+@pytest.mark.parametrize("width", [W, 4.1, 12.0])
+def test_x_words_keep_every_edge_and_reject_most_pairs(width):
+    """The x-word test of the grid scan (heightgrid.x_words: anchor cells of height ranks m-2, m-3,
+    m-4 as bits) passes every pair A ~ B of regular configurations (brute force, both orders) on
+    planted near-duplicates (displacements delta -/+ 1e-7 across the seam), crystal translates and
+    jittered draws, for width 4 (20 cells: one bit each), 4.1 and 12 (60 cells: bits shared mod 21),
+    and rejects most pairs of distinct packings."""
+    rng = np.random.default_rng(23)
+    pos = dedup._check(_ties_set(rng), width, D)
+    ew, qw = heightgrid.x_words(pos, width, D)
+    fields = [np.uint64(((1 << heightgrid.X_FIELD_BITS) - 1) << (heightgrid.X_FIELD_BITS * f))
+              for f in range(heightgrid.X_FIELDS)]
+
+    def passes(a, b):
+        t = ew[b] & qw[a]
+        return np.all([(t & f) != 0 for f in fields], axis=0)
+
+    reg = dedup.min_pair_distance(pos, width) >= 2 * D
+    e = dedup.brute_force(pos, width).edges
+    e = e[reg[e[:, 0]] & reg[e[:, 1]]]
+    assert len(e) > 300
+    assert passes(e[:, 0], e[:, 1]).all() and passes(e[:, 1], e[:, 0]).all()
+    a = synthetic.ballistic_packings(400, rng=rng)
+    a = dedup._check(a, width, D)
+    ew, qw = heightgrid.x_words(a, width, D)
+    i, j = np.triu_indices(len(a), k=1)
+    assert passes(i, j).mean() < (0.1 if width < 5 else 0.3)
