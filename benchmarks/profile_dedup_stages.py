@@ -79,6 +79,6 @@ for k, d in stats.items():
 for k, g in stats.get("grid", {}).items():
     q = max(stats["queries"].get(k, 0), 1)      # g[0] counts a query once per x-grid pass
     print(f"  grid {k}: per query (all its x-grid passes): lookups {g[1]/q:.1f}, hits {g[2]/q:.1f}, window entries {g[3]/q:.1f}, "
-          f"past 3 filter columns {g[4]/q:.1f}, past all filter columns {g[5]/q:.1f}; CPU per query "
+          f"past the first test {g[4]/q:.1f}, past all filter columns {g[5]/q:.1f}; CPU per query "
           f"{1e6 * phases.get((k, 'grid query'), (0, 0))[0] / q:.2f} us")
 print(f"  hash_dims {HD}")
