@@ -55,7 +55,7 @@ multinomial covariance of (f_k) given D^ (as Chao 1987).
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import njit
@@ -526,7 +526,6 @@ def with_design(est: OmegaEstimate, store: Store, abundant_hits, *, seed=0) -> O
     """A copy of `est` whose design* fields hold the design estimate with threshold `abundant_hits`
     (same runs, states and bins; the other estimators unchanged): to compare thresholds without
     re-running the deduplication and the bootstraps."""
-    from dataclasses import replace
     res = store.results[est.mu]
     ok = res.settled
     strat = store.starts.stratum[res.start_id[ok]]

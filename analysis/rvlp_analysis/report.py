@@ -270,15 +270,14 @@ def _run_report(run_dir, *, bin_width, n_boot, seed, mus, force, phi_convention,
                 "hi95": [fnum(x) for x in hi]}
 
     peaks = {m: peak_or_null(m) for m in mus_done}
+    by_mu = {e.mu: e for e in estimates}
 
     def choice_spread(m):
         """The same phi_rlp under the other analysis choices (bin width x0.5, x2; single linkage)."""
         if peaks[m][0] is None or m not in fits or fits[m].estimator != choices.ESTIMATOR:
             return None
-        alt = choices.alternative_peaks(store, next(e for e in estimates if e.mu == m), bin_width, seed=seed)
+        alt = choices.alternative_peaks(store, by_mu[m], bin_width, seed=seed)
         return {"offsets": choices.offsets(peaks[m][0], alt), "peaks": alt}
-
-    by_mu = {e.mu: e for e in estimates}
 
     def calibrated_name(m):       # the design fit is of the estimate's own design estimator
         f = fits[m].estimator if m in fits else None

@@ -82,6 +82,9 @@ def contact_network(positions, width: float, tol: float = CONTACT_TOL) -> Contac
         gap=np.concatenate([r - 1.0, p[fl, 1] - 0.5]))
 
 
+ROW_TOL = 1e-9     # D: horizontal contacts and disks of one row (the growth's rows are exact to ~1e-15)
+
+
 def without_closed_rows(net: ContactNetwork) -> ContactNetwork:
     """``net`` without the horizontal contacts of closed rows: a row of disks at one height whose
     horizontal contacts form a ring around the periodic box (a cycle; e.g. the floor row of an
@@ -108,9 +111,6 @@ def without_closed_rows(net: ContactNetwork) -> ContactNetwork:
     keep = np.ones(len(net), bool)
     keep[flat[ring]] = False
     return dataclasses.replace(net, **{k: getattr(net, k)[keep] for k in ("i", "j", "normal", "gap")})
-
-
-ROW_TOL = 1e-9     # D: horizontal contacts and disks of one row (the growth's rows are exact to ~1e-15)
 
 
 def equilibrium_matrix(net: ContactNetwork):

@@ -158,7 +158,7 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
     while k <= last:
         k0, local = k, None
         while True:
-            xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x,
+            xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, slab, y, top, plan, k0, k, x,
                                                           objective, margin, solver, alive, calive, net)
             solved += 1
             merges += k0 < k
@@ -168,7 +168,7 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
                 # pruning: free only the disks above near the unbalanced ones first (a small programme)
                 for radius in plan.local:
                     near = _near_above(net, slab, alive, k, _unbalanced(n, wd, sw), radius)
-                    xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x,
+                    xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, slab, y, top, plan, k0, k, x,
                                                                   objective, margin, solver, alive, calive,
                                                                   net, near)
                     solved += 1
@@ -238,13 +238,13 @@ def _near_above(net, slab, alive, k, bad, radius):
     return cand[(d2 <= radius * radius).any(axis=1)]
 
 
-def _solve_slabs(g, b, inc, owner, slab, y, top, plan, k0, k, x, objective, floor, solver, alive, calive, net,
+def _solve_slabs(g, b, inc, slab, y, top, plan, k0, k, x, objective, floor, solver, alive, calive, net,
                  freed=None):
     """The window of slabs k0..k and the buffer below them (disks still ``alive``), with the forces
     of the contacts of the disks above k0 as loads.  ``freed``: disks above k0 solved with the window
     (their balances kept, their contacts free unless they touch a disk above that is not freed).
     Returns (cone coordinates, slack, feasible, margin, var contacts, window disks)."""
-    c = owner.size
+    c = calive.size
     lo = top - (k + 1) * plan.height
     inwin = (((slab >= k0) & (slab <= k)) | ((slab > k) & (y >= lo - plan.buffer))) & alive
     fixed = alive & (slab < k0)          # disks whose contact forces are fixed: their balances hold
