@@ -9,7 +9,9 @@
     .venv/bin/python benchmarks/bench_dem_accuracy.py table --count 1000 --mu 0.05 1.0
     .venv/bin/python benchmarks/bench_dem_accuracy.py figure --count 1000 --mu 0.05 1.0
 
-Settings (name -> SettleParams overrides) are in SETTINGS; each start is one `settle` call.
+Settings (name -> SettleParams overrides, and the ContactModel's `history`: "project" where a setting
+does not name it, the arithmetic of every setting before issue 12's "rotate") are in SETTINGS; each
+start is one `settle` call.
 Columns: settled fraction, CPU s per sedimentation (this process, time.process_time), mean steps,
 paired mean of phi_f - phi_f(ref) +- its standard error, mean |dphi_f|, same final state as the
 reference (every disk within D/5, periodic in x), two-sample KS p of the phi_f distributions (phi_f
@@ -32,7 +34,8 @@ SETTINGS = {
     "dt2e-4": dict(dt=2e-4, rest_window=1.0),
     "dt3e-4": dict(dt=3e-4, rest_window=1.0),
     "dt4e-4": dict(dt=4e-4, rest_window=1.0),
-    "dt3e-4-window0.5": dict(dt=3e-4, rest_window=0.5),   # the defaults since issue 12
+    "dt3e-4-window0.5": dict(dt=3e-4, rest_window=0.5),   # the defaults of issue 12, session 6
+    "rotate": dict(dt=3e-4, rest_window=0.5, history="rotate"),   # + the rotating history (session 8)
 }
 CHUNK = 100
 
@@ -41,15 +44,21 @@ def _path(setting, mu, lo):
     return os.path.join(OUT, f"{setting}_mu{mu:g}_{lo:05d}.npz")
 
 
+def models(setting, mu):
+    """(ContactModel, SettleParams) of a setting at mu."""
+    from rvlp_hpc.dem import ContactModel, SettleParams
+    over = dict(SETTINGS[setting])
+    return ContactModel(mu=mu, history=over.pop("history", "project")), SettleParams(**over)
+
+
 def run(args):
-    from rvlp_hpc.dem import ContactModel, SettleParams, settle
+    from rvlp_hpc.dem import settle
     from rvlp_hpc.dem.io import read_starts
     starts = read_starts(args.starts_file)[0][:args.count]
     os.makedirs(OUT, exist_ok=True)
     for setting in args.setting:
-        params = SettleParams(**SETTINGS[setting])
         for mu in args.mu:
-            model = ContactModel(mu=mu)
+            model, params = models(setting, mu)
             settle(starts[0], model, params=params)           # compile / load the cache
             for lo in (range(0, len(starts), CHUNK)[::-1] if args.reverse else range(0, len(starts), CHUNK)):
                 path = _path(setting, mu, lo)
@@ -100,7 +109,7 @@ def table(args):
             ks4 = stats.ks_2samp(np.round(ref["phi"][ok], 4), np.round(r["phi"][ok], 4)).pvalue
             se = d.std(ddof=1) / np.sqrt(len(d))
             over = {k: v for k, v in SETTINGS[setting].items()}
-            print(f"| {mu:g} | {setting} | {', '.join(f'{k}={v:g}' for k, v in over.items())} | "
+            print(f"| {mu:g} | {setting} | {', '.join(f'{k}={v}' if isinstance(v, str) else f'{k}={v:g}' for k, v in over.items())} | "
                   f"{r['settled'].mean():.3f} | {r['cpu'] / len(r['phi']):.4f} | {r['steps'].mean():.3g} | "
                   f"{d.mean():+.5f} ± {se:.5f} ({abs(d.mean()) / se if se else 0:.2f} s.e.) | {np.abs(d).mean():.4f} | "
                   f"{same:.2f} | {ks4:.2f} | {ks:.2g} | {min(r['load']):.0f}–{max(r['load']):.0f} |")

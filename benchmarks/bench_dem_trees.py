@@ -11,7 +11,8 @@ cache stays valid between runs; the caches written under this script's module na
 in a real tree), its kernels.py and sediment.py are loaded by path
 and sediment's kernels are pointed at the tree's own.  `traj`: a 20-disk pile from its start,
 --steps steps at dt = 1e-4 (no rest test); `settle`: --count lattice starts at each tree's defaults
-(c7772f0: dt 1e-4, rest_window 1).  The first tree is the reference of the speed ratios (min/median);
+(c7772f0: dt 1e-4, rest_window 1).  `--history project` runs the trees that know ContactModel.history
+with the projected one (trees before it always do).  The first tree is the reference of the speed ratios (min/median);
 `identical` names the trees whose final states equal the reference's bitwise.
 """
 import argparse
@@ -47,6 +48,8 @@ def main():
     ap.add_argument("--steps", type=int, default=100_000)
     ap.add_argument("--mu", type=float, nargs="+", default=None)
     ap.add_argument("--starts-file", default=os.path.join(HERE, "out", "lattice_starts.h5"))
+    ap.add_argument("--history", default=ContactModel.history,
+                    help="ContactModel.history for the trees that have it (older trees always project)")
     a = ap.parse_args()
     copies = os.path.join(HERE, "out", "bench_dem_trees")
     trees = {}
@@ -68,7 +71,7 @@ def main():
 
     def once(name, kind, mu, warm=False):
         sediment, params = trees[name]
-        model = ContactModel(mu=mu)
+        model = ContactModel(mu=mu, history=a.history)
         t = time.process_time()
         if kind == "traj":
             steps = 10 if warm else a.steps

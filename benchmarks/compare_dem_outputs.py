@@ -7,6 +7,9 @@ pile, and two 20-disk trajectories.
     NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/compare_dem_outputs.py save /tmp/a.npz /tmp/main_tree
     NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/compare_dem_outputs.py save /tmp/b.npz .
     .venv/bin/python benchmarks/compare_dem_outputs.py cmp /tmp/a.npz /tmp/b.npz    # exit 1 if any differ
+
+Further arguments after the tree, key=value, are given to every ContactModel of that tree (e.g.
+history=project: the sub-model of the trees before issue 12's rotating history).
 """
 import os
 import sys
@@ -22,14 +25,22 @@ from rvlp_hpc.dem import ContactModel, SettleParams, settle, trajectory
 from rvlp_hpc.dem.starts import deposition_starts
 import rvlp_hpc.dem.kernels as K  # noqa: E402
 print(K.__file__)
+_extra = dict(a.split("=", 1) for a in sys.argv[4:])
+
+
+def Model(**kw):
+    return ContactModel(**kw, **_extra)
+
+
+
 starts = list(deposition_starts(6, 20, seed=3))
 big = deposition_starts(1, 120, seed=4, width=12)[0]     # cell-list scene
 out = {}
-cases = [("def", ContactModel(mu=m), SettleParams()) for m in (0.0, 0.05, 0.5, 1.0, 10.0)]
-cases += [("dt1", ContactModel(mu=1.0), SettleParams(dt=1e-4, rest_window=1.0)),
-          ("hertz", ContactModel(mu=0.5, law="hertz", kn=2e6), SettleParams(dt=1e-4)),
-          ("gt", ContactModel(mu=0.5, gamma_t=50.0), SettleParams()),
-          ("strict", ContactModel(mu=0.2), SettleParams(dt=5e-5, rest_ke=1e-6, rest_force=2e-3, rest_disp=5e-4, rest_window=2.0))]
+cases = [("def", Model(mu=m), SettleParams()) for m in (0.0, 0.05, 0.5, 1.0, 10.0)]
+cases += [("dt1", Model(mu=1.0), SettleParams(dt=1e-4, rest_window=1.0)),
+          ("hertz", Model(mu=0.5, law="hertz", kn=2e6), SettleParams(dt=1e-4)),
+          ("gt", Model(mu=0.5, gamma_t=50.0), SettleParams()),
+          ("strict", Model(mu=0.2), SettleParams(dt=5e-5, rest_ke=1e-6, rest_force=2e-3, rest_disp=5e-4, rest_window=2.0))]
 def put(key, r):
     for f in ("positions", "angles", "steps", "phi", "forces", "torques", "velocities", "omegas",
               "max_force_residual", "max_torque_residual", "instant_force_residual", "rebuilds", "mu_min"):
@@ -41,7 +52,7 @@ for name, m, p in cases:
     for k, s in enumerate(starts if name == "def" else starts[:3]):
         put(f"{name}{m.mu}/{k}", settle(s, m, params=p))
 for mu in (0.0, 0.5):
-    put(f"big{mu}", settle(big, ContactModel(mu=mu), width=12.0, params=SettleParams(max_steps=20000)))
-    st, rec = trajectory(starts[0], ContactModel(mu=mu), 5000, every=50, params=SettleParams(dt=1e-4))
+    put(f"big{mu}", settle(big, Model(mu=mu), width=12.0, params=SettleParams(max_steps=20000)))
+    st, rec = trajectory(starts[0], Model(mu=mu), 5000, every=50, params=SettleParams(dt=1e-4))
     out[f"traj{mu}"] = rec
 np.savez(sys.argv[2], **out); print(len(out), "arrays")

@@ -262,6 +262,8 @@ class Job:
         else:
             del out["design.extensions"]
         out.update({f"dem.{k}": v for k, v in _asdict(self.contact).items() if k != "mu"})
+        if self.contact.history == "project":   # absent: the content of jobs from before the key (the
+            del out["dem.history"]              # arithmetic they ran), so their run directories resume
         out.update({f"dem.{k}": v for k, v in _asdict(self.settle).items()})
         out["dem.mu"] = list(self.mus)
         return out

@@ -42,6 +42,8 @@ def register(subparsers, name: str) -> None:
     s.add_argument("--gamma-n", type=float, default=50.0)
     s.add_argument("--gamma-t", type=float, default=0.0)
     s.add_argument("--law", default="hooke")
+    s.add_argument("--history", default=None,
+                   help="tangential history on a turning contact: rotate (the default) or project (before issue 12)")
     s.add_argument("--dt", type=float, default=None, help="time step, tau (default: SettleParams().dt)")
     s.add_argument("--max-steps", type=int, default=2_000_000)
     s.add_argument("--width", type=float, default=None, help="box width in D (default: from the file, else 4)")
@@ -74,7 +76,8 @@ def cmd_settle(args) -> int:
     from rvlp_hpc.dem.sediment import settle
 
     model = ContactModel(mu=args.mu, kn=args.kn, kt_over_kn=args.kt_over_kn, gamma_n=args.gamma_n,
-                         gamma_t=args.gamma_t, law=args.law)
+                         gamma_t=args.gamma_t, law=args.law,
+                         **({} if args.history is None else {"history": args.history}))
     params = SettleParams(dt=SettleParams.dt if args.dt is None else args.dt, max_steps=args.max_steps)
     check_time_step(model, params, "--dt")
     check_input(args.inp, "--in")

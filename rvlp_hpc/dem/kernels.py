@@ -15,10 +15,15 @@ differ only in how the candidate pair list is built (the choice is made once, by
 Either list is a Verlet list: it is rebuilt when some disk has moved more than skin/2 since the
 last build, so every pair that can touch is in it.  The tangential history lives with the list
 entries and is carried over (merge of the old and new lists, both sorted by i*N + j) on rebuild.
+Its form is the tangential sub-model (``ContactModel.history``), chosen by the list's record type:
+:class:`RotatingPairList`, one signed number per entry along t = (-ny, nx), which turns with the
+contact and keeps its length (``rotate``, LAMMPS' granular ``linear_history`` in 2D), or
+:class:`PairList`, a 2-vector per entry projected onto the new tangent plane (``project``, LAMMPS'
+``pair gran/hooke/history``; the arithmetic of every run before issue 12, bit for bit).
 
 Parameters travel as two records: :class:`Coefficients` (the contact law; :class:`HertzCoefficients`
 for the Hertz law, so each law gets its own compiled kernels) and :class:`Control`
-(time step, rest criterion, bounds, scene); the state as :class:`Disks` and :class:`PairList`.
+(time step, rest criterion, bounds, scene); the state as :class:`Disks` and a pair list.
 
 Conventions (identical to LAMMPS ``pair gran/hooke/history`` + ``fix nve/sphere``):
 * all disks have D = 1 (radius 1/2), m = 1, I = 1/8; gravity -y with g = 1;
@@ -26,8 +31,8 @@ Conventions (identical to LAMMPS ``pair gran/hooke/history`` + ``fix nve/sphere`
   which therefore enter the damping terms and the tangential history); v += dt/2 F/m;
 * the normal force is clipped at zero (never attractive; LAMMPS' ``limit_damping``), and the
   Coulomb cap uses that clipped normal force;
-* the history is incremented by v_t dt, then projected onto the tangent plane; when the cap is hit
-  it is reset to the elastic part of the capped force.
+* the history is incremented by v_t dt (``project``: then projected onto the tangent plane); when
+  the cap is hit it is reset to the elastic part of the capped force.
 """
 from __future__ import annotations
 
@@ -35,7 +40,7 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 from numba.extending import overload
 
 from rvlp_hpc.dem.model import MASS, MOMENT_OF_INERTIA
@@ -55,10 +60,13 @@ HertzCoefficients = namedtuple("HertzCoefficients", Coefficients._fields)
 # The run's numerical control (SettleParams + scene, see sediment._control); rest_ke < 0: no rest test.
 Control = namedtuple("Control", "dt max_steps check_interval rest_ke rest_force rest_disp window_checks "
                                 "max_overlap energy_tol skin use_cells rec_every")
-# Per-disk state, updated in place: positions, angle, velocities, spin, floor history.
+# Per-disk state, updated in place: positions, angle, velocities, spin, floor history (along x: the
+# floor's normal never turns, so both history sub-models keep it as this one number).
 Disks = namedtuple("Disks", "x y th vx vy om fh")
-# The Verlet list and the tangential history of its entries.
+# The Verlet list and the tangential history of its entries, one record type per history sub-model:
+# a projected 2-vector ("project") or one rotating number along t = (-ny, nx) ("rotate").
 PairList = namedtuple("PairList", "pi pj hx hy")
+RotatingPairList = namedtuple("RotatingPairList", "pi pj h")
 # What run() returns: the final list, the last forces, and the window-mean residuals (NaN unless settled).
 RunOutcome = namedtuple("RunOutcome", "status reason steps pairs fx fy tq rebuilds mfx mfy mtq")
 
@@ -75,6 +83,75 @@ def _is_hertz(c):
     return lambda c: hertz
 
 
+# The history of one contact is a tuple (hx, hy) ("project") or a float h ("rotate"); the helpers
+# below (compiled code only: each is an overload) pick their code by that type or by the list's, so
+# each sub-model compiles without the other.
+def _rotating_list(pl):
+    return getattr(pl, "instance_class", None) is RotatingPairList
+
+
+def _compiled_only(*args):
+    raise NotImplementedError("compiled code only")
+
+
+def entry_history(pl, p):
+    """The history of list entry p: h, or (hx, hy)."""
+    _compiled_only()
+
+
+@overload(entry_history, inline="always")
+def _entry_history(pl, p):
+    if _rotating_list(pl):
+        return lambda pl, p: pl.h[p]
+    return lambda pl, p: (pl.hx[p], pl.hy[p])
+
+
+def set_entry_history(pl, p, h):
+    """Store h (a float, or (hx, hy)) as the history of list entry p."""
+    _compiled_only()
+
+
+@overload(set_entry_history, inline="always")
+def _set_entry_history(pl, p, h):
+    if _rotating_list(pl):
+        def store(pl, p, h):
+            pl.h[p] = h
+    else:
+        def store(pl, p, h):
+            pl.hx[p] = h[0]
+            pl.hy[p] = h[1]
+    return store
+
+
+def clear_entry_history(pl, p):
+    """A contact that opened forgets its history."""
+    _compiled_only()
+
+
+@overload(clear_entry_history, inline="always")
+def _clear_entry_history(pl, p):
+    if _rotating_list(pl):
+        def clear(pl, p):
+            pl.h[p] = 0.0
+    else:
+        def clear(pl, p):
+            pl.hx[p] = 0.0
+            pl.hy[p] = 0.0
+    return clear
+
+
+def history_sq(h):
+    """|xi|^2 of a history h or (hx, hy)."""
+    _compiled_only()
+
+
+@overload(history_sq, inline="always")
+def _history_sq(h):
+    if isinstance(h, types.BaseTuple):
+        return lambda h: h[0] ** 2 + h[1] ** 2
+    return lambda h: h * h
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def normal_force(delta, vn, meff, c):
     """Elastic (Hooke k_n delta, or Hertz k_n delta sqrt(delta)) minus damping m_eff gamma_n v_n
@@ -87,8 +164,8 @@ def normal_force(delta, vn, meff, c):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def tangential_force(vtx, vty, nx, ny, hx, hy, fn, s, meff, c, dt, update):
-    """History spring -k_t xi - m_eff gamma_t v_t (times s) with the Coulomb cap mu fn.
+def projected_tangential_force(vtx, vty, nx, ny, hx, hy, fn, s, meff, c, dt, update):
+    """History spring -k_t xi - m_eff gamma_t v_t (times s) with the Coulomb cap mu fn, xi a 2-vector.
 
     ``update``: xi += v_t dt, projected onto the tangent plane (else xi is only read).  Under the
     cap xi is reset to the elastic part of the capped force.  Returns (fsx, fsy, hx, hy)."""
@@ -118,6 +195,54 @@ def tangential_force(vtx, vty, nx, ny, hx, hy, fn, s, meff, c, dt, update):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def rotating_tangential_force(vt, h, fn, s, meff, c, dt, update):
+    """The same spring and cap with xi = h t, h one signed number along the tangent t, which turns
+    with the contact (|xi| kept, no projection); vt = v_t . t.
+
+    The cap compares |f_t| with mu fn (no square, no root) and, when hit, sets f_t = +-mu fn and h to
+    the elastic part of it (a division by k_t).  Returns (ft, h), f_t the force along t."""
+    if update:
+        h += vt * dt
+    ks = c.kt * s
+    gs = meff * c.gt * s
+    ft = -(ks * h + gs * vt)
+    fcap = c.mu * fn
+    if abs(ft) > fcap:
+        if h != 0.0:
+            ft = math.copysign(fcap, ft)
+            h = -(ft + gs * vt) / ks
+        else:
+            ft = 0.0
+    return ft, h
+
+
+def tangential_force(dvx, dvy, vn, nx, ny, w, h, fn, s, meff, c, dt, update):
+    """The tangential sub-model of the history h's type (compiled code only; see the overload):
+    relative tangential velocity at the contact point, rotation included, then the spring and cap.
+    Returns (fsx, fsy, tor, ft, h): the force, tor = n x F_t, f_t along t = (-ny, nx), the history."""
+    _compiled_only()
+
+
+@overload(tangential_force)
+def _tangential_force(dvx, dvy, vn, nx, ny, w, h, fn, s, meff, c, dt, update):
+    if isinstance(h, types.BaseTuple):
+        def projected(dvx, dvy, vn, nx, ny, w, h, fn, s, meff, c, dt, update):
+            vtx = dvx - vn * nx + w * ny
+            vty = dvy - vn * ny - w * nx
+            fsx, fsy, hx, hy = projected_tangential_force(vtx, vty, nx, ny, h[0], h[1], fn, s, meff,
+                                                          c, dt, update)
+            return fsx, fsy, nx * fsy - ny * fsx, fsy * nx - fsx * ny, (hx, hy)
+        return projected
+
+    def rotating(dvx, dvy, vn, nx, ny, w, h, fn, s, meff, c, dt, update):
+        # (v_i - v_j) . t minus the contact point's rotational velocity: w (omega z) x (-n D/2) is
+        # -w t per unit w; in the vector form this is (vtx, vty) . t
+        ft, h = rotating_tangential_force(dvy * nx - dvx * ny - w, h, fn, s, meff, c, dt, update)
+        return -ft * ny, ft * nx, ft, ft, h
+    return rotating
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def spring_energy(delta, h2, c):
     """Energy in a contact's normal spring (overlap delta) and tangential spring (|xi|^2 = h2)."""
     if is_hertz(c):
@@ -126,11 +251,12 @@ def spring_energy(delta, h2, c):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def contact_force(nx, ny, delta, dvx, dvy, w, hx, hy, meff, c, dt, update):
+def contact_force(nx, ny, delta, dvx, dvy, w, h, meff, c, dt, update):
     """Force on disk i of a contact with unit normal n (from the partner to i), overlap delta,
-    relative velocity dv and rotational contact-point velocity w = (omega_i + omega_partner)/2.
+    relative velocity dv and rotational contact-point velocity w = (omega_i + omega_partner)/2;
+    h its tangential history, (hx, hy) or one number (the sub-model, see tangential_force).
 
-    Returns (fx, fy, tor, hx, hy, fn, ft): the force on i, tor = n x F_t (torque on i and on a
+    Returns (fx, fy, tor, h, fn, ft): the force on i, tor = n x F_t (torque on i and on a
     partner disk is -tor/2), the updated history, the normal force (>= 0) and the signed
     tangential force along t = (-ny, nx)."""
     vn = dvx * nx + dvy * ny
@@ -140,37 +266,33 @@ def contact_force(nx, ny, delta, dvx, dvy, w, hx, hy, meff, c, dt, update):
     tor = 0.0
     ft = 0.0
     if c.frictional:
-        # relative tangential velocity at the contact point, rotation included
-        vtx = dvx - vn * nx + w * ny
-        vty = dvy - vn * ny - w * nx
-        fsx, fsy, hx, hy = tangential_force(vtx, vty, nx, ny, hx, hy, fn, s, meff, c, dt, update)
+        fsx, fsy, tor, ft, h = tangential_force(dvx, dvy, vn, nx, ny, w, h, fn, s, meff, c, dt, update)
         fx += fsx
         fy += fsy
-        tor = nx * fsy - ny * fsx
-        ft = fsy * nx - fsx * ny
-    return fx, fy, tor, hx, hy, fn, ft
+    return fx, fy, tor, h, fn, ft
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def pair_term(dx, dy, r2, dvx, dvy, wsum, hx, hy, c, dt, update):
+def pair_term(dx, dy, r2, dvx, dvy, wsum, h, c, dt, update):
     """Disk-disk contact (r2 < 1): dx, dy = r_i - r_j (minimum image), dv = v_i - v_j,
-    wsum = omega_i + omega_j.  Returns contact_force's tuple and the overlap."""
+    wsum = omega_i + omega_j, h the entry's history.  Returns contact_force's tuple and the overlap."""
     r = math.sqrt(r2)
     rinv = 1.0 / r
     delta = 1.0 - r
-    fx, fy, tor, hx, hy, fn, ft = contact_force(dx * rinv, dy * rinv, delta, dvx, dvy, 0.5 * wsum,
-                                                hx, hy, PAIR_MEFF, c, dt, update)
-    return fx, fy, tor, hx, hy, fn, ft, delta
+    fx, fy, tor, h, fn, ft = contact_force(dx * rinv, dy * rinv, delta, dvx, dvy, 0.5 * wsum,
+                                           h, PAIR_MEFF, c, dt, update)
+    return fx, fy, tor, h, fn, ft, delta
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def floor_term(y, vx, vy, om, h, c, dt, update):
-    """Disk-floor contact (y < 1/2): n = (0, 1), m_eff = m, the history along x.  Returns
+    """Disk-floor contact (y < 1/2): n = (0, 1), m_eff = m, the history h along x (the projected
+    form: with a normal that never turns, projection and rotation are the same).  Returns
     (fx, fy, torque on the disk, h, fn, ft, delta); ft is signed along t = z x n = (-1, 0)."""
     delta = 0.5 - y
-    fx, fy, tor, h, hy, fn, ft = contact_force(0.0, 1.0, delta, vx, vy, 0.5 * om, h, 0.0,
-                                               FLOOR_MEFF, c, dt, update)
-    return fx, fy, -0.5 * tor, h, fn, ft, delta
+    fx, fy, tor, hv, fn, ft = contact_force(0.0, 1.0, delta, vx, vy, 0.5 * om, (h, 0.0),
+                                            FLOOR_MEFF, c, dt, update)
+    return fx, fy, -0.5 * tor, hv[0], fn, ft, delta
 
 # ------------------------------------------------------------------------------ neighbour lists
 @njit(cache=True, inline="always")
@@ -291,20 +413,38 @@ def build_cells(x, y, width, rc):
 
 
 @njit(cache=True, error_model="numpy")
-def carry_history(n, pi_old, pj_old, hx_old, hy_old, pi, pj):
-    """History of the new list entries, copied from the old list (both sorted by i*n + j)."""
+def carried_values(n, pi_old, pj_old, h_old, pi, pj):
+    """One history array of the new list entries, copied from the old list (both sorted by
+    i*n + j; 0 for a new entry)."""
     m = pi.shape[0]
-    hx = np.zeros(m)
-    hy = np.zeros(m)
+    h = np.zeros(m)
     a = 0
     for b in range(m):
         kb = pi[b] * n + pj[b]
         while a < pi_old.shape[0] and pi_old[a] * n + pj_old[a] < kb:
             a += 1
         if a < pi_old.shape[0] and pi_old[a] * n + pj_old[a] == kb:
-            hx[b] = hx_old[a]
-            hy[b] = hy_old[a]
-    return hx, hy
+            h[b] = h_old[a]
+    return h
+
+
+def copy_history(n, pl, pi, pj):
+    """The list (pi, pj) of pl's record type, its entries' history carried over from pl."""
+    _compiled_only()
+
+
+@overload(copy_history)
+def _copy_history(n, pl, pi, pj):
+    if _rotating_list(pl):
+        return lambda n, pl, pi, pj: RotatingPairList(pi, pj, carried_values(n, pl.pi, pl.pj, pl.h, pi, pj))
+    return lambda n, pl, pi, pj: PairList(pi, pj, carried_values(n, pl.pi, pl.pj, pl.hx, pi, pj),
+                                          carried_values(n, pl.pi, pl.pj, pl.hy, pi, pj))
+
+
+@njit(cache=True, error_model="numpy")
+def carry_history(n, pl, pi, pj):
+    """The new list (pi, pj) with the history of its entries copied from the old list ``pl``."""
+    return copy_history(n, pl, pi, pj)
 
 
 @njit(cache=True, error_model="numpy")
@@ -326,7 +466,7 @@ def force_pass(d, pl, fx, fy, tq, width, c, dt, update, check, free):
     and sums the spring energy of the updated state (e, what ``elastic_energy`` gives): the rest
     and energy tests then need no pass of their own over the pair list."""
     x, y, vx, vy, om, fh = d.x, d.y, d.vx, d.vy, d.om, d.fh
-    pi, pj, hx, hy = pl.pi, pl.pj, pl.hx, pl.hy
+    pi, pj = pl.pi, pl.pj
     n = x.shape[0]
     hw = 0.5 * width
     maxdel = 0.0
@@ -344,11 +484,11 @@ def force_pass(d, pl, fx, fy, tq, width, c, dt, update, check, free):
         dy = y[i] - y[j]
         r2 = dx * dx + dy * dy
         if r2 >= 1.0:
-            hx[p] = 0.0
-            hy[p] = 0.0
+            clear_entry_history(pl, p)
             continue
-        cfx, cfy, tor, hx[p], hy[p], fn, ft, delta = pair_term(
-            dx, dy, r2, vx[i] - vx[j], vy[i] - vy[j], om[i] + om[j], hx[p], hy[p], c, dt, update)
+        cfx, cfy, tor, h, fn, ft, delta = pair_term(
+            dx, dy, r2, vx[i] - vx[j], vy[i] - vy[j], om[i] + om[j], entry_history(pl, p), c, dt, update)
+        set_entry_history(pl, p, h)
         fx[i] += cfx
         fy[i] += cfy
         fx[j] -= cfx
@@ -361,7 +501,7 @@ def force_pass(d, pl, fx, fy, tq, width, c, dt, update, check, free):
         if check:
             free[i] = False
             free[j] = False
-            e += spring_energy(delta, hx[p] ** 2 + hy[p] ** 2, c)
+            e += spring_energy(delta, history_sq(h), c)
     for i in range(n):
         if y[i] >= 0.5:
             fh[i] = 0.0
@@ -403,7 +543,7 @@ def elastic_energy(d, pl, width, c):
         dy = y[i] - y[j]
         r2 = dx * dx + dy * dy
         if r2 < 1.0:
-            e += spring_energy(1.0 - math.sqrt(r2), pl.hx[p] ** 2 + pl.hy[p] ** 2, c)
+            e += spring_energy(1.0 - math.sqrt(r2), history_sq(entry_history(pl, p)), c)
     for i in range(x.shape[0]):
         if y[i] < 0.5:
             e += spring_energy(0.5 - y[i], d.fh[i] ** 2, c)
@@ -456,13 +596,13 @@ def contact_list(d, pl, width, c):
         dy = y[i] - y[j]
         r2 = dx * dx + dy * dy
         if r2 < 1.0:
-            res = pair_term(dx, dy, r2, vx[i] - vx[j], vy[i] - vy[j], om[i] + om[j], pl.hx[p], pl.hy[p],
-                            c, 0.0, False)
+            fn, ft = pair_term(dx, dy, r2, vx[i] - vx[j], vy[i] - vy[j], om[i] + om[j], entry_history(pl, p),
+                               c, 0.0, False)[4:6]
             r = math.sqrt(r2)
             ci[k] = i
             cj[k] = j
-            cfn[k] = res[5]
-            cft[k] = res[6]
+            cfn[k] = fn
+            cft[k] = ft
             cnx[k] = dx / r
             cny[k] = dy / r
             k += 1
@@ -680,8 +820,7 @@ def run(d, pl, width, c, ctl, rec):
             break
         wrap_x(x, width)   # wrapped by whole widths: the minimum image keeps xw, x0 valid
         npi, npj = build_list(x, y, width, ctl.skin, ctl.use_cells)
-        hx, hy = carry_history(n, pl.pi, pl.pj, pl.hx, pl.hy, npi, npj)
-        pl = PairList(npi, npj, hx, hy)
+        pl = carry_history(n, pl, npi, npj)
         w.x0[:] = x
         w.y0[:] = y
         rebuilds += 1

@@ -5,7 +5,12 @@ Physics matched exactly to :mod:`rvlp_hpc.dem.kernels`:
 normal force clipped at zero), ``fix nve/sphere disc`` (I = m r^2 / 2 = m D^2 / 8), ``fix enforce2d``,
 ``fix gravity``, the floor by ``fix wall/gran granular hooke kn gamma_n tangential linear_history kt
 gamma_t/gamma_n mu damping mass_velocity limit_damping yplane 0 NULL`` (the ``wall/gran
-hooke/history`` style has a tangential-cap bug).  Masses are set to 1 explicitly with ``set mass``
+hooke/history`` style has a tangential-cap bug).  The match is term by term for ``history =
+"project"``; rvlp's default ``"rotate"`` keeps the history's length where gran/hooke/history
+projects it, which differs by O(turn^2) per step (2e-10 D over the oblique collision of
+tests/dem/test_lammps.py).  LAMMPS' ``pair_style granular ... linear_history`` rotates the history
+too, but puts the torque at D/2 - delta/2 from the centre (differs by ~5e-4 in the same collision),
+so gran/hooke/history is the nearer peer of both sub-models and the one used here.  Masses are set to 1 explicitly with ``set mass``
 (so LAMMPS' 2D density convention does not matter).  ``mpi4py.MPI`` is imported before ``lammps``.
 """
 from __future__ import annotations

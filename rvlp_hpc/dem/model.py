@@ -19,6 +19,11 @@ MASS = 1.0                 # m
 DIAMETER = 1.0             # D
 MOMENT_OF_INERTIA = 0.125  # m D^2 / 8 (uniform disk)
 LAWS = ("hooke", "hertz")
+# How the tangential history follows a turning contact: "rotate" keeps its length (one signed number
+# along the tangent in 2D, as LAMMPS' granular linear_history does by projecting and rescaling),
+# "project" projects the 2-vector onto the new tangent (shortened by cos of the turn, LAMMPS' pair
+# gran/hooke/history; the default until issue 12, kept so that its runs resume bit for bit).
+HISTORIES = ("rotate", "project")
 
 
 def _finite(name: str, value, *, positive=False, nonnegative=False, integer=False):
@@ -45,7 +50,9 @@ def check_normal_damping(gamma_n: float) -> None:
     _finite("gamma_n", gamma_n, nonnegative=True)
 
 
-def check_tangential(mu: float, kt_over_kn: float, gamma_t: float) -> None:
+def check_tangential(mu: float, kt_over_kn: float, gamma_t: float, history: str) -> None:
+    if history not in HISTORIES:
+        raise UserError(f"history must be one of {', '.join(HISTORIES)}, got {history!r}")
     _finite("mu", mu, nonnegative=True)
     _finite("kt_over_kn", kt_over_kn, nonnegative=True)
     _finite("gamma_t", gamma_t, nonnegative=True)
@@ -63,13 +70,15 @@ class ContactModel:
     gamma_n: float = 50.0           # normal damping, sqrt(g/D)
     gamma_t: float = 0.0            # tangential damping, sqrt(g/D)
     law: str = "hooke"              # "hooke" (model L) or "hertz" (model H)
+    history: str = "rotate"         # tangential history on a turning contact (HISTORIES; "project"
+                                    # until issue 12: docs/dem.md, the 1000-start table of benchmarks.md)
 
     def __post_init__(self):
         check_normal_law(self.law, self.kn)
         check_normal_damping(self.gamma_n)
-        check_tangential(self.mu, self.kt_over_kn, self.gamma_t)
+        check_tangential(self.mu, self.kt_over_kn, self.gamma_t, self.history)
         for f in fields(self):      # store plain floats (numpy scalars, ints from TOML)
-            if f.name != "law":
+            if f.name not in ("law", "history"):
                 object.__setattr__(self, f.name, float(getattr(self, f.name)))
 
     @property
@@ -86,6 +95,11 @@ class ContactModel:
         from rvlp_hpc.dem.kernels import Coefficients, HertzCoefficients
         law = HertzCoefficients if self.law == "hertz" else Coefficients
         return law(self.kn, self.kt, self.gamma_n, self.gamma_t, self.mu, self.frictional)
+
+    @property
+    def rotates_history(self) -> bool:
+        """Whether the pair list carries one rotating number per entry (else a projected 2-vector)."""
+        return self.history == "rotate"
 
     def stability_limit(self, overlap: float = 0.0) -> float:
         """Largest stable dt (tau) of the integrator for one damped contact of the lightest pair.

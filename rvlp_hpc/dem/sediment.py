@@ -145,6 +145,24 @@ def control(params: SettleParams, *, use_cells: bool, rest: bool = True, max_ste
                      bool(use_cells), int(rec_every))
 
 
+def pair_list(model, x, y, width, pi, pj, springs=None):
+    """The list (pi, pj) with the history of ``model.history``: unloaded, or the preloaded springs
+    (pair_i < pair_j sorted by i*N + j, their elongation vectors hx, hy; a rotating history keeps
+    their component along t = (-ny, nx) at the current positions)."""
+    m = pi.shape[0]
+    hx, hy = np.zeros(m), np.zeros(m)
+    if springs is not None:
+        si, sj, shx, shy = (np.asarray(v, t) for v, t in zip(springs[:4], (np.int64, np.int64, float, float)))
+        hx = K.carried_values(x.shape[0], si, sj, shx, pi, pj)
+        hy = K.carried_values(x.shape[0], si, sj, shy, pi, pj)
+    if not model.rotates_history:
+        return K.PairList(pi, pj, hx, hy)
+    dx = x[pi] - x[pj]
+    dx -= width * np.round(dx / width)
+    r = np.hypot(dx, y[pi] - y[pj])
+    return K.RotatingPairList(pi, pj, (hy * dx - hx * (y[pi] - y[pj])) / np.where(r > 0, r, 1.0))
+
+
 class Integration(NamedTuple):
     """What ``_integrate`` hands to ``settle`` / ``trajectory``."""
 
@@ -152,7 +170,7 @@ class Integration(NamedTuple):
     message: str
     steps: int
     disks: K.Disks
-    pairs: K.PairList
+    pairs: K.PairList | K.RotatingPairList
     fx: np.ndarray
     fy: np.ndarray
     tq: np.ndarray
@@ -171,14 +189,9 @@ def _integrate(state, model, params, *, rest, max_steps, rec, rec_every, springs
     scene = scene_name(use_cells, model.frictional)
     coeffs = model.coefficients()
     pi, pj = K.build_list(x, y, width, params.skin, use_cells)
-    hx, hy, fh = np.zeros(pi.shape[0]), np.zeros(pi.shape[0]), np.zeros(n)
-    if springs is not None:   # preloaded tangential springs (pair_i < pair_j sorted, hx, hy, floor h)
-        si, sj, shx, shy, sfh = springs
-        hx, hy = K.carry_history(n, np.asarray(si, np.int64), np.asarray(sj, np.int64),
-                                 np.asarray(shx, float), np.asarray(shy, float), pi, pj)
-        fh = np.array(sfh, float)
+    fh = np.zeros(n) if springs is None else np.array(springs[4], float)
     disks = K.Disks(x, y, th, vx, vy, om, fh)
-    pairs = K.PairList(pi, pj, hx, hy)
+    pairs = pair_list(model, x, y, width, pi, pj, springs)
     limit = model.stability_limit(params.max_overlap)
     if params.dt >= limit:
         fx, fy, tq = np.zeros(n), np.zeros(n), np.zeros(n)

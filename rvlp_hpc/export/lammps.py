@@ -61,6 +61,9 @@ def deck_text(config: Configuration, data_file: str) -> str:
         "# Stops when the largest kinetic energy of a disk stayed below rest_ke for rest_window tau",
         "# (checked every chunk steps; rvlp's rest test also exempts floor rattlers, docs/dem.md),",
         "# or after max_steps.  LAMMPS has no disk angles: they start from 0.",
+        f"# Tangential history: pair gran/hooke/history projects it (rvlp's history = project); this"
+        f" source's is {model.history!r}",
+        "# (rotate keeps its length: O(turn^2) per step apart, docs/dem.md).",
         "",
         f"variable data_file index {os.path.basename(data_file)}",
         f"variable dt index {params.dt!r}",

@@ -98,7 +98,9 @@ def _attrs_model(attrs, mu: float) -> tuple[ContactModel, SettleParams]:
                 out[f.name] = v.decode() if isinstance(v, bytes) else (v.item() if hasattr(v, "item") else v)
         return out
 
-    return ContactModel(mu=float(mu), **pick(ContactModel, skip=("mu",))), SettleParams(**pick(SettleParams))
+    # a file written before ContactModel.history existed was made with the projected history
+    contact = {"history": "project", **pick(ContactModel, skip=("mu",))}
+    return ContactModel(mu=float(mu), **contact), SettleParams(**pick(SettleParams))
 
 
 def _lattice_tol(attrs) -> float:

@@ -55,6 +55,7 @@ BAD = [  # (id, job text, words the message must contain)
     ("dt-unstable", edit(GOOD, "dem", "dt = 0.01"), ["dem.dt", "stability"]),
     ("kn-zero", edit(GOOD, "dem", "kn = 0"), ["dem.kn"]),
     ("law-unknown", edit(GOOD, "dem", 'law = "rubber"'), ["dem.law"]),
+    ("history-unknown", edit(GOOD, "dem", 'history = "spin"'), ["dem.history", "rotate, project"]),
     ("max-steps-zero", edit(GOOD, "dem", "max_steps = 0"), ["dem.max_steps"]),
     ("tau-out-of-range", edit(GOOD, "lattice", "tau = 1.5"), ["lattice.tau"]),
     ("backend-unknown", edit(GOOD, "run", 'backend = "nfs"'), ["run.backend"]),
@@ -231,3 +232,32 @@ def test_default_time_step_is_part_of_the_campaign_identity():
     explicit = parse_job(GOOD + "dt = 1e-4\n")               # stating the old step resumes it
     assert compare(stored, explicit.content()) == ([], False)
     assert job.campaign_id() != explicit.campaign_id()
+
+
+def test_rotating_history_default_is_part_of_the_campaign_identity():
+    """The tangential history's default became "rotate" (issue 12): a run directory stored before the
+    key existed (its job.json content has no dem.history: it ran the projected history) refuses to
+    resume with a job that leaves it to the default, naming dem.history; stating history = "project"
+    gives the old content exactly (the key is omitted), so such directories resume bit for bit."""
+    from rvlp_hpc.dem import ContactModel
+    job = parse_job(GOOD)
+    assert job.contact.history == ContactModel().history == "rotate"
+    assert job.content()["dem.history"] == "rotate"
+    old = parse_job(edit(GOOD, "dem", 'history = "project"'))
+    assert "dem.history" not in old.content()
+    stored = {k: v for k, v in job.content().items() if k != "dem.history"}     # job.json before the key
+    assert stored == old.content()
+    assert compare(stored, job.content()) == (["dem.history"], False)
+    assert compare(stored, old.content()) == ([], False)
+    assert job.campaign_id() != old.campaign_id()
+
+
+def test_every_stored_campaign_keeps_its_identity():
+    """Every job file of the repository names history = "project" (their run directories hold runs of
+    the projected history): their campaign ids are the ones of before the key (as listed in docs)."""
+    root = Path(__file__).resolve().parents[2] / "jobs"
+    ids = {p.stem: load_job(str(p)).campaign_id() for p in sorted(root.glob("*.toml"))}
+    assert ids["paper"] == ids["deep_tail"] == "37e9cd22264ed734"
+    assert ids["demo"] == "4df217533d272f38" and ids["census_n8"] == "c5ea06d57019cf78"
+    for p in root.glob("*.toml"):
+        assert load_job(str(p)).contact.history == "project", p.name

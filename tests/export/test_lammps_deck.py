@@ -27,7 +27,9 @@ def deck_against_rvlp(tmp_path, monkeypatch, export_argv, start, mu, steps, ever
     assert run_deck("sed.in", max_steps=steps, chunk=1000, dump_every=every, dt=DT)["steps"] == steps
     n = start.shape[0]
     lmp = read_dump(tmp_path / "sed.dump", n)      # frame 0 is the start
-    status, ref = trajectory(start, ContactModel(mu=mu), steps, every=every, width=4.0, params=SettleParams(dt=DT))
+    # the deck's pair gran/hooke/history is the peer of the projected history (lammps_peer.py)
+    status, ref = trajectory(start, ContactModel(mu=mu, history="project"), steps, every=every, width=4.0,
+                             params=SettleParams(dt=DT))
     assert status != "unstable" and lmp.shape[0] == ref.shape[0] + 1
     assert np.array_equal(lmp[0, :, :2], start)
     return float(np.max(np.abs(lmp[1:] - ref[..., :5]))), ref
