@@ -36,6 +36,7 @@ SETTINGS = {
     "dt4e-4": dict(dt=4e-4, rest_window=1.0),
     "dt3e-4-window0.5": dict(dt=3e-4, rest_window=0.5),   # the defaults of issue 12, session 6
     "rotate": dict(dt=3e-4, rest_window=0.5, history="rotate"),   # + the rotating history (session 8)
+    "reference-rotate": dict(dt=0.5e-4, max_steps=4_000_000, history="rotate", **STRICT),
 }
 CHUNK = 100
 
@@ -91,7 +92,7 @@ def table(args):
           "mean \\|Δφ_f\\| | same state | KS p (φ_f to 1e-4) | KS p (raw φ_f) | load during |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for mu in args.mu:
-        ref = load("reference", mu, args.count)
+        ref = load(args.reference, mu, args.count)
         for setting in SETTINGS:
             if not os.path.exists(_path(setting, mu, 0)):
                 continue
@@ -160,6 +161,7 @@ def main(argv=None):
     ap.add_argument("--count", type=int, default=1000)
     ap.add_argument("--mu", type=float, nargs="+", default=[0.05, 1.0])
     ap.add_argument("--setting", action="append", default=[])
+    ap.add_argument("--reference", default="reference", help="table: the setting the others are compared with")
     ap.add_argument("--reverse", action="store_true", help="chunks last to first (a second process)")
     args = ap.parse_args(argv)
     if args.count % CHUNK:

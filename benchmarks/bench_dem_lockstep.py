@@ -62,9 +62,10 @@ def lockstep_forces(x, y, vx, vy, om, fh, hx, hy, pi, pj, fx, fy, tq, md, width,
             dx = K.min_image(x[i, r] - x[j, r], width, hw)
             dy = y[i, r] - y[j, r]
             r2 = dx * dx + dy * dy
-            cfx, cfy, tor, nhx, nhy, fn, ft, delta = K.pair_term(
+            cfx, cfy, tor, nh, fn, ft, delta = K.pair_term(      # the projected history (session 7)
                 dx, dy, r2, vx[i, r] - vx[j, r], vy[i, r] - vy[j, r], om[i, r] + om[j, r],
-                hx[p, r], hy[p, r], c, dt, True)
+                (hx[p, r], hy[p, r]), c, dt, True)
+            nhx, nhy = nh
             t = r2 < 1.0
             cfx = cfx if t else 0.0
             cfy = cfy if t else 0.0

@@ -35,13 +35,13 @@ def main():
         rebuilds = sum(r.rebuilds for r in res)
         x, y = res[0].positions[:, 0].copy(), res[0].positions[:, 1].copy()
         pi, pj = K.build_list(x, y, res[0].width, 0.15, False)
-        h = pi * 0.0
-        K.carry_history(len(x), pi, pj, h, h, pi, pj)
+        pl = K.PairList(pi, pj, pi * 0.0, pi * 0.0)      # the projected history's two arrays (an upper bound)
+        K.carry_history(len(x), pl, pi, pj)
         reps = 20000
         t = time.process_time()
         for _ in range(reps):
             qi, qj = K.build_list(x, y, res[0].width, 0.15, False)
-            K.carry_history(len(x), pi, pj, h, h, qi, qj)
+            K.carry_history(len(x), pl, qi, qj)
         one = (time.process_time() - t) / reps
         print(f"mu {mu:g}: {cpu / len(res) * 1e3:.2f} ms CPU per sedimentation, {steps / len(res):.0f} steps, "
               f"{rebuilds / len(res):.0f} rebuilds (one per {steps / rebuilds:.0f} steps), settled list "
