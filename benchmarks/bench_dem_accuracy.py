@@ -154,9 +154,43 @@ def figure(args):
     print("wrote", os.path.normpath(out))
 
 
+def history_figure(args):
+    """docs/figures/dem_history_phi.png: the phi_f distributions of the two tangential histories
+    (defaults and accurate references) per mu, and their paired offsets from both references."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    runs = (("reference", "-", "reference, project"), ("reference-rotate", "-", "reference, rotate"),
+            ("dt3e-4-window0.5", "--", "default, project"), ("rotate", "--", "default, rotate"))
+    fig, ax = plt.subplots(1, len(args.mu) + 1, figsize=(5 * (len(args.mu) + 1), 4))
+    for k, mu in enumerate(args.mu):
+        for (name, ls, lab), col in zip(runs, ("k", "C3", "C0", "C1")):
+            x = np.sort(load(name, mu, args.count)["phi"])
+            ax[k].step(x, np.arange(1, len(x) + 1) / len(x), ls, color=col, where="post", label=lab, lw=1)
+        ax[k].set(xlabel="φ_f", ylabel="cumulative fraction", title=f"μ = {mu:g}, {args.count} lattice starts")
+        ax[k].legend(fontsize=7)
+        for j, ref in enumerate(("reference", "reference-rotate")):
+            r = load(ref, mu, args.count)
+            for i, (name, col) in enumerate((("dt3e-4-window0.5", "C0"), ("rotate", "C1"))):
+                a = load(name, mu, args.count)
+                ok = a["settled"] & r["settled"]
+                d = a["phi"][ok] - r["phi"][ok]
+                ax[-1].errorbar(k + 0.1 * (2 * j + i) - 0.15, d.mean(), yerr=d.std(ddof=1) / np.sqrt(len(d)),
+                                fmt="os"[j], color=col, capsize=3,
+                                label=f"{name} − {ref}" if k == 0 else None)
+    ax[-1].axhline(0, color="k", lw=0.5)
+    ax[-1].set(xticks=range(len(args.mu)), xticklabels=[f"μ = {m:g}" for m in args.mu],
+               ylabel="paired mean Δφ_f ± s.e.", title="offsets from the two accurate references")
+    ax[-1].legend(fontsize=7)
+    fig.tight_layout()
+    out = os.path.join(os.path.dirname(os.path.dirname(OUT)), "..", "docs", "figures", "dem_history_phi.png")
+    fig.savefig(out, dpi=110)
+    print("wrote", os.path.normpath(out))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("action", choices=("run", "table", "figure"))
+    ap.add_argument("action", choices=("run", "table", "figure", "history-figure"))
     ap.add_argument("--starts-file", default=os.path.join(os.path.dirname(OUT), "lattice_starts_3000.h5"))
     ap.add_argument("--count", type=int, default=1000)
     ap.add_argument("--mu", type=float, nargs="+", default=[0.05, 1.0])
@@ -166,7 +200,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.count % CHUNK:
         ap.error(f"--count must be a multiple of {CHUNK}")
-    {"run": run, "table": table, "figure": figure}[args.action](args)
+    {"run": run, "table": table, "figure": figure, "history-figure": history_figure}[args.action](args)
     return 0
 
 

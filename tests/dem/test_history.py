@@ -188,3 +188,22 @@ def test_history_submodel_is_validated():
     with pytest.raises(UserError, match="history must be one of rotate, project"):
         ContactModel(history="spin")
     assert ContactModel().history == "rotate"
+
+
+# main 6bd7790 (the projected history, before the key existed): the final state of the oblique
+# spinning collision below (x, y, vx, vy, omega, theta per disk), printed with repr
+MAIN_COLLISION_END = [
+    [3.0062087299801696, 29.916195204162687, -0.28223348287127364, -0.7715062531679251, 1.5459687477476023,
+     0.33561375606673705],
+    [3.9537912700255435, 30.623804795837305, 0.582233482871276, 0.2715062531681216, -1.4540312522523977,
+     -0.26438624393321514]]
+
+
+def test_projected_history_reproduces_main_bit_for_bit():
+    """history = "project" is main's arithmetic exactly (benchmarks/compare_dem_outputs.py checks 838
+    arrays of settle() against a main tree; this is one of them, stored)."""
+    pos = np.array([[3.0, 30.0], [3.9, 30.6]])
+    vel = np.array([[0.8, 0.3], [-0.5, -0.4]])
+    _, rec = trajectory(pos, ContactModel(mu=0.5, history="project"), 20000, every=20000, width=10.0,
+                        params=SettleParams(dt=1e-5), velocities=vel, omegas=[2.0, -1.0])
+    assert rec[-1].tolist() == MAIN_COLLISION_END
