@@ -15,8 +15,10 @@ whole-pack programmes: admissibility at MU, the margin, and feasibility at 0.99 
 at the slab mu_min by construction).
 --prune-ab N W MU_G P_BRIDGE [local|merge ...]: the slab pruning at MU_G of one growth with the
 local windows (SlabPlan default) and with the merging of whole slabs, side by side: removals per CPU s.
---large N ...: the stay-put pack at scale: growth at mu_max = 5 (p_bridge 0.35, W = sqrt N), pruning
-to admissible at 5 slab by slab, and the certificate at mu = 10 (slabs), CPU time of each part.
+--large N ...: the stay-put pack at scale: growth at mu_max = 5 (p_bridge 0.35, W = round(sqrt N) + 0.5:
+a non-integer width, so that the floor row cannot close into a ring, docs/growth.md sixth pass), pruning
+to admissible at 5 slab by slab, and the certificate at mu = 10 (slabs), CPU time of each part; the
+pruning's removals are logged to stderr as they happen.
 --series: packs grown and made admissible at mu = 5, certified at mu = 10 (statics and the DEM
 relaxation from the preloaded network): phi and mu_min against N (300, 400, 1000, p_bridge 0.5) and
 against the bridge fraction (N = 400); 3·10⁴ DEM steps.
@@ -188,14 +190,17 @@ def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35):
     import os
 
     from rvlp_hpc.growth import slabs
+    import logging
+
     from rvlp_hpc.growth.certify import prune_to_admissible
+    logging.basicConfig(level=logging.INFO, format="  %(message)s")     # the slab pruning's removals
     print(f"machine: {platform.node()}; p_bridge {p_bridge:g}, grown at mu_max {mu_g:g}, pruned at {mu_g:g} "
           f"(slabs), certified at {mu:g} (slabs); CPU seconds\n")
     print("| N | W | growth CPU | pruned (rounds) | pruning CPU | slab plan | admissible | margin (mg) | mu_min | "
           "certificate CPU | total CPU | total wall | load |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
-        w = round(math.sqrt(n))
+        w = round(math.sqrt(n)) + 0.5
         t0 = time.perf_counter()
         pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g))
         plan = slabs.SlabPlan.auto(w)        # the certificate's; the pruning's as in grow()

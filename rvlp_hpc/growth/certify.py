@@ -181,6 +181,24 @@ def _default_solver() -> str:
 DEFAULT_SOLVER = _default_solver()
 _VERBOSE = False
 RESIDUAL_TOL = 1e-6      # mg: a least total residual below this counts as balanced (interior-point accuracy)
+LOCATE_REL = 1e-3        # a disk needs part of a residual if its slack exceeds this fraction of the largest
+
+
+def unbalanced_disks(slack: np.ndarray) -> np.ndarray:
+    """Mask of the disks that need a residual force, from the slack per disk of a least-residual
+    programme: above RESIDUAL_TOL *and* above LOCATE_REL of the largest slack.  The relative bound
+    is needed because the interior point leaves tails of ~1e-6 mg on every disk of a large programme
+    (measured on a 3000-disk pack: 35.2 mg on 17 disks, as HiGHS' vertex has it, plus 4.6e-3 mg over
+    the 2944 others); with the absolute bound alone every disk was "unbalanced", the pruning's one
+    cluster was the whole pack and each round removed its top disk (docs/growth.md, sixth pass).
+    If the slack is spread thinner than RESIDUAL_TOL everywhere, those carrying at least half the
+    largest."""
+    slack = np.asarray(slack, float)
+    if slack.size == 0:
+        return np.zeros(0, bool)
+    top = float(slack.max())
+    bad = slack > max(RESIDUAL_TOL, LOCATE_REL * top)
+    return bad if bad.any() else slack >= 0.5 * top
 
 
 @dataclass(frozen=True)
@@ -282,7 +300,7 @@ def admissible(net: ContactNetwork, mu: float, *, residual: bool = True,
     # the L1 optimum need not be unique: an interior-point solution spreads the slack over the
     # disks that can share it, a simplex vertex puts it on as few as possible; both are "disks that
     # need it" (the total is unique)
-    bad = np.flatnonzero(slack > RESIDUAL_TOL)
+    bad = np.flatnonzero(unbalanced_disks(slack))
     ok = total <= RESIDUAL_TOL
     return Admissibility(mu, ok, fn, ft, 0.0 if ok else total, np.zeros(0, np.int64) if ok else bad,
                          res.message)
@@ -463,11 +481,9 @@ def prune_to_admissible(positions, width: float, mu: float, *, partner=None, max
         slack = _residual_programme(net, mu, g, b, solver)[2]     # one programme decides and locates
         if slack.sum() <= RESIDUAL_TOL:
             return keep, rounds
-        bad = slack > RESIDUAL_TOL
-        if not bad.any():       # a residual spread thin (interior point): the feasibility programme decides
-            if is_admissible(net, mu, solver=solver):
-                return keep, rounds
-            bad = slack >= 0.5 * slack.max()
+        if slack.max() <= RESIDUAL_TOL and is_admissible(net, mu, solver=solver):
+            return keep, rounds     # a residual spread thin (interior point): the feasibility programme decided
+        bad = unbalanced_disks(slack)
         drop = idx[cluster_culprits(net.i, net.j, bad)]
         keep[drop] = False
         if partner is not None:
@@ -541,7 +557,7 @@ def certify_statics(positions, width: float, mu: float, *, with_margins: bool = 
         sp_ = slabs.slab_pass(net, mu, plan, solver=solver)
         feasible, fn, exact = sp_.feasible, sp_.fn, sp_.exact
         residual = 0.0 if feasible else sp_.residual
-        unbalanced = np.zeros(0, np.int64) if feasible else np.flatnonzero(sp_.slack > RESIDUAL_TOL)
+        unbalanced = np.zeros(0, np.int64) if feasible else np.flatnonzero(unbalanced_disks(sp_.slack))
         nm = (slabs.slab_pass(net, mu, plan, objective="margin", residual=False, solver=solver).margin
               if (with_margins and feasible) else math.nan)
         mu_min = least_friction(net, mu_hint=mu if feasible else None, solver=solver,

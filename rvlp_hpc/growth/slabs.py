@@ -34,7 +34,8 @@ import scipy.sparse as sp
 
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.growth.certify import (DEFAULT_SOLVER, RESIDUAL_TOL, _forces, cone_matrix, least_residual,
-                                     _normal_floor_rows, max_min_normal, mobilised_friction, solve_lp)
+                                     _normal_floor_rows, max_min_normal, mobilised_friction, solve_lp,
+                                     unbalanced_disks)
 
 SLAB_DISKS = 2500          # disks per slab of the automatic plan (a programme of ~2 s CPU)
 PRUNE_SLAB_DISKS = 1000    # ... of the pruning in grow(): an infeasible window is solved again per removal,
@@ -167,7 +168,7 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
             if partner is not None and plan.local and k0 == k:
                 # pruning: free only the disks above near the unbalanced ones first (a small programme)
                 for radius in plan.local:
-                    near = _near_above(net, slab, alive, k, _unbalanced(n, wd, sw), radius)
+                    near = _near_above(net, slab, alive, k, _unbalanced(n, wd, sw, tails=True), radius)
                     xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, slab, y, top, plan, k0, k, x,
                                                                   objective, margin, solver, alive, calive,
                                                                   net, near)
@@ -215,13 +216,17 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
                     ~alive, rounds, merges, local_windows, local_rounds)
 
 
-def _unbalanced(n, wd, sw):
-    """Mask over the n disks: the window's disks that need a residual force (if the interior point
-    spread it thinner than RESIDUAL_TOL, those carrying at least half the largest)."""
+def _unbalanced(n, wd, sw, *, tails=False):
+    """Mask over the n disks: the window's disks that need a residual force (certify.unbalanced_disks
+    of the window's slack: the culprits are chosen among these).  ``tails``: every disk with a
+    slack above RESIDUAL_TOL, the interior point's tails included -- the disks near which a local
+    window frees the disks above (freeing only near the disks that carry the bulk of the residual
+    left windows infeasible that the wider choice solves: the 600-disk test pack, test_slabs)."""
     bad = np.zeros(n, bool)
-    bad[wd[sw > RESIDUAL_TOL]] = True
-    if not bad.any():
-        bad[wd[sw >= 0.5 * sw.max()]] = True
+    if tails and (sw > RESIDUAL_TOL).any():
+        bad[wd[sw > RESIDUAL_TOL]] = True
+    else:
+        bad[wd[unbalanced_disks(sw)]] = True
     return bad
 
 

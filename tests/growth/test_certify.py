@@ -246,3 +246,40 @@ def test_preloaded_start_keeps_near_pairs_open(monkeypatch):
     sag, force, new = first_step(0.02)
     assert sag > 0.02 and not new
     assert force.max() < 1.0 and force.mean() < 0.05
+
+
+def test_residual_is_located_on_the_disks_that_carry_it_not_on_the_interior_point_tails():
+    """A large programme's interior-point solution leaves ~1e-6 mg of slack on every disk; the
+    disks that need a residual are those above LOCATE_REL of the largest slack (with only the
+    absolute RESIDUAL_TOL every disk was "unbalanced" and the pruning removed the top disk per
+    round: docs/growth.md, sixth pass).  Here disks hang after their supports are removed: the
+    located set is small, contains the hanging disks, and carries the whole residual."""
+    from rvlp_hpc.growth import GrowthParams, grow
+    from rvlp_hpc.growth.certify import (RESIDUAL_TOL, _residual_programme, cone_matrix,
+                                         unbalanced_disks, without_closed_rows)
+    pk = grow(GrowthParams(n=3000, width=55.0, seed=1, p_bridge=0.35, mu_max=1.0))
+    p, sup = pk.positions, pk.supports
+    # the state after four rounds of the old pruning of this pack (its culprits, bridges whole):
+    # disks that lost a support hang, 35 mg of residual
+    keep = np.ones(pk.n, bool)
+    for drop in ([57, 110, 2953, 2959, 2967, 2983, 2998], [108, 212, 2923, 2939, 2955, 2969, 2972],
+                 [176, 229, 284, 2915, 2935, 2976], [193, 215, 216, 231, 336, 354]):
+        mate = pk.bridge_partner()[drop]
+        keep[drop] = False
+        keep[mate[mate >= 0]] = False
+    held = np.flatnonzero(~keep)
+    idx = np.flatnonzero(keep)
+    net = without_closed_rows(contact_network(p[idx], 55.0))
+    g, b = cone_matrix(net, 1.0)
+    slack = _residual_programme(net, 1.0, g, b, "clarabel")[2]
+    tails = slack > RESIDUAL_TOL
+    located = unbalanced_disks(slack)
+    assert tails.sum() > 1000                  # the tails exist: the absolute bound alone fails
+    assert 0 < located.sum() < 60
+    assert slack[located].sum() >= 0.999 * slack.sum() and slack.sum() > 30
+    orphans = np.flatnonzero(np.isin(sup[idx], held).any(axis=1))
+    assert located[orphans].any()              # a disk that lost a support is among them
+    # spread thinner than the tolerance everywhere: those carrying at least half the largest
+    thin = np.full(10, 1e-8)
+    thin[3] = 3e-8
+    assert np.flatnonzero(unbalanced_disks(thin)).tolist() == [3]
