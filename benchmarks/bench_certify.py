@@ -187,11 +187,10 @@ def check(path, mu):
 
 def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35):
     """Growth + slab pruning + slab certificate of the stay-put pack, CPU time of each part."""
+    import logging
     import os
 
     from rvlp_hpc.growth import slabs
-    import logging
-
     from rvlp_hpc.growth.certify import prune_to_admissible
     logging.basicConfig(level=logging.INFO, format="  %(message)s")     # the slab pruning's removals
     print(f"machine: {platform.node()}; p_bridge {p_bridge:g}, grown at mu_max {mu_g:g}, pruned at {mu_g:g} "

@@ -262,9 +262,10 @@ def test_residual_is_located_on_the_disks_that_carry_it_not_on_the_interior_poin
     # the state after four rounds of the old pruning of this pack (its culprits, bridges whole):
     # disks that lost a support hang, 35 mg of residual
     keep = np.ones(pk.n, bool)
+    partner = pk.bridge_partner()
     for drop in ([57, 110, 2953, 2959, 2967, 2983, 2998], [108, 212, 2923, 2939, 2955, 2969, 2972],
                  [176, 229, 284, 2915, 2935, 2976], [193, 215, 216, 231, 336, 354]):
-        mate = pk.bridge_partner()[drop]
+        mate = partner[drop]
         keep[drop] = False
         keep[mate[mate >= 0]] = False
     held = np.flatnonzero(~keep)
