@@ -11,7 +11,9 @@ untimed run first); times are CPU seconds of that process (time.process_time). T
 * `trajectory`: particle-steps per CPU-second of one 20-disk pile, 10^5 steps (the throughput table);
 * `settle`: sedimentations per CPU-second of `--count` lattice starts at each mu, every code tree at
   its own defaults (`--params` overrides SettleParams fields for every tree).
-`--tree lammps=lammps` adds LAMMPS (PyPI lammps[mpi]) on the trajectory workload, same pile and dt.
+`--tree lammps=lammps` adds LAMMPS (PyPI lammps[mpi]) on the trajectory workload, same pile and dt
+(pair gran/hooke/history, the validated peer); `--tree granular=lammps-granular` the same with LAMMPS'
+`pair_style granular ... tangential linear_history` (the rotating history of rvlp's default).
 Prints a markdown table: median over the repeats, and the ratio to the first tree.
 """
 from __future__ import annotations
@@ -38,7 +40,7 @@ def worker(spec):
     if spec.get("lammps"):
         from rvlp_hpc.dem import lammps_peer
         start = deposition_starts(1, 20, seed=3)[0]
-        scene = lammps_peer.LammpsScene(start, model, dt=params.dt)
+        scene = lammps_peer.LammpsScene(start, model, dt=params.dt, pair=spec["lammps"])
         scene.run(0)
         t = time.process_time()
         scene.lmp.command(f"run {spec['steps']} pre no post no")
@@ -62,11 +64,14 @@ def worker(spec):
                 phi=[r.phi for r in res])
 
 
+LAMMPS_TREES = {"lammps": "gran/hooke/history", "lammps-granular": "granular"}   # --tree NAME=these
+
+
 def measure(tree, spec):
-    if tree == "lammps":           # LAMMPS (PyPI lammps[mpi]) on the same pile, trajectories only
+    if tree in LAMMPS_TREES:       # LAMMPS (PyPI lammps[mpi]) on the same pile, trajectories only
         if spec["kind"] != "trajectory":
             return None
-        spec, tree = dict(spec, lammps=True), ROOT
+        spec, tree = dict(spec, lammps=LAMMPS_TREES[tree]), ROOT
     env = dict(os.environ, PYTHONPATH=os.path.abspath(tree), NUMBA_NUM_THREADS="1")
     out = subprocess.run([sys.executable, __file__, "--worker", json.dumps(spec)], env=env,
                          capture_output=True, text=True, check=True, cwd=ROOT)
@@ -99,7 +104,7 @@ def main(argv=None):
     print(f"load average at start: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}; "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}\n")
     for name, tree in trees:                 # warm every tree's Numba cache, untimed
-        for spec in specs if tree != "lammps" else []:
+        for spec in specs if tree not in LAMMPS_TREES else []:
             measure(tree, dict(spec, count=1) if spec["kind"] == "settle" else dict(spec, steps=10))
     rates = {(name, k): [] for name, _ in trees for k in range(len(specs))}
     extra = {}

@@ -57,6 +57,20 @@ Coefficients = namedtuple("Coefficients", "kn kt gn gt mu frictional")
 # The same record for the Hertz law, a type of its own: the kernels are compiled once per law, so the
 # Hooke kernel has no branch on the law per contact and its Hertz factor s = 1 folds away.
 HertzCoefficients = namedtuple("HertzCoefficients", Coefficients._fields)
+# And for an undamped tangential spring (gamma_t = 0, the default), of either law: compiled without
+# the damping terms m_eff gamma_t v_t (zero, but a multiply and an add per contact all the same).
+UndampedCoefficients = namedtuple("UndampedCoefficients", Coefficients._fields)
+HertzUndampedCoefficients = namedtuple("HertzUndampedCoefficients", Coefficients._fields)
+# (law, tangential damping gamma_t > 0) -> record type.
+COEFFICIENT_RECORDS = {("hooke", True): Coefficients, ("hertz", True): HertzCoefficients,
+                       ("hooke", False): UndampedCoefficients, ("hertz", False): HertzUndampedCoefficients}
+
+
+def coefficients(model):
+    """The kernels' record of a ContactModel's law (``ContactModel.coefficients()``; sediment calls
+    it from its own kernels module, so a code tree loaded by path gets its own record types)."""
+    record = COEFFICIENT_RECORDS[(model.law, model.gamma_t > 0)]
+    return record(model.kn, model.kt, model.gamma_n, model.gamma_t, model.mu, model.frictional)
 # The run's numerical control (SettleParams + scene, see sediment._control); rest_ke < 0: no rest test.
 Control = namedtuple("Control", "dt max_steps check_interval rest_ke rest_force rest_disp window_checks "
                                 "max_overlap energy_tol skin use_cells rec_every")
@@ -74,13 +88,51 @@ RunOutcome = namedtuple("RunOutcome", "status reason steps pairs fx fy tq rebuil
 # ------------------------------------------------------------------------------------ sub-models
 def is_hertz(c):
     """The law of a coefficient record; in compiled code a constant of its type."""
-    return isinstance(c, HertzCoefficients)
+    return isinstance(c, (HertzCoefficients, HertzUndampedCoefficients))
 
 
 @overload(is_hertz, inline="always")
 def _is_hertz(c):
-    hertz = getattr(c, "instance_class", None) is HertzCoefficients
+    hertz = getattr(c, "instance_class", None) in (HertzCoefficients, HertzUndampedCoefficients)
     return lambda c: hertz
+
+
+def damps_tangentially(c):
+    """Whether the record's tangential spring has a damping term; in compiled code a constant."""
+    return not isinstance(c, (UndampedCoefficients, HertzUndampedCoefficients))
+
+
+@overload(damps_tangentially, inline="always")
+def _damps_tangentially(c):
+    damped = getattr(c, "instance_class", None) not in (UndampedCoefficients, HertzUndampedCoefficients)
+    return lambda c: damped
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def spring_force(ks, h, gs, v, c):
+    """-(k_t xi + g v) of one component: xi the history, v the tangential velocity, g = m_eff gamma_t
+    (times the Hertz factor); an undamped record has no damping term to add (bit for bit the same
+    force, up to the sign of a zero)."""
+    if damps_tangentially(c):
+        return -(ks * h + gs * v)
+    return -(ks * h)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def elastic_history(f, ks, gs, v, c):
+    """The history of one component whose spring and damping give the force f: -(f + g v) / k_t."""
+    if damps_tangentially(c):
+        return -(f + gs * v) / ks
+    return -f / ks
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def rescaled_history(ratio, h, ks, gs, v, c):
+    """The history of one component when the cap scales the force by ratio: the elastic part of
+    ratio times the force, ratio (h + g v / k_t) - g v / k_t (ratio h when undamped)."""
+    if damps_tangentially(c):
+        return ratio * (h + gs * v / ks) - gs * v / ks
+    return ratio * h
 
 
 # The history of one contact is a tuple (hx, hy) ("project") or a float h ("rotate"); the helpers
@@ -177,15 +229,15 @@ def projected_tangential_force(vtx, vty, nx, ny, hx, hy, fn, s, meff, c, dt, upd
         hy -= rsht * ny
     ks = c.kt * s
     gs = meff * c.gt * s
-    fsx = -(ks * hx + gs * vtx)
-    fsy = -(ks * hy + gs * vty)
+    fsx = spring_force(ks, hx, gs, vtx, c)
+    fsy = spring_force(ks, hy, gs, vty, c)
     fs2 = fsx * fsx + fsy * fsy
     fcap = c.mu * fn
     if fs2 > fcap * fcap:          # (compare squares: the sqrt only when capped)
         if hx != 0.0 or hy != 0.0:
             ratio = fcap / math.sqrt(fs2)
-            hx = ratio * (hx + gs * vtx / ks) - gs * vtx / ks
-            hy = ratio * (hy + gs * vty / ks) - gs * vty / ks
+            hx = rescaled_history(ratio, hx, ks, gs, vtx, c)
+            hy = rescaled_history(ratio, hy, ks, gs, vty, c)
             fsx *= ratio
             fsy *= ratio
         else:
@@ -205,12 +257,12 @@ def rotating_tangential_force(vt, h, fn, s, meff, c, dt, update):
         h += vt * dt
     ks = c.kt * s
     gs = meff * c.gt * s
-    ft = -(ks * h + gs * vt)
+    ft = spring_force(ks, h, gs, vt, c)
     fcap = c.mu * fn
     if abs(ft) > fcap:
         if h != 0.0:
             ft = math.copysign(fcap, ft)
-            h = -(ft + gs * vt) / ks
+            h = elastic_history(ft, ks, gs, vt, c)
         else:
             ft = 0.0
     return ft, h
@@ -285,14 +337,41 @@ def pair_term(dx, dy, r2, dvx, dvy, wsum, h, c, dt, update):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def floor_tangential_force(vt, h, fn, s, meff, c, dt, update):
+    """The projected spring and cap (projected_tangential_force) on a contact whose normal never
+    turns, the floor's n = (0, 1): xi = (h, 0) along x, so the projection does nothing and the
+    terms along n are zero; the same operations without them, bit for bit (up to the sign of a
+    zero).  vt = v_x of the contact point.  Returns (fs, h), the force along x."""
+    if update:
+        h += vt * dt
+    ks = c.kt * s
+    gs = meff * c.gt * s
+    fs = spring_force(ks, h, gs, vt, c)
+    fs2 = fs * fs
+    fcap = c.mu * fn
+    if fs2 > fcap * fcap:          # (the squares and the root as in the projected form)
+        if h != 0.0:
+            ratio = fcap / math.sqrt(fs2)
+            h = rescaled_history(ratio, h, ks, gs, vt, c)
+            fs *= ratio
+        else:
+            fs = 0.0
+    return fs, h
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def floor_term(y, vx, vy, om, h, c, dt, update):
     """Disk-floor contact (y < 1/2): n = (0, 1), m_eff = m, the history h along x (the projected
-    form: with a normal that never turns, projection and rotation are the same).  Returns
-    (fx, fy, torque on the disk, h, fn, ft, delta); ft is signed along t = z x n = (-1, 0)."""
+    form: with a normal that never turns, projection and rotation are the same); contact_force
+    with this n written out (its zero terms dropped: a quarter of a frictional step's floor work).
+    Returns (fx, fy, torque on the disk, h, fn, ft, delta); ft is signed along t = z x n = (-1, 0)."""
     delta = 0.5 - y
-    fx, fy, tor, hv, fn, ft = contact_force(0.0, 1.0, delta, vx, vy, 0.5 * om, (h, 0.0),
-                                            FLOOR_MEFF, c, dt, update)
-    return fx, fy, -0.5 * tor, hv[0], fn, ft, delta
+    fn, s = normal_force(delta, vy, FLOOR_MEFF, c)
+    fs = 0.0
+    if c.frictional:
+        # contact point velocity v_x + omega D/2 (omega z x (-n D/2))
+        fs, h = floor_tangential_force(vx + 0.5 * om, h, fn, s, FLOOR_MEFF, c, dt, update)
+    return fs, fn, 0.5 * fs, h, fn, -fs, delta
 
 # ------------------------------------------------------------------------------ neighbour lists
 @njit(cache=True, inline="always")

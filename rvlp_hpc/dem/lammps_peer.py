@@ -10,7 +10,8 @@ hooke/history`` style has a tangential-cap bug).  The match is term by term for 
 projects it, which differs by O(turn^2) per step (2e-10 D over the oblique collision of
 tests/dem/test_lammps.py).  LAMMPS' ``pair_style granular ... linear_history`` rotates the history
 too, but puts the torque at D/2 - delta/2 from the centre (differs by ~5e-4 in the same collision),
-so gran/hooke/history is the nearer peer of both sub-models and the one used here.  Masses are set to 1 explicitly with ``set mass``
+so gran/hooke/history is the nearer peer of both sub-models and the one used here (``pair =
+"granular"`` gives the granular style with the floor's sub-models, for the side-by-side timing).  Masses are set to 1 explicitly with ``set mass``
 (so LAMMPS' 2D density convention does not matter).  ``mpi4py.MPI`` is imported before ``lammps``.
 """
 from __future__ import annotations
@@ -37,22 +38,30 @@ HEADER_COMMANDS = ["units lj", "dimension 2", "atom_style sphere", "boundary p f
                    "atom_modify map array sort 0 0", "comm_modify vel yes"]
 
 
-def model_commands(model: ContactModel, *, skin: float) -> list[str]:
+PAIR_STYLES = ("gran/hooke/history", "granular")
+
+
+def model_commands(model: ContactModel, *, skin: float, pair: str = "gran/hooke/history") -> list[str]:
     """The contact model, floor, gravity and integrator of :mod:`rvlp_hpc.dem.kernels` as LAMMPS
-    commands, for a box whose atoms already exist (unit diameter and mass)."""
+    commands, for a box whose atoms already exist (unit diameter and mass).  ``pair``: the disk-disk
+    style, ``gran/hooke/history`` (the validated peer) or ``granular`` with the floor's sub-models
+    (rotating history; its pair torque lever is D/2 - delta/2, see the module docstring)."""
     if model.law != "hooke":
         raise ValueError("the LAMMPS peer is set up for the hooke law only")
+    if pair not in PAIR_STYLES:
+        raise ValueError(f"pair must be one of {', '.join(PAIR_STYLES)}, got {pair!r}")
     kn, kt, gn, gt, mu = model.kn, model.kt, model.gamma_n, model.gamma_t, model.mu
+    granular = (f"hooke {kn!r} {gn!r} tangential linear_history {kt!r} {(gt / gn if gn > 0 else 0.0)!r} "
+                f"{mu!r} damping mass_velocity limit_damping")
+    pair_lines = ([f"pair_style gran/hooke/history {kn!r} {kt!r} {gn!r} {gt!r} {mu!r} 1 limit_damping",
+                   "pair_coeff * *"] if pair == "gran/hooke/history" else
+                  ["pair_style granular", f"pair_coeff * * {granular}"])
     return [
-        "set atom * diameter 1.0", "set atom * mass 1.0",
-        f"pair_style gran/hooke/history {kn!r} {kt!r} {gn!r} {gt!r} {mu!r} 1 limit_damping",
-        "pair_coeff * *",
+        "set atom * diameter 1.0", "set atom * mass 1.0", *pair_lines,
         f"neighbor {skin!r} bin", "neigh_modify delay 0 every 1 check yes",
         "fix integ all nve/sphere disc", "fix twod all enforce2d",
         "fix grav all gravity 1.0 vector 0 -1 0",
-        f"fix floor all wall/gran granular hooke {kn!r} {gn!r} tangential linear_history "
-        f"{kt!r} {(gt / gn if gn > 0 else 0.0)!r} {mu!r} damping mass_velocity limit_damping "
-        "yplane 0.0 NULL",
+        f"fix floor all wall/gran granular {granular} yplane 0.0 NULL",
     ]
 
 
@@ -60,7 +69,7 @@ class LammpsScene:
     """N disks in a periodic-x box of ``width`` with a floor, in one LAMMPS instance."""
 
     def __init__(self, positions, model: ContactModel, *, width=4.0, dt=1e-4, skin=0.15,
-                 velocities=None, omegas=None, height=None):
+                 velocities=None, omegas=None, height=None, pair="gran/hooke/history"):
         import mpi4py.MPI  # noqa: F401  (must precede lammps)
         import lammps
 
@@ -75,7 +84,7 @@ class LammpsScene:
         ]
         for x, y in pos:
             cmds.append(f"create_atoms 1 single {float(x % width)!r} {float(y)!r} 0.0")
-        cmds += model_commands(model, skin=skin) + [f"timestep {dt!r}", "thermo 0"]
+        cmds += model_commands(model, skin=skin, pair=pair) + [f"timestep {dt!r}", "thermo 0"]
         for c in cmds:
             lmp.command(c)
         if velocities is not None or omegas is not None:
@@ -126,9 +135,9 @@ class LammpsScene:
 
 
 def lammps_trajectory(positions, model, steps, *, every=1, width=4.0, params=SettleParams(),
-                      velocities=None, omegas=None):
+                      velocities=None, omegas=None, pair="gran/hooke/history"):
     scene = LammpsScene(positions, model, width=width, dt=params.dt, skin=params.skin,
-                        velocities=velocities, omegas=omegas)
+                        velocities=velocities, omegas=omegas, pair=pair)
     try:
         return scene.trajectory(steps, every)
     finally:

@@ -91,10 +91,10 @@ class ContactModel:
         return self.mu > 0.0
 
     def coefficients(self):
-        """The kernels' record of this law (rvlp_hpc.dem.kernels.Coefficients or HertzCoefficients)."""
-        from rvlp_hpc.dem.kernels import Coefficients, HertzCoefficients
-        law = HertzCoefficients if self.law == "hertz" else Coefficients
-        return law(self.kn, self.kt, self.gamma_n, self.gamma_t, self.mu, self.frictional)
+        """The kernels' record of this law, a type per law and tangential damping
+        (rvlp_hpc.dem.kernels.COEFFICIENT_RECORDS: each combination compiles its own kernels)."""
+        from rvlp_hpc.dem.kernels import coefficients
+        return coefficients(self)
 
     @property
     def rotates_history(self) -> bool:

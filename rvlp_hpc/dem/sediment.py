@@ -187,7 +187,7 @@ def _integrate(state, model, params, *, rest, max_steps, rec, rec_every, springs
     n = x.shape[0]
     use_cells = choose_scene(n, width, params.skin)
     scene = scene_name(use_cells, model.frictional)
-    coeffs = model.coefficients()
+    coeffs = K.coefficients(model)
     pi, pj = K.build_list(x, y, width, params.skin, use_cells)
     fh = np.zeros(n) if springs is None else np.array(springs[4], float)
     disks = K.Disks(x, y, th, vx, vy, om, fh)
