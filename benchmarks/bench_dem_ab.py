@@ -129,6 +129,15 @@ def main(argv=None):
                      if not np.isnan(rates[(n, k)][0]))
         print(f"| {what} | {spec['mu']} | " + " | ".join(f"{m:.4g}" for m in med) + " | " +
               " | ".join(f"{m / med[0]:.3f}" for m in med[1:]) + f" | {spread:.0%} |")
+    peers = [n for n, t in trees if t in LAMMPS_TREES]
+    codes = [n for n, t in trees if t not in LAMMPS_TREES]
+    if peers and "trajectory" in args.parts:     # every code tree against every LAMMPS style
+        print("\n| mu | " + " | ".join(f"{c} / {p}" for p in peers for c in codes) + " |")
+        print("|---|" + "---|" * (len(peers) * len(codes)))
+        for k, spec in enumerate(specs):
+            if spec["kind"] == "trajectory":
+                med = {n: float(np.median(rates[(n, k)])) for n, _ in trees}
+                print(f"| {spec['mu']} | " + " | ".join(f"{med[c] / med[p]:.3f}" for p in peers for c in codes) + " |")
     for k, spec in enumerate(specs):
         if spec["kind"] == "settle":
             codes = [n for n, _ in trees if (n, k) in extra]
