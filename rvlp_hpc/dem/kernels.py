@@ -40,9 +40,8 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from llvmlite import ir
 from numba import njit, types
-from numba.extending import intrinsic, overload
+from numba.extending import overload
 
 from rvlp_hpc.dem.model import MASS, MOMENT_OF_INERTIA
 
@@ -205,46 +204,12 @@ def _history_sq(h):
     return lambda h: h * h
 
 
-# The rotating sub-model's kernel fuses the multiply-adds of its contact (a b + c in one rounding,
-# one instruction instead of two: 1.08x per frictional step at mu = 0.5); the projected one keeps
-# the arithmetic of every run before issue 12 bit for bit.  Chosen by the history's type.
-def fuses(h):
-    """Whether the contact of history h multiplies-and-adds fused (compiled code only)."""
-    _compiled_only()
-
-
-@overload(fuses, inline="always")
-def _fuses(h):
-    fused = not isinstance(h, types.BaseTuple)
-    return lambda h: fused
-
-
-@intrinsic
-def fma(typingctx, a, b, c):
-    """a b + c rounded once (IEEE fusedMultiplyAdd, llvm.fma: one instruction where the CPU has it)."""
-    def codegen(context, builder, signature, args):
-        d = ir.DoubleType()
-        return builder.call(builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d])), args)
-    return types.float64(types.float64, types.float64, types.float64), codegen
-
-
 @njit(cache=True, inline="always", error_model="numpy")
-def mul_add(a, b, c, fused):
-    """a b + c, fused (one rounding) or not (``fused`` a constant of the caller's sub-model)."""
-    if fused:
-        return fma(a, b, c)
-    return a * b + c
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def normal_force(delta, vn, meff, c, fused):
+def normal_force(delta, vn, meff, c):
     """Elastic (Hooke k_n delta, or Hertz k_n delta sqrt(delta)) minus damping m_eff gamma_n v_n
     (times sqrt(delta) for Hertz), clipped at zero.  Returns (fn, s), s the Hertz factor."""
     s = math.sqrt(delta) if is_hertz(c) else 1.0
-    if fused:
-        fn = s * fma(c.kn, delta, -(meff * c.gn) * vn)
-    else:
-        fn = s * (c.kn * delta - meff * c.gn * vn)
+    fn = s * (c.kn * delta - meff * c.gn * vn)
     if fn < 0.0:
         fn = 0.0
     return fn, s
@@ -289,7 +254,7 @@ def rotating_tangential_force(vt, h, fn, s, meff, c, dt, update):
     The cap compares |f_t| with mu fn (no square, no root) and, when hit, sets f_t = +-mu fn and h to
     the elastic part of it (a division by k_t).  Returns (ft, h), f_t the force along t."""
     if update:
-        h = fma(vt, dt, h)
+        h += vt * dt
     ks = c.kt * s
     gs = meff * c.gt * s
     ft = spring_force(ks, h, gs, vt, c)
@@ -324,7 +289,7 @@ def _tangential_force(dvx, dvy, vn, nx, ny, w, h, fn, s, meff, c, dt, update):
     def rotating(dvx, dvy, vn, nx, ny, w, h, fn, s, meff, c, dt, update):
         # (v_i - v_j) . t minus the contact point's rotational velocity: w (omega z) x (-n D/2) is
         # -w t per unit w; in the vector form this is (vtx, vty) . t
-        ft, h = rotating_tangential_force(fma(dvy, nx, -fma(dvx, ny, w)), h, fn, s, meff, c, dt, update)
+        ft, h = rotating_tangential_force(dvy * nx - dvx * ny - w, h, fn, s, meff, c, dt, update)
         return -ft * ny, ft * nx, ft, ft, h
     return rotating
 
@@ -346,17 +311,16 @@ def contact_force(nx, ny, delta, dvx, dvy, w, h, meff, c, dt, update):
     Returns (fx, fy, tor, h, fn, ft): the force on i, tor = n x F_t (torque on i and on a
     partner disk is -tor/2), the updated history, the normal force (>= 0) and the signed
     tangential force along t = (-ny, nx)."""
-    fused = fuses(h)
-    vn = mul_add(dvx, nx, dvy * ny, fused)
-    fn, s = normal_force(delta, vn, meff, c, fused)
+    vn = dvx * nx + dvy * ny
+    fn, s = normal_force(delta, vn, meff, c)
     fx = fn * nx
     fy = fn * ny
     tor = 0.0
     ft = 0.0
     if c.frictional:
         fsx, fsy, tor, ft, h = tangential_force(dvx, dvy, vn, nx, ny, w, h, fn, s, meff, c, dt, update)
-        fx = mul_add(fn, nx, fsx, fused)
-        fy = mul_add(fn, ny, fsy, fused)
+        fx += fsx
+        fy += fsy
     return fx, fy, tor, h, fn, ft
 
 
@@ -402,7 +366,7 @@ def floor_term(y, vx, vy, om, h, c, dt, update):
     with this n written out (its zero terms dropped: a quarter of a frictional step's floor work).
     Returns (fx, fy, torque on the disk, h, fn, ft, delta); ft is signed along t = z x n = (-1, 0)."""
     delta = 0.5 - y
-    fn, s = normal_force(delta, vy, FLOOR_MEFF, c, False)
+    fn, s = normal_force(delta, vy, FLOOR_MEFF, c)
     fs = 0.0
     if c.frictional:
         # contact point velocity v_x + omega D/2 (omega z x (-n D/2))
