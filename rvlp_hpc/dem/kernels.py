@@ -362,8 +362,8 @@ def floor_tangential_force(vt, h, fn, s, meff, c, dt, update):
 @njit(cache=True, inline="always", error_model="numpy")
 def floor_term(y, vx, vy, om, h, c, dt, update):
     """Disk-floor contact (y < 1/2): n = (0, 1), m_eff = m, the history h along x (the projected
-    form: with a normal that never turns, projection and rotation are the same); contact_force
-    with this n written out (its zero terms dropped: a quarter of a frictional step's floor work).
+    form: with a normal that never turns, projection and rotation are the same): contact_force
+    with this n written out, its terms that are zero dropped (IEEE arithmetic keeps x * 0).
     Returns (fx, fy, torque on the disk, h, fn, ft, delta); ft is signed along t = z x n = (-1, 0)."""
     delta = 0.5 - y
     fn, s = normal_force(delta, vy, FLOOR_MEFF, c)
