@@ -30,6 +30,8 @@ import platform
 import sys
 import time
 
+import numpy as np
+
 from rvlp_hpc.growth import GrowthParams, grow
 from rvlp_hpc.growth.certify import certify_statics
 
@@ -185,8 +187,10 @@ def check(path, mu):
               f"{os.getloadavg()[0]:.1f})", flush=True)
 
 
-def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35):
-    """Growth + slab pruning + slab certificate of the stay-put pack, CPU time of each part."""
+def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35, checked=False):
+    """Growth + slab pruning + slab certificate of the stay-put pack, CPU time of each part.
+    ``checked``: the growth checks every move (GrowthParams.check_moves) and grow() prunes what the
+    checks missed; "growth CPU" is then the checked growth and "pruning CPU" that final pruning."""
     import logging
     import os
 
@@ -201,11 +205,20 @@ def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35):
     for n in sizes:
         w = round(math.sqrt(n)) + 0.5
         t0 = time.perf_counter()
-        pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g))
         plan = slabs.SlabPlan.auto(w)        # the certificate's; the pruning's as in grow()
-        (keep, rounds), tp = _cpu(prune_to_admissible, pk.positions, w, mu_g, partner=pk.bridge_partner(),
-                                  plan=slabs.SlabPlan.auto(w, slabs.PRUNE_SLAB_DISKS))
-        pk = pk.subset(keep)
+        if checked:
+            pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g,
+                                             admissible_mu=mu_g, check_moves=True))
+            keep, rounds = np.ones(n, bool), pk.stats["prune_rounds"]
+            keep[:pk.stats["pruned_disks"]] = False        # (a count: which disks is not needed here)
+            tp = 0.0
+            print(f"  checked growth: {pk.stats['moves_rejected_by_check']} moves taken back, "
+                  f"{pk.stats['positions_deferred']} positions deferred", flush=True)
+        else:
+            pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g))
+            (keep, rounds), tp = _cpu(prune_to_admissible, pk.positions, w, mu_g, partner=pk.bridge_partner(),
+                                      plan=slabs.SlabPlan.auto(w, slabs.PRUNE_SLAB_DISKS))
+            pk = pk.subset(keep)
         print(f"  N {n}: growth {tg:.1f} s CPU, pruning {tp:.0f} s CPU ({int((~keep).sum())} disks, {rounds} rounds); "
               f"load {os.getloadavg()[0]:.1f}", flush=True)
         c, tc = _cpu(certify_statics, pk.positions, w, mu, plan=plan)
@@ -254,6 +267,9 @@ def main():
         return
     if args[:1] == ["--large"]:
         large([int(float(a)) for a in args[1:]])
+        return
+    if args[:1] == ["--large-checked"]:     # N ... : the same with GrowthParams.check_moves
+        large([int(float(a)) for a in args[1:]], checked=True)
         return
     if args[:1] == ["--series"]:
         series(args[1])

@@ -44,6 +44,7 @@ def main():
     ap.add_argument("--figures", default=None, metavar="PREFIX",
                     help="write PREFIX_forces.png (the certified pack's force network) and PREFIX_overlay_<run>.png")
     ap.add_argument("--view-height", type=float, default=None, help="figures: show y <= this (D)")
+    ap.add_argument("--check-moves", action="store_true", help="grow with every move checked (GrowthParams.check_moves)")
     ap.add_argument("--progress", action="store_true", help="print the slab pruning's removals as they happen")
     a = ap.parse_args()
     if a.progress:
@@ -59,8 +60,13 @@ def main():
         pk.stats.setdefault("pruned_disks", pk.params.n - pk.n)
         pk.stats.setdefault("prune_rounds", -1)
     else:
-        pk = grow(GrowthParams(n=a.n, width=a.width, seed=a.seed, p_bridge=a.p_bridge, mu_max=mu_g, admissible_mu=mu_g))
+        pk = grow(GrowthParams(n=a.n, width=a.width, seed=a.seed, p_bridge=a.p_bridge, mu_max=mu_g, admissible_mu=mu_g,
+                                check_moves=a.check_moves))
     tg, cg = time.perf_counter() - t0, time.process_time() - c0
+    if pk.params.check_moves and "moves_rejected_by_check" in pk.stats:
+        print(f"checked growth: {pk.stats['moves_rejected_by_check']} moves taken back, "
+              f"{pk.stats['positions_deferred']} positions deferred, "
+              f"{pk.stats['moves_kept_over_an_earlier_imbalance']} moves kept over an earlier imbalance", flush=True)
     band = band_limits(pk.positions, a.width, Band())
     phi = band_phi(pk.positions, a.width, *band)
     print(f"load {os.getloadavg()[0]:.1f}; N {a.n if not a.pack else pk.params.n} W {a.width:g} seed {a.seed} p_bridge {a.p_bridge:g}, grown at mu {mu_g:g}: "

@@ -226,6 +226,12 @@ def _bound_rows(n, bound, sign):
     return sp.csr_matrix((np.full(k.size, sign), (np.arange(k.size), k)), shape=(k.size, n)), sign * bound[k]
 
 
+# Clarabel's static regularisation of the KKT factorisation: its default first, then 10x more when it
+# stops with InsufficientProgress (seen on the compatible-force programme of a 10^4-disk pack grown at
+# mu_g 0.5: default fails after 59 s, 1e-7 solves it, residual 9e-5 mg; docs/growth.md, seventh pass)
+CLARABEL_REGULARIZATION = (1e-8, 1e-7)
+
+
 def _solve_clarabel(cost, a_eq, b_eq, a_ub, b_ub, lower, upper, tie_break):
     """Clarabel's interior-point method with a sparse LDL^T factorisation of the KKT system: the
     balance rows couple only touching disks, so the factor stays sparse (docs/benchmarks.md).
@@ -249,13 +255,17 @@ def _solve_clarabel(cost, a_eq, b_eq, a_ub, b_ub, lower, upper, tie_break):
         rhs.append(r)
     a = sp.vstack(blocks).tocsc()
     m_eq = a_eq.shape[0]
-    settings = clarabel.DefaultSettings()
-    settings.verbose = bool(_VERBOSE)
     cones = [clarabel.ZeroConeT(m_eq), clarabel.NonnegativeConeT(a.shape[0] - m_eq)]
     p = sp.csc_matrix((n, n)) if tie_break is None else sp.diags(np.asarray(tie_break, float)).tocsc()
-    sol = clarabel.DefaultSolver(p, np.asarray(cost, float), a,
-                                 np.concatenate(rhs), cones, settings).solve()
-    name = str(sol.status).split(".")[-1]
+    for regularization in CLARABEL_REGULARIZATION:
+        settings = clarabel.DefaultSettings()
+        settings.verbose = bool(_VERBOSE)
+        settings.static_regularization_constant = regularization
+        sol = clarabel.DefaultSolver(p, np.asarray(cost, float), a,
+                                     np.concatenate(rhs), cones, settings).solve()
+        name = str(sol.status).split(".")[-1]
+        if name != "InsufficientProgress":
+            break
     if name in ("Solved", "AlmostSolved"):   # clip the interior point's ~1e-10 excursions past the bounds
         x = np.clip(np.array(sol.x), np.zeros(n) if lower is None else lower, None if upper is None else upper)
         return LPResult("optimal" if name == "Solved" else "almost", x, name)

@@ -29,6 +29,11 @@ def register(subparsers, name):
     g.add_argument("--admissible-mu", type=float, default=math.inf,
                    help="the friction the pack is meant for: remove the disks (and bridges) the "
                    "admissibility LP cannot balance at it until the pack is admissible (default inf: no pruning)")
+    g.add_argument("--check-moves", action="store_true",
+                   help="check every move as it is made: the disks within --check-radius of it must balance "
+                   "at --admissible-mu, else it is taken back and drawn again (docs/growth.md; needs --admissible-mu)")
+    g.add_argument("--check-radius", type=float, default=8.0, help="radius of a move's check (D, default 8)")
+    g.add_argument("--move-tries", type=int, default=8, help="draws per position under --check-moves (default 8)")
     g.add_argument("--max-tries", type=int, default=50, help="bridge attempts per move (default 50)")
     g.add_argument("--n-min", type=float, default=0.0,
                    help="smallest normal force (mg) a bridge contact may carry (default 0)")
@@ -86,7 +91,8 @@ def run_grow(args) -> int:
         args.admissible_mu if math.isfinite(args.admissible_mu) and args.admissible_mu > 0 else math.inf)
     params = GrowthParams(n=args.n, width=args.width, p_bridge=args.p_bridge, mu_max=mu_max,
                           max_tries=args.max_tries, seed=args.seed,
-                          bridge_rule=args.bridge_rule, n_min=args.n_min, admissible_mu=args.admissible_mu)
+                          bridge_rule=args.bridge_rule, n_min=args.n_min, admissible_mu=args.admissible_mu,
+                          check_moves=args.check_moves, check_radius=args.check_radius, move_tries=args.move_tries)
     band = Band(floor_margin=args.floor_margin, top_margin=args.top_margin)
     # positions, kind, supports, mu_required: ~50 B per disk
     check_output(args.out, "--out", overwrite=args.force, size=64 * 1024 + 64 * params.n)
@@ -103,6 +109,9 @@ def run_grow(args) -> int:
           f"bridge rule {params.bridge_rule})")
     print(f"bridges: {pack.stats['bridges']} ({100 * pack.bridge_fraction:.1f}% of disks), "
           f"n=1 moves: {pack.stats['moves_single']}")
+    if params.check_moves:
+        print(f"checked moves: {pack.stats['moves_rejected_by_check']} taken back, "
+              f"{pack.stats['positions_deferred']} positions deferred")
     if "pruned_disks" in pack.stats:
         print(f"admissible at mu = {params.admissible_mu:g} after removing {pack.stats['pruned_disks']} disks "
               f"in {pack.stats['prune_rounds']} rounds: {pack.n} disks left")

@@ -21,7 +21,8 @@ from rvlp_hpc.storeformat import phi_h2y
 KIND_NAMES = {KIND_FIRST: "first", KIND_SINGLE: "single", KIND_ALPHA: "alpha", KIND_BETA: "beta"}
 STAT_NAMES = ("moves_single", "bridges", "bridge_attempts", "rejected_alpha_overlap",
               "rejected_no_beta_position", "rejected_unstable", "candidates_created",
-              "candidates_stale")
+              "candidates_stale", "moves_rejected_by_check", "positions_deferred",
+              "moves_kept_over_an_earlier_imbalance")
 
 
 @dataclass
@@ -86,9 +87,15 @@ def grow(params: GrowthParams) -> Pack:
     x, y, kind, s1, s2, mu, stats = grow_kernel(int(params.n), float(params.width),
                                                 float(params.p_bridge), float(params.mu_max),
                                                 float(params.kt_over_kn), int(params.max_tries), rng,
-                                                params.bridge_rule == "paper", float(params.n_min))
-    if len(x) != params.n:      # pragma: no cover - the floor always offers positions
-        raise RuntimeError(f"growth stopped after {len(x)} of {params.n} disks: no open position")
+                                                params.bridge_rule == "paper", float(params.n_min), None,
+                                                params.admissible_mu if params.check_moves else math.inf,
+                                                float(params.check_radius), int(params.move_tries))
+    if len(x) != params.n:
+        if params.check_moves:
+            raise UserError(f"the checked growth jammed after {len(x)} of {params.n} disks: every open position "
+                            f"fails the check at mu = {params.admissible_mu:g} (fewer bridges, a larger "
+                            "admissible_mu, or no check_moves)")
+        raise RuntimeError(f"growth stopped after {len(x)} of {params.n} disks: no open position")  # pragma: no cover
     pack = Pack(params=params, positions=np.column_stack([x, y]), kind=kind.astype(np.int8),
                 supports=np.column_stack([s1, s2]), mu_required=mu,
                 stats={k: int(v) for k, v in zip(STAT_NAMES, stats)})

@@ -4,6 +4,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 from rvlp_hpc.errors import UserError
 
 BRIDGE_RULES = ("exact", "paper")
@@ -47,6 +49,12 @@ class GrowthParams:
                whole bridges) that the admissibility programme cannot balance are removed, round
                after round, until the rest is admissible (certify.prune_to_admissible); inf = no
                pruning.  The pack then has fewer than n disks.
+    check_moves  check every move as it is made (growth/checked.py): the disks within
+               ``check_radius`` D of the move must balance at admissible_mu (required finite), the
+               disks around them fixed; a move that fails is taken back and drawn again, up to
+               ``move_tries`` draws, and a position where every draw fails waits until the pack
+               around it has grown.  The pruning above then only catches what the local checks
+               missed.  False: the growth of every pack before issue 14's seventh pass.
     """
 
     n: int = 5000
@@ -59,6 +67,9 @@ class GrowthParams:
     bridge_rule: str = "exact"
     n_min: float = 0.0
     admissible_mu: float = math.inf
+    check_moves: bool = False
+    check_radius: float = 8.0
+    move_tries: int = 8
 
     def __post_init__(self):
         _number("n", self.n, integer=True)
@@ -97,7 +108,19 @@ class GrowthParams:
         _number("admissible_mu", self.admissible_mu, allow_inf=True)
         if not self.admissible_mu > 0:
             raise UserError(f"admissible_mu must be > 0 (inf = no pruning), got {self.admissible_mu!r}")
-        for name in ("width", "p_bridge", "mu_max", "kt_over_kn", "n_min", "admissible_mu"):
+        if not isinstance(self.check_moves, (bool, np.bool_)):
+            raise UserError(f"check_moves must be true or false, got {self.check_moves!r}")
+        object.__setattr__(self, "check_moves", bool(self.check_moves))
+        if self.check_moves and not math.isfinite(self.admissible_mu):
+            raise UserError("check_moves needs a finite admissible_mu (the friction the moves are checked at)")
+        _number("check_radius", self.check_radius)
+        if not 1 <= self.check_radius <= 100:
+            raise UserError(f"check_radius must be in [1, 100] D, got {self.check_radius!r}")
+        _number("move_tries", self.move_tries, integer=True)
+        if self.move_tries < 1:
+            raise UserError(f"move_tries must be >= 1, got {self.move_tries!r}")
+        object.__setattr__(self, "move_tries", int(self.move_tries))
+        for name in ("width", "p_bridge", "mu_max", "kt_over_kn", "n_min", "admissible_mu", "check_radius"):
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def as_attrs(self) -> dict:

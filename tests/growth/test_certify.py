@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 import numpy as np
+import scipy.sparse as sp
 import pytest
 
 from rvlp_hpc.growth.certify import (admissible, contact_network, equilibrium_matrix, least_friction,
@@ -284,3 +285,33 @@ def test_residual_is_located_on_the_disks_that_carry_it_not_on_the_interior_poin
     thin = np.full(10, 1e-8)
     thin[3] = 3e-8
     assert np.flatnonzero(unbalanced_disks(thin)).tolist() == [3]
+
+
+def test_clarabel_that_stops_without_progress_is_run_again_with_more_regularisation(monkeypatch):
+    # the compatible-force programme of a 10^4-disk pack (mu_g 0.5) stopped with InsufficientProgress
+    # at clarabel's default regularisation and solved at 1e-7: the retry path, on a small programme
+    import clarabel
+
+    from rvlp_hpc.growth import certify
+
+    real, seen = clarabel.DefaultSolver, []
+
+    class Stalls:
+        def __init__(self, p, q, a, b, cones, settings):
+            seen.append(settings.static_regularization_constant)
+            self.inner = real(p, q, a, b, cones, settings)
+
+        def solve(self):
+            sol = self.inner.solve()
+            if len(seen) == 1:
+                class Stalled:
+                    status = "SolverStatus.InsufficientProgress"
+                    x = sol.x
+                return Stalled()
+            return sol
+
+    monkeypatch.setattr(clarabel, "DefaultSolver", Stalls)
+    a_eq = sp.csr_matrix(np.array([[1.0, 1.0]]))
+    res = certify.solve_lp(np.array([1.0, 2.0]), a_eq, np.array([1.0]), solver="clarabel")
+    assert seen == list(certify.CLARABEL_REGULARIZATION)
+    assert res.status == "optimal" and res.x == pytest.approx([1.0, 0.0], abs=1e-6)

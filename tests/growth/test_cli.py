@@ -63,6 +63,11 @@ def test_relax_small_pack(tmp_path, capsys):
     (["--n", "500", "--width", "10", "--top-margin", "-1", "--out", "X"], "top_margin"),
     (["--n", "100", "--p-bridge", "2", "--out", "X"], "p_bridge"),
     (["--n", "100"], "--out is required"),
+    (["--n", "100", "--check-moves", "--out", "X"], "finite admissible_mu"),
+    (["--n", "100", "--check-moves", "--admissible-mu", "1", "--move-tries", "0", "--out", "X"], "move_tries"),
+    # every position at mu_g = 0.02 fails its check once a bridge stands: the growth jams, nothing is written
+    (["--n", "400", "--width", "10", "--check-moves", "--admissible-mu", "0.02", "--p-bridge", "1", "--out", "X"],
+     "jammed"),
     (["--relax", "MISSING.h5", "--mu", "2"], "MISSING.h5 does not exist"),
     (["--relax", "NOTPACK", "--mu", "2"], "cannot read the pack file"),
     (["--relax", "NOTPACK", "--mu", "-1"], "--mu must be"),

@@ -1,0 +1,68 @@
+"""Growth checked as it goes (GrowthParams.check_moves): a move is kept only if the pack around it
+still balances.
+
+Pruning a grown pack (certify.prune_to_admissible) removes disks from under others, and at
+mu_g <= 1 that cascades: each removal unbalances the disks that leaned on it (docs/growth.md,
+sixth pass).  The growth's own rules judge a move with its bed fixed, but its weight and push
+reach the bed: a bridge that stands on a fixed A and B can leave A with no compressive forces at
+any friction (tests/growth/test_checked.py).  So here every move is checked when it is made, while
+nothing rests on it yet: the balance at mu_g of the disks within ``check_radius`` D of its new
+disks, the disks just outside held fixed (window_balanced, called from the growth kernel,
+kernels.move_balanced).  A move that fails is taken back and drawn again (another bridge, or the
+n = 1 move), up to ``move_tries`` draws; a position where every draw fails waits and is offered
+again after kernels.WAIT_MOVES kept moves, since the pack around it has changed.  The growth
+jams (UserError) if no position is left.
+
+The window is local: a load can travel further than ``check_radius``, so the pack is still passed
+through the pruning afterwards (grow()), which then removes what the windows missed
+(``stats['pruned_disks']``; measured in docs/growth.md).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from rvlp_hpc.growth.certify import cone_matrix, contact_network, solve_lp, without_closed_rows
+
+
+
+def _window_programme(positions, free, width: float, mu: float):
+    """Cone-form balance rows of the ``free`` disks of ``positions`` (the others fixed supports):
+    (G, b) over the contacts that touch a free disk."""
+    net = without_closed_rows(contact_network(positions, width))
+    touches_free = free[net.i] | ((net.j >= 0) & free[np.maximum(net.j, 0)])
+    g, b = cone_matrix(net, mu)
+    cols = np.flatnonzero(np.concatenate([touches_free, touches_free]))
+    rows = (3 * np.flatnonzero(free)[:, None] + np.arange(3)).ravel()
+    return g[rows][:, cols], b[rows]
+
+
+def window_balanced(wx, wy, wfree, width: float, mu: float) -> bool:
+    """Whether forces with N >= 0, |T| <= mu N balance every free disk of a window (wx, wy; the
+    other disks fixed).  The check of one move in the growth (kernels.move_balanced): HiGHS, which
+    decides a programme of ~100 disks in a few ms (measured in docs/benchmarks.md)."""
+    free = np.asarray(wfree, bool)
+    if not free.any():
+        return True
+    g, b = _window_programme(np.column_stack([wx, wy]), free, width, mu)
+    if g.shape[1] == 0:
+        return False
+    return solve_lp(np.ones(g.shape[1]), sp.csr_matrix(g), b, solver="highs").status == "optimal"
+
+
+def move_verdict(wx, wy, wfree, wnew, width: float, mu: float) -> int:
+    """The check of one move (``wnew``: its disks in the window): kernels.MOVE_BALANCED if the window
+    balances at mu; MOVE_UNBALANCES if it does not but does without the move's disks (the move is
+    to blame); MOVE_UNBALANCED_BEFORE if it does not balance without them either -- an imbalance an
+    earlier move left beyond its own window (the window is local), which this move did not cause:
+    it is kept, and the pruning after the growth removes what is left.  Without this a single
+    such disk makes every later move near it fail and the growth jams (measured: 8599 of 10^4 disks
+    at mu_g 0.5, p_bridge 0.2; docs/growth.md)."""
+    from rvlp_hpc.growth.kernels import MOVE_BALANCED, MOVE_UNBALANCED_BEFORE, MOVE_UNBALANCES
+
+    if window_balanced(wx, wy, wfree, width, mu):
+        return MOVE_BALANCED
+    old = ~np.asarray(wnew, bool)
+    if window_balanced(wx[old], wy[old], np.asarray(wfree, bool)[old], width, mu):
+        return MOVE_UNBALANCES
+    return MOVE_UNBALANCED_BEFORE

@@ -1,0 +1,139 @@
+"""The checked growth (growth/checked.py, GrowthParams.check_moves): resuming the growth kernel from
+a pack, the window programme of one move, and the move-by-move check with take-back."""
+import hashlib
+import math
+
+import numpy as np
+import pytest
+
+from rvlp_hpc.errors import UserError
+from rvlp_hpc.growth import GrowthParams, grow
+from rvlp_hpc.growth.certify import admissible, contact_network, without_closed_rows
+from rvlp_hpc.growth.checked import window_balanced
+from rvlp_hpc.growth.kernels import FLOOR, grow_kernel
+from rvlp_hpc.growth.pack import rng_for, surface_profile
+from rvlp_hpc.growth.statics import bridge_required_mu
+
+
+def _digest(pk):
+    return hashlib.sha256(np.ascontiguousarray(pk.positions).tobytes() + pk.kind.tobytes()
+                          + pk.supports.tobytes() + pk.mu_required.tobytes()).hexdigest()[:16]
+
+
+@pytest.mark.parametrize("kw, digest", [
+    # computed with the growth kernel before the check and the resume existed (main 3a5fb87)
+    (dict(n=300, width=12.5, seed=4, p_bridge=0.5), "bb694c189b5c0ca5"),
+    (dict(n=400, width=20.5, seed=2, p_bridge=0.3, mu_max=1.0), "bac41c6fe44d0f99"),
+])
+def test_the_unchecked_growth_is_the_growth_of_every_pack_before_bit_for_bit(kw, digest):
+    assert _digest(grow(GrowthParams(**kw))) == digest
+
+
+def _assert_valid_pack(x, y, s1, s2, width):
+    p = np.column_stack([x, y])
+    d = p[:, None, :] - p[None, :, :]
+    d[..., 0] -= width * np.round(d[..., 0] / width)
+    r = np.hypot(d[..., 0], d[..., 1]) + 2 * np.eye(len(p))
+    assert r.min() > 1 - 1e-8, "overlapping disks"
+    assert y.min() >= 0.5 - 1e-12
+    for k in range(1, len(p)):        # every disk touches what it was placed against
+        for s in (s1[k], s2[k]):
+            if s == FLOOR:
+                assert abs(y[k] - 0.5) < 1e-9
+            elif s >= 0:
+                assert abs(r[k, s] - 1) < 1e-8
+
+
+def test_a_growth_resumed_from_a_pack_keeps_it_and_goes_on_from_its_open_positions():
+    w = 15.5
+    first = grow_kernel(200, w, 0.4, math.inf, 2 / 7, 50, rng_for(3, 6))
+    more = grow_kernel(500, w, 0.4, math.inf, 2 / 7, 50, rng_for(4, 6), False, 0.0, first[:6])
+    for a, b in zip(first[:6], more[:6]):
+        np.testing.assert_array_equal(b[:200], a)
+    assert len(more[0]) == 500
+    x, y, kind, s1, s2, _ = more[:6]
+    _assert_valid_pack(x, y, s1, s2, w)
+    assert set(np.unique(kind[200:])) <= {1, 2, 3} and np.any(kind[200:] == 2)
+    # lowest position first: the resumed growth starts in the lowest valley of the start's surface
+    _, top = surface_profile(np.column_stack(first[:2]), w)
+    assert y[200:205].min() <= top.min() + 0.5
+
+
+def test_a_bridge_on_two_fixed_disks_balances_at_the_friction_the_growth_statics_needs():
+    # A and B fixed; alpha touches A at theta from the vertical, beta touches alpha and B: the
+    # bridge's forces are unique (docs/growth.md), so the window balances iff mu >= their max |T|/N
+    ax, ay, bx, by, th = 10.0, 5.0, 12.2, 5.3, 0.4
+    alx, aly = ax + math.sin(th), ay + math.cos(th)
+    mx, my, dx, dy = (alx + bx) / 2, (aly + by) / 2, bx - alx, by - aly
+    d = math.hypot(dx, dy)
+    h = math.sqrt(1 - d * d / 4)
+    bex, bey = mx + h * dy / d, my - h * dx / d
+    need = bridge_required_mu(ax, ay, alx, aly, bex, bey, bx, by, False)
+    assert need == pytest.approx(0.7987, abs=1e-3)
+    wx, wy = np.array([ax, bx, alx, bex]), np.array([ay, by, aly, bey])
+    free = np.array([False, False, True, True])
+    assert window_balanced(wx, wy, free, 40.0, 1.01 * need)
+    assert not window_balanced(wx, wy, free, 40.0, 0.99 * need)
+
+
+def test_one_disk_on_one_fixed_disk_balances_only_straight_above_it():
+    for th, ok in ((0.0, True), (0.05, False), (0.6, False)):
+        wx, wy = np.array([5.0, 5.0 + math.sin(th)]), np.array([3.0, 3.0 + math.cos(th)])
+        assert window_balanced(wx, wy, np.array([False, True]), 20.0, 10.0) == ok
+
+
+@pytest.mark.parametrize("mu, p_bridge, n", [(0.5, 0.3, 200), (0.5, 0.3, 400), (2.0, 0.5, 400),
+                                             (0.5, 0.0, 300)])
+def test_the_window_with_every_disk_free_is_the_admissibility_programme(mu, p_bridge, n):
+    w = 20.5
+    x, y = grow_kernel(n, w, p_bridge, mu, 2 / 7, 50, rng_for(2, 6))[:2]
+    p = np.column_stack([x, y])
+    whole = admissible(without_closed_rows(contact_network(p, w)), mu)
+    assert window_balanced(x, y, np.ones(n, bool), w, mu) == whole.feasible
+
+
+def test_moves_that_pass_every_check_grow_the_unchecked_pack():
+    # n = 1 moves only (a triangular crystal, balanced without friction): every check passes, nothing
+    # is taken back, and the pack is the unchecked one
+    w = 12.5
+    plain = grow_kernel(250, w, 0.0, 0.5, 2 / 7, 50, rng_for(5, 6))
+    checked = grow_kernel(250, w, 0.0, 0.5, 2 / 7, 50, rng_for(5, 6), False, 0.0, None, 0.5, 4.0, 8)
+    for a, b in zip(plain[:6], checked[:6]):
+        np.testing.assert_array_equal(a, b)
+    assert checked[6][8] == 0 and checked[6][9] == 0
+
+
+def test_a_bridge_that_stands_on_a_fixed_bed_can_unbalance_the_bed_and_is_taken_back():
+    # the growth's bridge rule judges the bed fixed; its push can leave a bed disk that no
+    # compressive forces balance at any friction (measured: this growth takes 6 moves back even at
+    # check_mu = 1e6), so the pack differs from the unchecked one
+    w = 12.5
+    plain = grow_kernel(250, w, 0.5, 5.0, 2 / 7, 50, rng_for(5, 6))
+    checked = grow_kernel(250, w, 0.5, 5.0, 2 / 7, 50, rng_for(5, 6), False, 0.0, None, 1e3, 4.0, 8)
+    assert checked[6][8] > 0
+    assert not np.array_equal(plain[0], checked[0])
+    _assert_valid_pack(checked[0], checked[1], checked[3], checked[4], w)
+
+
+def test_the_checked_growth_takes_moves_back_and_leaves_an_admissible_pack_without_pruning():
+    kw = dict(n=600, width=20.5, seed=1, p_bridge=0.3, mu_max=1.0, admissible_mu=1.0)
+    plain = grow(GrowthParams(**kw))
+    checked = grow(GrowthParams(**kw, check_moves=True))
+    assert plain.stats["pruned_disks"] > 0                   # the pack the pruning has to repair
+    assert checked.stats["moves_rejected_by_check"] > 0      # moves were taken back ...
+    assert checked.stats["pruned_disks"] == 0                # ... and nothing had to be removed
+    assert checked.n == 600
+    _assert_valid_pack(checked.positions[:, 0], checked.positions[:, 1], checked.supports[:, 0],
+                       checked.supports[:, 1], 20.5)
+    assert admissible(without_closed_rows(contact_network(checked.positions, 20.5)), 1.0).feasible
+
+
+def test_check_parameters_are_validated():
+    with pytest.raises(UserError, match="finite admissible_mu"):
+        GrowthParams(check_moves=True)
+    with pytest.raises(UserError, match="check_radius"):
+        GrowthParams(admissible_mu=1.0, check_moves=True, check_radius=0.5)
+    with pytest.raises(UserError, match="move_tries"):
+        GrowthParams(admissible_mu=1.0, check_moves=True, move_tries=0)
+    with pytest.raises(UserError, match="check_moves must be"):
+        GrowthParams(admissible_mu=1.0, check_moves="yes")
