@@ -101,7 +101,8 @@ def test_same_packs_as_the_hand_written_heap(case):
     pack = grow(GrowthParams(**HEAP_REFERENCE[case]))
     assert np.array_equal(pack.kind, ref[f"kind_{case}"])
     assert np.array_equal(pack.supports, ref[f"supports_{case}"])
-    assert np.array_equal(list(pack.stats.values()), ref[f"stats_{case}"])
+    stats = list(pack.stats.values())      # the reference predates the checked growth's 3 counters
+    assert np.array_equal(stats[:8], ref[f"stats_{case}"]) and stats[8:] == [0, 0, 0]
     assert np.abs(pack.positions - ref[f"positions_{case}"]).max() <= 1e-12   # bit-identical here
 
 
