@@ -9,7 +9,9 @@
     .venv/bin/python benchmarks/bench_dem_accuracy.py table --count 1000 --mu 0.05 1.0
     .venv/bin/python benchmarks/bench_dem_accuracy.py figure --count 1000 --mu 0.05 1.0
 
-Settings (name -> SettleParams overrides) are in SETTINGS; each start is one `settle` call.
+Settings (name -> SettleParams overrides, and the ContactModel's `history`: "project" where a setting
+does not name it, the arithmetic of every setting before issue 12's "rotate") are in SETTINGS; each
+start is one `settle` call.
 Columns: settled fraction, CPU s per sedimentation (this process, time.process_time), mean steps,
 paired mean of phi_f - phi_f(ref) +- its standard error, mean |dphi_f|, same final state as the
 reference (every disk within D/5, periodic in x), two-sample KS p of the phi_f distributions (phi_f
@@ -32,7 +34,9 @@ SETTINGS = {
     "dt2e-4": dict(dt=2e-4, rest_window=1.0),
     "dt3e-4": dict(dt=3e-4, rest_window=1.0),
     "dt4e-4": dict(dt=4e-4, rest_window=1.0),
-    "dt3e-4-window0.5": dict(dt=3e-4, rest_window=0.5),   # the defaults since issue 12
+    "dt3e-4-window0.5": dict(dt=3e-4, rest_window=0.5),   # the defaults of issue 12, session 6
+    "rotate": dict(dt=3e-4, rest_window=0.5, history="rotate"),   # + the rotating history (session 8)
+    "reference-rotate": dict(dt=0.5e-4, max_steps=4_000_000, history="rotate", **STRICT),
 }
 CHUNK = 100
 
@@ -41,15 +45,21 @@ def _path(setting, mu, lo):
     return os.path.join(OUT, f"{setting}_mu{mu:g}_{lo:05d}.npz")
 
 
+def models(setting, mu):
+    """(ContactModel, SettleParams) of a setting at mu."""
+    from rvlp_hpc.dem import ContactModel, SettleParams
+    over = dict(SETTINGS[setting])
+    return ContactModel(mu=mu, history=over.pop("history", "project")), SettleParams(**over)
+
+
 def run(args):
-    from rvlp_hpc.dem import ContactModel, SettleParams, settle
+    from rvlp_hpc.dem import settle
     from rvlp_hpc.dem.io import read_starts
     starts = read_starts(args.starts_file)[0][:args.count]
     os.makedirs(OUT, exist_ok=True)
     for setting in args.setting:
-        params = SettleParams(**SETTINGS[setting])
         for mu in args.mu:
-            model = ContactModel(mu=mu)
+            model, params = models(setting, mu)
             settle(starts[0], model, params=params)           # compile / load the cache
             for lo in (range(0, len(starts), CHUNK)[::-1] if args.reverse else range(0, len(starts), CHUNK)):
                 path = _path(setting, mu, lo)
@@ -82,7 +92,7 @@ def table(args):
           "mean \\|Δφ_f\\| | same state | KS p (φ_f to 1e-4) | KS p (raw φ_f) | load during |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for mu in args.mu:
-        ref = load("reference", mu, args.count)
+        ref = load(args.reference, mu, args.count)
         for setting in SETTINGS:
             if not os.path.exists(_path(setting, mu, 0)):
                 continue
@@ -100,7 +110,7 @@ def table(args):
             ks4 = stats.ks_2samp(np.round(ref["phi"][ok], 4), np.round(r["phi"][ok], 4)).pvalue
             se = d.std(ddof=1) / np.sqrt(len(d))
             over = {k: v for k, v in SETTINGS[setting].items()}
-            print(f"| {mu:g} | {setting} | {', '.join(f'{k}={v:g}' for k, v in over.items())} | "
+            print(f"| {mu:g} | {setting} | {', '.join(f'{k}={v}' if isinstance(v, str) else f'{k}={v:g}' for k, v in over.items())} | "
                   f"{r['settled'].mean():.3f} | {r['cpu'] / len(r['phi']):.4f} | {r['steps'].mean():.3g} | "
                   f"{d.mean():+.5f} ± {se:.5f} ({abs(d.mean()) / se if se else 0:.2f} s.e.) | {np.abs(d).mean():.4f} | "
                   f"{same:.2f} | {ks4:.2f} | {ks:.2g} | {min(r['load']):.0f}–{max(r['load']):.0f} |")
@@ -144,18 +154,53 @@ def figure(args):
     print("wrote", os.path.normpath(out))
 
 
+def history_figure(args):
+    """docs/figures/dem_history_phi.png: the phi_f distributions of the two tangential histories
+    (defaults and accurate references) per mu, and their paired offsets from both references."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    runs = (("reference", "-", "reference, project"), ("reference-rotate", "-", "reference, rotate"),
+            ("dt3e-4-window0.5", "--", "default, project"), ("rotate", "--", "default, rotate"))
+    fig, ax = plt.subplots(1, len(args.mu) + 1, figsize=(5 * (len(args.mu) + 1), 4))
+    for k, mu in enumerate(args.mu):
+        for (name, ls, lab), col in zip(runs, ("k", "C3", "C0", "C1")):
+            x = np.sort(load(name, mu, args.count)["phi"])
+            ax[k].step(x, np.arange(1, len(x) + 1) / len(x), ls, color=col, where="post", label=lab, lw=1)
+        ax[k].set(xlabel="φ_f", ylabel="cumulative fraction", title=f"μ = {mu:g}, {args.count} lattice starts")
+        ax[k].legend(fontsize=7)
+        for j, ref in enumerate(("reference", "reference-rotate")):
+            r = load(ref, mu, args.count)
+            for i, (name, col) in enumerate((("dt3e-4-window0.5", "C0"), ("rotate", "C1"))):
+                a = load(name, mu, args.count)
+                ok = a["settled"] & r["settled"]
+                d = a["phi"][ok] - r["phi"][ok]
+                ax[-1].errorbar(k + 0.1 * (2 * j + i) - 0.15, d.mean(), yerr=d.std(ddof=1) / np.sqrt(len(d)),
+                                fmt="os"[j], color=col, capsize=3,
+                                label=f"{name} − {ref}" if k == 0 else None)
+    ax[-1].axhline(0, color="k", lw=0.5)
+    ax[-1].set(xticks=range(len(args.mu)), xticklabels=[f"μ = {m:g}" for m in args.mu],
+               ylabel="paired mean Δφ_f ± s.e.", title="offsets from the two accurate references")
+    ax[-1].legend(fontsize=7)
+    fig.tight_layout()
+    out = os.path.join(os.path.dirname(os.path.dirname(OUT)), "..", "docs", "figures", "dem_history_phi.png")
+    fig.savefig(out, dpi=110)
+    print("wrote", os.path.normpath(out))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("action", choices=("run", "table", "figure"))
+    ap.add_argument("action", choices=("run", "table", "figure", "history-figure"))
     ap.add_argument("--starts-file", default=os.path.join(os.path.dirname(OUT), "lattice_starts_3000.h5"))
     ap.add_argument("--count", type=int, default=1000)
     ap.add_argument("--mu", type=float, nargs="+", default=[0.05, 1.0])
     ap.add_argument("--setting", action="append", default=[])
+    ap.add_argument("--reference", default="reference", help="table: the setting the others are compared with")
     ap.add_argument("--reverse", action="store_true", help="chunks last to first (a second process)")
     args = ap.parse_args(argv)
     if args.count % CHUNK:
         ap.error(f"--count must be a multiple of {CHUNK}")
-    {"run": run, "table": table, "figure": figure}[args.action](args)
+    {"run": run, "table": table, "figure": figure, "history-figure": history_figure}[args.action](args)
     return 0
 
 
