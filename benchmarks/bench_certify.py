@@ -30,8 +30,6 @@ import platform
 import sys
 import time
 
-import numpy as np
-
 from rvlp_hpc.growth import GrowthParams, grow
 from rvlp_hpc.growth.certify import certify_statics
 
@@ -209,21 +207,19 @@ def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35, checked=False):
         if checked:
             pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g,
                                              admissible_mu=mu_g, check_moves=True))
-            keep, rounds = np.ones(n, bool), pk.stats["prune_rounds"]
-            keep[:pk.stats["pruned_disks"]] = False        # (a count: which disks is not needed here)
-            tp = 0.0
+            pruned, rounds, tp = pk.stats["pruned_disks"], pk.stats["prune_rounds"], 0.0
             print(f"  checked growth: {pk.stats['moves_rejected_by_check']} moves taken back, "
                   f"{pk.stats['positions_deferred']} positions deferred", flush=True)
         else:
             pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g))
             (keep, rounds), tp = _cpu(prune_to_admissible, pk.positions, w, mu_g, partner=pk.bridge_partner(),
                                       plan=slabs.SlabPlan.auto(w, slabs.PRUNE_SLAB_DISKS))
-            pk = pk.subset(keep)
-        print(f"  N {n}: growth {tg:.1f} s CPU, pruning {tp:.0f} s CPU ({int((~keep).sum())} disks, {rounds} rounds); "
+            pk, pruned = pk.subset(keep), int((~keep).sum())
+        print(f"  N {n}: growth {tg:.1f} s CPU, pruning {tp:.0f} s CPU ({pruned} disks, {rounds} rounds); "
               f"load {os.getloadavg()[0]:.1f}", flush=True)
         c, tc = _cpu(certify_statics, pk.positions, w, mu, plan=plan)
         c = c[0]
-        print(f"| {n} | {w} | {tg:.1f} | {int((~keep).sum())} ({rounds}) | {tp:.0f} | {plan.height:.3g} + {plan.buffer:.3g} D | "
+        print(f"| {n} | {w} | {tg:.1f} | {pruned} ({rounds}) | {tp:.0f} | {plan.height:.3g} + {plan.buffer:.3g} D | "
               f"{c.admissible} | {c.normal_margin:.4g} | {c.mu_min:.4g} | {tc:.0f} | {tg + tp + tc:.0f} | "
               f"{time.perf_counter() - t0:.0f} | {os.getloadavg()[0]:.1f} |", flush=True)
 

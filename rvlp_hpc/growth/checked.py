@@ -25,7 +25,6 @@ import scipy.sparse as sp
 from rvlp_hpc.growth.certify import cone_matrix, contact_network, solve_lp, without_closed_rows
 
 
-
 def _window_programme(positions, free, width: float, mu: float):
     """Cone-form balance rows of the ``free`` disks of ``positions`` (the others fixed supports):
     (G, b) over the contacts that touch a free disk."""

@@ -111,7 +111,8 @@ def run_grow(args) -> int:
           f"n=1 moves: {pack.stats['moves_single']}")
     if params.check_moves:
         print(f"checked moves: {pack.stats['moves_rejected_by_check']} taken back, "
-              f"{pack.stats['positions_deferred']} positions deferred")
+              f"{pack.stats['positions_deferred']} positions deferred, "
+              f"{pack.stats['moves_kept_over_an_earlier_imbalance']} kept over an earlier imbalance")
     if "pruned_disks" in pack.stats:
         print(f"admissible at mu = {params.admissible_mu:g} after removing {pack.stats['pruned_disks']} disks "
               f"in {pack.stats['prune_rounds']} rounds: {pack.n} disks left")

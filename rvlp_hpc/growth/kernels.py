@@ -134,10 +134,10 @@ def _move_verdict(wx, wy, wfree, wnew, width, mu):
 
 
 @njit(cache=True)
-def move_balanced(x, y, lo, hi, head, nxt, ncx, ncy, cw, width, radius, mu, mark, win):
+def move_balanced(x, y, lo, hi, head, nxt, ncx, ncy, cw, width, radius, mu, listed, win):
     """checked.move_verdict of the move that placed disks lo..hi-1: the window is the disks within
     ``radius`` of them (free) and within radius + 1 (fixed: their supports from outside).
-    ``mark``/``win``: scratch."""
+    ``listed`` (all False on entry and on return) and ``win``: scratch of one entry per disk."""
     reach = radius + 1.0 + 1e-6
     nr = int(np.ceil(reach)) + 1
     m = 0
@@ -151,13 +151,11 @@ def move_balanced(x, y, lo, hi, head, nxt, ncx, ncy, cw, width, radius, mu, mark
             for kk in range(klo, khi):
                 j = head[ry * ncx + kk % ncx]
                 while j >= 0:
-                    if mark[j] != lo:
+                    if not listed[j]:
                         dx = min_image(x[j] - x[k], width)
                         dy = y[j] - y[k]
                         if dx * dx + dy * dy <= reach * reach:
-                            mark[j] = lo
-                            if m == win.size:
-                                win = _grow_i(win, 2 * m)
+                            listed[j] = True
                             win[m] = j
                             m += 1
                     j = nxt[j]
@@ -167,7 +165,7 @@ def move_balanced(x, y, lo, hi, head, nxt, ncx, ncy, cw, width, radius, mu, mark
     wnew = np.zeros(m, np.bool_)
     for q in range(m):
         j = win[q]
-        mark[j] = -1
+        listed[j] = False
         wx[q] = x[j]
         wy[q] = y[j]
         wnew[q] = j >= lo
@@ -212,11 +210,12 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
     mureq = np.zeros(n)
     stats = np.zeros(11, np.int64)
     checking = check_mu < np.inf
-    mark = np.full(n, -1, np.int64)     # window gathering: the move that last listed a disk
+    # window gathering (checked growth only): which disks are listed, and the list
+    listed = np.zeros(n if checking else 0, np.bool_)
+    win = np.empty(n if checking else 0, np.int64)
     wait = np.empty(16, np.int64)       # positions whose every move failed the check, retried later
     nwait = 0
     since_wait = 0                      # moves kept since they were last put back
-    win = np.empty(64, np.int64)
 
     ncx = max(1, int(np.floor(width)))
     cw = width / ncx
@@ -355,12 +354,11 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
         # chain for the pack above it to be rigid
         on_floor = cs2[slot] == FLOOR
         kept = False
-        done = False
+        done = False            # (defined even if no draw is made)
         single_failed = False
         for move in range(move_tries if checking else 1):
             done = False
             if placed + 2 <= n and p_bridge > 0.0 and not on_floor and (single_failed or rng.random() < p_bridge):
-
                 # n = 2: a bridge hung from A, one of the candidate's supports
                 a1 = cs1[slot]
                 a2 = cs2[slot]
@@ -476,7 +474,7 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
             if checking:
                 lo = placed - 2 if done else placed - 1
                 verdict = move_balanced(x, y, lo, placed, head, nxt, ncx, ncy, cw, width, check_radius,
-                                        check_mu, mark, win)
+                                        check_mu, listed, win)
                 if verdict == MOVE_UNBALANCED_BEFORE:
                     stats[10] += 1
                 if verdict == MOVE_UNBALANCES:
