@@ -82,8 +82,8 @@ def main():
     res = relax(p, W, mu, band, model=model, params=SettleParams(max_steps=200000), kind=pk.kind)
     print(f"3. unloaded start, relaxed: {res.status}, phi {res.phi_before:.4f} -> {res.phi_after:.4f}, "
           f"mean displacement {res.mean_displacement:.3g} D")
-    fn, ft, _, slack = compatible_forces(net, mu, model.kn, interior=0.5)
-    pos, springs, resid = preloaded_start(net, fn, ft, model.kn, model.kt)
+    fn, ft, u, slack = compatible_forces(net, mu, model.kn, interior=0.5)
+    pos, springs, resid = preloaded_start(net, fn, ft, model.kn, model.kt, u=u)
     r = settle(pos, model, width=W, params=SettleParams(max_steps=100000), springs=springs)
     d = periodic_displacement(p, r.positions, W)
     lo, hi, a, b = compaction(p, r.positions, W, band)

@@ -31,20 +31,27 @@ def _normal_rows(net, pos):
     return d, overlap, _rows(net.i, net.j, d, n)
 
 
-def _least_norm(b, rhs):
+def _least_norm(b, rhs, eps=1e-9):
     c = b.shape[0]
     try:        # least-norm du = B^T (B B^T + eps)^-1 rhs; eps: floor rows of a crystal close a loop
-        return b.T @ splu((b @ b.T).tocsc() + sp.identity(c, format="csc") * 1e-9).solve(rhs)
+        return b.T @ splu((b @ b.T).tocsc() + sp.identity(c, format="csc") * eps).solve(rhs)
     except RuntimeError:        # singular: least squares instead
         return lsqr(b, rhs, atol=1e-14, btol=1e-14, iter_lim=20 * b.shape[1])[0]
 
 
-def preloaded_start(net, fn, ft, kn: float, kt: float, newton: int = 4):
+def preloaded_start(net, fn, ft, kn: float, kt: float, newton: int = 4, u=None):
     """Returns (positions, springs, overlap mismatch in D) for ``rvlp_hpc.dem.settle``.
 
     ``net`` a certify.ContactNetwork of the undeformed pack; fn, ft its contact forces (mg).  The
     displacement is found by Newton steps on the exact overlaps (the first, linear step leaves
-    errors of order (tangential shift)^2 ~ 1e-6 D, i.e. ~ 1 mg at kn = 2e5)."""
+    errors of order (tangential shift)^2 ~ 1e-6 D, i.e. ~ 1 mg at kn = 2e5).
+
+    ``u`` (2N, in D): the displacements that produced fn (compatible_forces' own); the Newton steps
+    then start from them and are damped (DAMPED_EPS), so they only correct the nonlinear and
+    round-off mismatch.  Without it the displacements are solved again from fn by least norm, which
+    in a nearly crystalline pack amplifies the programme's round-off along near-singular modes of B:
+    measured on a 10^4-disk pack at p_bridge 0.15, 0.69 D displacements and a 0.44 D overlap where
+    the programme's own u moves no disk more than 0.018 D (docs/growth.md, eighth pass)."""
     from rvlp_hpc.growth.certify import CONTACT_TOL, contact_network
 
     c, n = len(net), net.n
@@ -56,19 +63,21 @@ def preloaded_start(net, fn, ft, kn: float, kt: float, newton: int = 4):
     near = contact_network(net.positions, net.width, tol=NEAR_GAP)
     near = dataclasses.replace(near, **{k: getattr(near, k)[near.gap > CONTACT_TOL] for k in ("i", "j", "normal", "gap")})
     held = np.zeros(len(near), bool)
-    pos = _displace(net, near, held, fn, kn, newton)
+    start = net.positions if u is None else net.positions + np.asarray(u, float).reshape(n, 2)
+    eps = 1e-9 if u is None else DAMPED_EPS
+    pos = _displace(net, near, held, fn, kn, newton, start, eps)
     # the forces balance the undeformed pack; at the displaced one the normals have turned by up to
     # ~1e-3 rad, i.e. ~0.1 mg on the 100 mg contacts at the bottom of a 10^4-disk pack (measured:
     # mean net force 0.16 mg at the first DEM step): correct them by the least-norm change that
     # balances the deformed pack, then displace again for the corrected overlaps
     fn, ft = _rebalance(net, pos, fn, ft)
-    pos = _displace(net, near, held, fn, kn, newton)
+    pos = _displace(net, near, held, fn, kn, newton, start, eps)
     for _ in range(NEAR_ROUNDS):
         closing = _normal_rows(near, pos)[1] > 1e-9
         if not np.any(closing & ~held):
             break
         held |= closing
-        pos = _displace(net, near, held, fn, kn, newton)
+        pos = _displace(net, near, held, fn, kn, newton, start, eps)
     normal, overlap, _ = _normal_rows(net, pos)
     target = fn / kn
     resid = float(np.max(np.abs(overlap - target))) if c else 0.0
@@ -85,6 +94,10 @@ def preloaded_start(net, fn, ft, kn: float, kt: float, newton: int = 4):
 
 NEAR_GAP = 0.02      # D: non-touching pairs this close are kept from closing by the preloaded start
 NEAR_ROUNDS = 5
+# (D^2) regularisation of the Newton corrections from a given u: they are ~1e-4 D, and a mode of B
+# with a singular value below ~1e-2 is damped instead of being amplified (measured on the pack of
+# the docstring: mismatch 1.4e-6 D after 8 steps, corrections <= 0.001 D, for eps 1e-6 ... 1e-3)
+DAMPED_EPS = 1e-4
 
 
 def _overlap_matrix(net, rows=None):
@@ -104,15 +117,16 @@ def _rows(i, j, d, n):
     return sp.csr_matrix((vals, (r, cols)), shape=(i.size, 2 * n))
 
 
-def _displace(net, near, held, fn, kn, newton):
-    """Positions where every contact's overlap is fn / kn and the ``held`` near pairs touch."""
+def _displace(net, near, held, fn, kn, newton, start, eps):
+    """Positions where every contact's overlap is fn / kn and the ``held`` near pairs touch, by
+    ``newton`` (regularised: ``eps``) least-norm steps from ``start``."""
     both = dataclasses.replace(net, **{k: np.concatenate([getattr(net, k), getattr(near, k)[held]])
                                        for k in ("i", "j", "normal", "gap")})
     target = np.concatenate([fn / kn, np.zeros(int(held.sum()))])
-    pos = net.positions.copy()
+    pos = np.array(start, float)
     for _ in range(max(1, newton)):
         _, overlap, b = _normal_rows(both, pos)
-        pos = pos + _least_norm(b, target - overlap).reshape(net.n, 2)
+        pos = pos + _least_norm(b, target - overlap, eps).reshape(net.n, 2)
     return pos
 
 

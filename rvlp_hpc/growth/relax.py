@@ -93,8 +93,8 @@ def preloaded(positions, width: float, model, mu=None):
     from rvlp_hpc.growth.preload import compatible_forces, preloaded_start
 
     net = contact_network(positions, width)
-    fn, ft, _, slack = compatible_forces(net, model.mu if mu is None else mu, model.kn, interior=PRELOAD_INTERIOR)
-    start, springs, _ = preloaded_start(net, fn, ft, model.kn, model.kt)
+    fn, ft, u, slack = compatible_forces(net, model.mu if mu is None else mu, model.kn, interior=PRELOAD_INTERIOR)
+    start, springs, _ = preloaded_start(net, fn, ft, model.kn, model.kt, u=u)
     return start, springs, float(slack.sum())
 
 

@@ -315,3 +315,33 @@ def test_clarabel_that_stops_without_progress_is_run_again_with_more_regularisat
     res = certify.solve_lp(np.array([1.0, 2.0]), a_eq, np.array([1.0]), solver="clarabel")
     assert seen == list(certify.CLARABEL_REGULARIZATION)
     assert res.status == "optimal" and res.x == pytest.approx([1.0, 0.0], abs=1e-6)
+
+
+def test_preloaded_start_from_the_programmes_displacements():
+    """Given the compatible-force programme's own displacements u, the preloaded start is u plus a
+    damped Newton correction of the nonlinear mismatch only: the disks stay within 1e-3 D of
+    positions + u, the overlaps match fn / kn, and the first DEM step is in balance.  The gain of
+    the damped correction along any mode of B is at most 1 / (2 sqrt(DAMPED_EPS)) = 50, where the
+    undamped re-solve's is 1 / (2 sqrt(1e-9)) ~ 1.6e4 (the 10^4-disk pack at p_bridge 0.15: 0.69 D
+    displacements, docs/growth.md eighth pass): checked on the worst mode of this pack's B."""
+    from rvlp_hpc.dem import ContactModel, SettleParams, settle
+    from rvlp_hpc.growth import GrowthParams, grow
+    from rvlp_hpc.growth import preload
+    pack = grow(GrowthParams(n=300, width=10, seed=1, p_bridge=0.35, mu_max=5, admissible_mu=5))
+    net = contact_network(pack.positions, 10.0)
+    model = ContactModel(mu=10.0, gamma_t=50.0)
+    fn, ft, u, slack = preload.compatible_forces(net, 5.0, model.kn, interior=0.5)
+    assert slack.sum() < 1e-4
+    pos, springs, mismatch = preload.preloaded_start(net, fn, ft, model.kn, model.kt, u=u)
+    assert mismatch < 1e-6
+    assert np.abs(pos - net.positions - u.reshape(-1, 2)).max() < 1e-3
+    step = settle(pos, model, width=10.0, params=SettleParams(max_steps=1), springs=springs)
+    assert np.hypot(*step.forces.T).max() < 1.0
+    # the damped step's gain on a rhs along B's left singular vector of singular value s is
+    # s / (s^2 + eps): at most 50 for eps = DAMPED_EPS, ~1.6e4 undamped near s = sqrt(1e-9)
+    b = preload._overlap_matrix(net)
+    rhs = np.random.default_rng(0).normal(0.0, 1e-6, b.shape[0])
+    for eps, bound in ((preload.DAMPED_EPS, 50.0), (1e-9, 1.6e4)):
+        du = preload._least_norm(b, rhs, eps)
+        assert np.linalg.norm(du) <= bound * np.linalg.norm(rhs) * (1 + 1e-9)
+    assert np.linalg.norm(preload._least_norm(b, rhs, preload.DAMPED_EPS)) < np.linalg.norm(preload._least_norm(b, rhs, 1e-9))
