@@ -15,6 +15,8 @@ whole-pack programmes: admissibility at MU, the margin, and feasibility at 0.99 
 at the slab mu_min by construction).
 --prune-ab N W MU_G P_BRIDGE [local|merge ...]: the slab pruning at MU_G of one growth with the
 local windows (SlabPlan default) and with the merging of whole slabs, side by side: removals per CPU s.
+--large-checked [--mu MU --mu-g G --p-bridge P] N ...: the same with every move checked at G
+(GrowthParams.check_moves; defaults 10, 5, 0.35), certified at MU.
 --large N ...: the stay-put pack at scale: growth at mu_max = 5 (p_bridge 0.35, W = round(sqrt N) + 0.5:
 a non-integer width, so that the floor row cannot close into a ring, docs/growth.md sixth pass), pruning
 to admissible at 5 slab by slab, and the certificate at mu = 10 (slabs), CPU time of each part; the
@@ -264,8 +266,12 @@ def main():
     if args[:1] == ["--large"]:
         large([int(float(a)) for a in args[1:]])
         return
-    if args[:1] == ["--large-checked"]:     # N ... : the same with GrowthParams.check_moves
-        large([int(float(a)) for a in args[1:]], checked=True)
+    if args[:1] == ["--large-checked"]:     # [--mu MU --mu-g G --p-bridge P] N ...: with check_moves
+        opts, rest = {"--mu": 10.0, "--mu-g": 5.0, "--p-bridge": 0.35}, args[1:]
+        while rest[:1] and rest[0] in opts:
+            opts[rest[0]], rest = float(rest[1]), rest[2:]
+        large([int(float(a)) for a in rest], mu=opts["--mu"], mu_g=opts["--mu-g"],
+              p_bridge=opts["--p-bridge"], checked=True)
         return
     if args[:1] == ["--series"]:
         series(args[1])

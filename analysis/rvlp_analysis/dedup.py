@@ -598,7 +598,7 @@ def _greedy_fast(s: _Search):
     return np.searchsorted(reps, rep_of).astype(np.int64), len(reps), reps
 
 
-def _single_fast(s: _Search, labels, k, reps, pair_chunk=1 << 16, small=32):
+def _single_fast(s: _Search, labels, k, reps, pair_chunk=1 << 16, small=32, member_block=1 << 14):
     """Connected components of "~" from the greedy clusters (union-find over clusters).
 
     Every greedy cluster is connected (each member ~ its rep), and two reps are never ~, so an
@@ -661,13 +661,24 @@ def _single_fast(s: _Search, labels, k, reps, pair_chunk=1 << 16, small=32):
             union(x, y)
     # 3b. non-rep ~ non-rep with an end in a big cluster: the members within 2 delta of the other
     # cluster's rep, from (all non-reps x big reps) and (big non-reps x reps of >= 2 members)
-    parts = [_pairs_to(s, nonrep, reps[big[labels[reps]]], 2),
-             _pairs_to(s, nonrep[big[labels[nonrep]]], reps[size[labels[reps]] > 1], 2)]
-    ci = np.concatenate([x[0] for x in parts])
-    cj = np.concatenate([x[1] for x in parts])
-    other = labels[ci] != labels[cj]
-    pk = _unique(ci[other] * n + cj[other])
-    ci, cj, h2 = s.verify(pk // n, pk % n, k=2)     # valid: a, b, r2 are regular
+    # in blocks of members: the candidate lists of a whole store are ~100x the verified pairs
+    # (650,000 minima of one mu: > 20 GB at once), so only the verified ones are kept
+    found = []
+    for members, targets in ((nonrep, reps[big[labels[reps]]]),
+                             (nonrep[big[labels[nonrep]]], reps[size[labels[reps]] > 1])):
+        for m0 in range(0, len(members), member_block):
+            ci, cj = _pairs_to(s, members[m0:m0 + member_block], targets, 2)
+            other = labels[ci] != labels[cj]
+            pk = _unique(ci[other] * n + cj[other])
+            ei, ej, eh = s.verify(pk // n, pk % n, k=2)        # valid: a, b, r2 are regular
+            found.append((ei * n + ej, eh))
+    pk = np.concatenate([f[0] for f in found] + [np.zeros(0, np.int64)])
+    h2 = np.concatenate([f[1] for f in found] + [np.zeros(0)])
+    o = np.argsort(pk, kind="stable")           # the two member sets overlap: each pair once
+    pk, h2 = pk[o], h2[o]
+    first = np.concatenate([[True], pk[1:] != pk[:-1]]) if len(pk) else np.zeros(0, bool)
+    pk, h2 = pk[first], h2[first]
+    ci, cj = pk // n, pk % n
     # directed entries (member cluster, rep cluster) -> unordered pairs needing both directions
     cm, cr = labels[ci], labels[cj]
     lo, hi = np.minimum(cm, cr), np.maximum(cm, cr)

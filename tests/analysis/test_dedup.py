@@ -259,12 +259,13 @@ def _assert_both_linkages(pos, ref, width=W):
         assert res.n_states == ref[link][1], link
         assert np.array_equal(res.labels, ref[link][0]), link
     # both paths of step 3 of the single linkage on every set: every cluster "big" (members within
-    # 2 delta of the other rep) and every cluster "small" (direct query among the non-reps)
-    for small in (0, 10 ** 9):
+    # 2 delta of the other rep) and every cluster "small" (direct query among the non-reps); step 3b
+    # in one block of members and in blocks of 7 (a pair found from both member sets, once)
+    for small, block in ((0, 1 << 14), (10 ** 9, 1 << 14), (0, 7)):
         s = dedup._Search(dedup._check(pos, width, D), width, D, 6)
         labels, k, reps = dedup._greedy_fast(s)
-        lab, k = dedup._single_fast(s, labels, k, reps, small=small)
-        assert k == ref["single"][1] and np.array_equal(lab, ref["single"][0]), small
+        lab, k = dedup._single_fast(s, labels, k, reps, small=small, member_block=block)
+        assert k == ref["single"][1] and np.array_equal(lab, ref["single"][0]), (small, block)
 
 
 def _crystal(width=W):
