@@ -115,7 +115,8 @@ def planning_states(centers, design, basin, first, n_runs, n_obs):
 
 
 def mu_plan(store: Store, mu: float, target: str, bin_width: float) -> MuPlan:
-    est = estimate_omega(store, mu, bin_width=bin_width, n_boot=1)
+    # the single-linkage comparison count plays no part in a plan (~30 min per mu at 6.5e5 minima)
+    est = estimate_omega(store, mu, bin_width=bin_width, n_boot=1, single_linkage_check=False)
     s, s_err, _, _ = estimate_series(est, "design")
     phi_peak = peak_location(est.centers, s, s_err) if np.isfinite(s).any() else float("nan")
     n = est.n_runs.astype(float)
