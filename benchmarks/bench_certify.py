@@ -251,6 +251,15 @@ def prune_ab(n, w, mu_g, p_bridge, schemes=("local", "merge")):
               f"{t:.0f} | {m / t:.3g} | {os.getloadavg()[0]:.1f} |", flush=True)
 
 
+def _leading_options(args, defaults):
+    """(options, the remaining args): leading ``--name value`` pairs of ``defaults``' names, each
+    converted to its default's type."""
+    opts = dict(defaults)
+    while args[:1] and args[0] in opts:
+        opts[args[0]], args = type(opts[args[0]])(args[1]), args[2:]
+    return opts, args
+
+
 def main():
     import os
     args = sys.argv[1:]
@@ -267,9 +276,7 @@ def main():
         large([int(float(a)) for a in args[1:]])
         return
     if args[:1] == ["--large-checked"]:     # [--mu MU --mu-g G --p-bridge P] N ...: with check_moves
-        opts, rest = {"--mu": 10.0, "--mu-g": 5.0, "--p-bridge": 0.35}, args[1:]
-        while rest[:1] and rest[0] in opts:
-            opts[rest[0]], rest = float(rest[1]), rest[2:]
+        opts, rest = _leading_options(args[1:], {"--mu": 10.0, "--mu-g": 5.0, "--p-bridge": 0.35})
         large([int(float(a)) for a in rest], mu=opts["--mu"], mu_g=opts["--mu-g"],
               p_bridge=opts["--p-bridge"], checked=True)
         return
@@ -279,9 +286,7 @@ def main():
     if args[:1] == ["--one-programme"]:
         one_programme([int(float(a)) for a in args[1:]])
         return
-    opts = {"--p-bridge": 0.5, "--mu": 10.0, "--solver": "clarabel"}
-    while args[:1] and args[0] in opts:
-        opts[args[0]], args = type(opts[args[0]])(args[1]), args[2:]
+    opts, args = _leading_options(args, {"--p-bridge": 0.5, "--mu": 10.0, "--solver": "clarabel"})
     p_bridge, mu, solver = opts["--p-bridge"], opts["--mu"], opts["--solver"]
     sizes = [int(float(a)) for a in args] or [1000, 3000, 10000]
     grow(GrowthParams(n=50, width=5, seed=0))
