@@ -211,7 +211,10 @@ def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35, checked=False):
                                              admissible_mu=mu_g, check_moves=True))
             pruned, rounds, tp = pk.stats["pruned_disks"], pk.stats["prune_rounds"], 0.0
             print(f"  checked growth: {pk.stats['moves_rejected_by_check']} moves taken back, "
-                  f"{pk.stats['positions_deferred']} positions deferred", flush=True)
+                  f"{pk.stats['positions_deferred']} positions deferred, "
+                  f"{pk.stats['moves_kept_over_an_earlier_imbalance']} kept over an earlier imbalance; front: "
+                  f"{pk.stats.get('front_disks_taken_back', 0)} disks taken back, "
+                  f"{pk.stats.get('front_regrowths', 0)} regrowths; {pruned} pruned", flush=True)
         else:
             pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g))
             (keep, rounds), tp = _cpu(prune_to_admissible, pk.positions, w, mu_g, partner=pk.bridge_partner(),

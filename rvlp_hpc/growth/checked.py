@@ -65,3 +65,51 @@ def move_verdict(wx, wy, wfree, wnew, width: float, mu: float) -> int:
     if window_balanced(wx[old], wy[old], np.asarray(wfree, bool)[old], width, mu):
         return MOVE_UNBALANCES
     return MOVE_UNBALANCED_BEFORE
+
+
+# --- the front at the end of the growth -------------------------------------------------------------
+# A move's window holds the disks beyond check_radius fixed, so a load that travels further can leave
+# a disk unbalanced that no window sees; inside the pack the later layers heal it (measured at W =
+# 316.5: 0-2 unbalanced disks in the top 12 D after every 5000 disks, none left deeper), but at the
+# end nothing comes after.  Pruning such a front disk by the culprit rule starts a cascade (73-777
+# disks for one), so the front is repaired instead: the latest moves near an unbalanced disk are taken
+# back until the top region balances, and the holes are grown again with a window twice as wide.
+FRONT_CYCLES = 20        # take back + grow again, at most; what is left goes to the pruning
+
+
+def front_unbalanced(positions, width: float, mu: float, depth: float) -> np.ndarray:
+    """Ids of the disks within ``depth`` D of the top that no forces with N >= 0, |T| <= mu N can
+    balance, the disks in the 1 D below them fixed supports (one least-residual programme; the top
+    region of a 10^5-disk pack, ~4700 disks at depth 16 D, in ~2 s CPU)."""
+    from rvlp_hpc.growth.certify import RESIDUAL_TOL, least_residual, unbalanced_disks
+
+    p = np.asarray(positions, float)
+    top = float(p[:, 1].max())
+    sel = np.flatnonzero(p[:, 1] >= top - depth - 1.0)
+    free = p[sel, 1] >= top - depth
+    g, b = _window_programme(p[sel], free, width, mu)
+    if g.shape[1] == 0:
+        return sel[free]
+    _, slack = least_residual(g, b)
+    if slack.max(initial=0.0) <= RESIDUAL_TOL:
+        return np.zeros(0, np.int64)
+    return sel[free][unbalanced_disks(slack)]
+
+
+def latest_near(positions, width: float, bad, radius: float) -> np.ndarray:
+    """For each group of the ``bad`` disks (disks within 2 ``radius`` of one another are one group):
+    the latest disk (largest id: the growth adds disks in order) within ``radius`` D of the group --
+    the last move that can have changed its balance locally."""
+    from scipy.sparse.csgraph import connected_components
+
+    p = np.asarray(positions, float)
+    bad = np.asarray(bad, np.int64)
+
+    def dist2(a, b):
+        dx = np.abs(a[:, None, 0] - b[None, :, 0])
+        dx = np.minimum(dx, width - dx)
+        return dx * dx + (a[:, None, 1] - b[None, :, 1]) ** 2
+
+    _, group = connected_components(sp.csr_matrix(dist2(p[bad], p[bad]) <= 4 * radius * radius), directed=False)
+    near = dist2(p, p[bad]) <= radius * radius          # (n, bad): small, a handful of bad disks
+    return np.unique([np.flatnonzero(near[:, group == q].any(axis=1)).max() for q in range(group.max() + 1)])

@@ -99,6 +99,8 @@ def grow(params: GrowthParams) -> Pack:
     pack = Pack(params=params, positions=np.column_stack([x, y]), kind=kind.astype(np.int8),
                 supports=np.column_stack([s1, s2]), mu_required=mu,
                 stats={k: int(v) for k, v in zip(STAT_NAMES, stats)})
+    if params.check_moves and params.repair_front:
+        pack = _repair_front(pack)
     if math.isfinite(params.admissible_mu):
         from rvlp_hpc.growth.certify import WHOLE_PACK_MAX, prune_to_admissible
         from rvlp_hpc.growth.slabs import PRUNE_SLAB_DISKS, SlabPlan
@@ -109,6 +111,41 @@ def grow(params: GrowthParams) -> Pack:
         pack = pack.subset(keep)
         pack.stats.update(pruned_disks=int((~keep).sum()), prune_rounds=rounds)
     pack.wall_time = time.perf_counter() - t0
+    return pack
+
+
+def _repair_front(pack: Pack) -> Pack:
+    """GrowthParams.repair_front: take back the latest moves near the unbalanced disks of the top
+    2 check_radius D until it balances, grow the pack back to n with windows twice as wide, and
+    again, up to checked.FRONT_CYCLES times (stats: front_disks_taken_back, front_regrowths)."""
+    from rvlp_hpc.growth.checked import FRONT_CYCLES, front_unbalanced, latest_near
+
+    p = pack.params
+    radius, mu = float(p.check_radius), float(p.admissible_mu)
+    taken = regrowths = 0
+    for cycle in range(FRONT_CYCLES):
+        while (bad := front_unbalanced(pack.positions, pack.width, mu, 2 * radius)).size:
+            drop = latest_near(pack.positions, pack.width, bad, radius)
+            mate = pack.bridge_partner()[drop]
+            keep = np.ones(pack.n, bool)
+            keep[drop], keep[mate[mate >= 0]] = False, False
+            taken += int((~keep).sum())
+            pack = pack.subset(keep)
+        if pack.n == p.n or taken == 0:
+            break
+        start = (pack.positions[:, 0].copy(), pack.positions[:, 1].copy(), pack.kind.copy(),
+                 pack.supports[:, 0].copy(), pack.supports[:, 1].copy(), pack.mu_required.copy())
+        x, y, kind, s1, s2, mu_req, st = grow_kernel(int(p.n), float(p.width), float(p.p_bridge), float(p.mu_max),
+                                                     float(p.kt_over_kn), int(p.max_tries), rng_for(p.seed, 6, cycle + 1),
+                                                     p.bridge_rule == "paper", float(p.n_min), start, mu,
+                                                     2 * radius, int(p.move_tries))
+        regrowths += 1
+        stats = {k: pack.stats[k] + int(v) for k, v in zip(STAT_NAMES, st)}
+        pack = Pack(params=p, positions=np.column_stack([x, y]), kind=kind.astype(np.int8),
+                    supports=np.column_stack([s1, s2]), mu_required=mu_req, stats=stats)
+        if pack.n < p.n:
+            break           # the regrowth jammed: the pack keeps fewer disks (as after a pruning)
+    pack.stats.update(front_disks_taken_back=taken, front_regrowths=regrowths)
     return pack
 
 

@@ -55,6 +55,10 @@ class GrowthParams:
                ``move_tries`` draws, and a position where every draw fails waits until the pack
                around it has grown.  The pruning above then only catches what the local checks
                missed.  False: the growth of every pack before issue 14's seventh pass.
+    repair_front  with check_moves: at the end, the top 2 check_radius D must balance (the disks
+               below fixed); the latest moves near a disk that does not are taken back and the holes
+               grown again with windows of 2 check_radius (checked.front_unbalanced; docs/growth.md,
+               ninth pass).  False: the growth before that pass.
     """
 
     n: int = 5000
@@ -70,6 +74,7 @@ class GrowthParams:
     check_moves: bool = False
     check_radius: float = 8.0
     move_tries: int = 8
+    repair_front: bool = True
 
     def __post_init__(self):
         _number("n", self.n, integer=True)
@@ -113,6 +118,9 @@ class GrowthParams:
         object.__setattr__(self, "check_moves", bool(self.check_moves))
         if self.check_moves and not math.isfinite(self.admissible_mu):
             raise UserError("check_moves needs a finite admissible_mu (the friction the moves are checked at)")
+        if not isinstance(self.repair_front, (bool, np.bool_)):
+            raise UserError(f"repair_front must be true or false, got {self.repair_front!r}")
+        object.__setattr__(self, "repair_front", bool(self.repair_front))
         _number("check_radius", self.check_radius)
         if not 1 <= self.check_radius <= 100:
             raise UserError(f"check_radius must be in [1, 100] D, got {self.check_radius!r}")

@@ -44,6 +44,9 @@ PRUNE_SLAB_DISKS = 1000    # ... of the pruning in grow(): an infeasible window 
 RESIDUAL_FORCE_COST = 1e-5  # per mg in a slab's residual programme: its forces are passed down, so the least
                             # loaded of the least-residual ones (1e-3 traded slack for force, 1e-7 left them arbitrary)
 DISKS_PER_AREA = 0.95      # a loose pack (phi ~ 0.75) has ~0.95 disks per D^2
+MIN_SLAB_HEIGHT = 10.0     # D: a thinner slab fixes forces that the slabs below cannot carry -- at 1-4 D the
+                           # pruning removed 740-760 of 800 disks of whole-admissible packs (docs/growth.md,
+                           # ninth pass); 10 D is the height the 10^4-disk packs were pruned with, removing none
 log = logging.getLogger("rvlp_hpc.growth.slabs")   # pruning progress (one line per removal, INFO)
 
 
@@ -74,8 +77,9 @@ class SlabPlan:
 
     @classmethod
     def auto(cls, width: float, disks: int = SLAB_DISKS) -> "SlabPlan":
-        """Slabs of about ``disks`` disks, with a buffer of half a slab (at least 2 D)."""
-        h = max(4.0, disks / (DISKS_PER_AREA * float(width)))
+        """Slabs of about ``disks`` disks but at least MIN_SLAB_HEIGHT D tall, with a buffer of half
+        a slab."""
+        h = max(MIN_SLAB_HEIGHT, disks / (DISKS_PER_AREA * float(width)))
         return cls(height=h, buffer=max(2.0, h / 2))
 
 
@@ -93,7 +97,7 @@ class SlabPass:
     prune_rounds: int = 0   # windows that removed disks
     merges: int = 0         # windows solved merged with slabs above (of ``slabs``)
     local_windows: int = 0  # pruning: windows solved with the disks above near the unbalanced ones freed
-    local_rounds: int = 0   # pruning rounds decided that way, without a merge
+    local_rounds: int = 0   # pruning: infeasible slabs that a local window balanced (kept, no merge)
 
     @property
     def residual(self) -> float:
@@ -129,12 +133,14 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
     resumes at the highest slab whose fixed forces touched a removed disk (only that region is solved
     again), until every window is feasible: ``SlabPass.removed`` is then the pruning, and the kept
     disks' assembled forces are admissible.  With ``plan.local`` a slab infeasible on its own is
-    not merged with whole slabs above: the disks above within ``radius`` D of its unbalanced disks
-    are freed and solved with it (their own loads from further up fixed), for each radius in turn;
-    if that window is feasible its forces are kept (the freed disks stay balanced), else the culprits
-    its residual names are removed.  Either way every window ends feasible, so the kept pack is
-    admissible as before; what changes is the size of the programmes (a few hundred disks freed
-    instead of up to three whole slabs)."""
+    first solved with only the disks above within ``radius`` D of its unbalanced disks freed (their
+    own loads from further up fixed), for each radius in turn; if that window is feasible its forces
+    are kept (the freed disks stay balanced) and no whole slab is merged (a few hundred disks freed
+    instead of up to three slabs).  Only if none is feasible are the slabs above merged as without
+    ``plan.local``, and the culprits are named by the window that is still infeasible: a local
+    window misses loads that reach the slab from further off, and the disks it would have removed
+    start a cascade (measured, docs/growth.md, ninth pass).  Every window ends feasible, so the kept
+    pack is admissible either way."""
     from rvlp_hpc.growth.certify import cluster_culprits
 
     if objective not in ("load", "margin"):
@@ -165,19 +171,26 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
             merges += k0 < k
             if feasible or k0 == 0 or k - k0 >= plan.merge:
                 break
-            if partner is not None and plan.local and k0 == k:
+            if partner is not None and plan.local and k0 == k and local is None:
                 # pruning: free only the disks above near the unbalanced ones first (a small programme)
+                local = False
+                ws = _unbalanced(n, wd, sw, tails=True)
                 for radius in plan.local:
-                    near = _near_above(net, slab, alive, k, _unbalanced(n, wd, sw, tails=True), radius)
-                    xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, slab, y, top, plan, k0, k, x,
-                                                                  objective, margin, solver, alive, calive,
-                                                                  net, near)
+                    near = _near_above(net, slab, alive, k, ws, radius)
+                    xw_l, sw_l, feasible, s_l, var_l, wd_l = _solve_slabs(g, b, inc, slab, y, top, plan, k0, k, x,
+                                                                          objective, margin, solver, alive,
+                                                                          calive, net, near)
                     solved += 1
                     local_windows += 1
                     if feasible:
                         break
-                local = True
-                break
+                if feasible:
+                    xw, sw, s_k, var, wd, local = xw_l, sw_l, s_l, var_l, wd_l, True
+                    local_rounds += 1
+                    break
+                # ... and only then whole slabs above: a local window can miss loads that come from
+                # further off, and removing a disk the merged window balances starts a cascade
+                # (measured: 777 disks pruned from a W = 316.5 pack with one unbalanced disk; docs/growth.md)
             k0 -= 1
         if not feasible and partner is not None:
             drop = cluster_culprits(net.i[calive], net.j[calive], _unbalanced(n, wd, sw))
@@ -189,8 +202,7 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
             calive[gone] = False
             x[gone], x[c + gone] = 0.0, 0.0
             rounds += 1
-            local_rounds += bool(local)
-            how = "a local" if local else ("a merged" if k0 < k else "its own")
+            how = "a merged" if k0 < k else "its own"
             log.info("slab %d: %d disks removed (y %.1f-%.1f D) after %s window of %d disks; %d removed in all, "
                      "%.0f s CPU", k, drop.size, y[drop].min(), y[drop].max(), how, wd.size, int((~alive).sum()),
                      time.process_time() - cpu0)

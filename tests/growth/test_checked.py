@@ -9,7 +9,7 @@ import pytest
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.growth import GrowthParams, grow
 from rvlp_hpc.growth.certify import admissible, contact_network, without_closed_rows
-from rvlp_hpc.growth.checked import window_balanced
+from rvlp_hpc.growth.checked import front_unbalanced, latest_near, window_balanced
 from rvlp_hpc.growth.kernels import FLOOR, grow_kernel
 from rvlp_hpc.growth.pack import rng_for, surface_profile
 from rvlp_hpc.growth.statics import bridge_required_mu
@@ -137,3 +137,65 @@ def test_check_parameters_are_validated():
         GrowthParams(admissible_mu=1.0, check_moves=True, move_tries=0)
     with pytest.raises(UserError, match="check_moves must be"):
         GrowthParams(admissible_mu=1.0, check_moves="yes")
+    with pytest.raises(UserError, match="repair_front must be"):
+        GrowthParams(admissible_mu=1.0, check_moves=True, repair_front=1)
+
+
+# --- the front at the end of the growth (checked.front_unbalanced, GrowthParams.repair_front) -------
+def _columns(width=20.0, columns=12, height=8):
+    """Square columns of touching disks on the floor: admissible without friction."""
+    x, y = np.meshgrid(0.5 + np.arange(columns), 0.5 + np.arange(height))
+    return np.column_stack([x.ravel(), y.ravel()])
+
+
+def test_the_front_programme_names_the_disk_the_whole_pack_programme_names():
+    # a disk on the side of the last column's top disk, 75 degrees from the vertical: one offset
+    # contact balances a weight at no friction
+    p = _columns()
+    bad = p[-1] + [math.sin(math.radians(75)), math.cos(math.radians(75))]
+    q = np.vstack([p, bad])
+    assert front_unbalanced(p, 20.0, 1.0, 4.0).size == 0
+    assert front_unbalanced(q, 20.0, 1.0, 4.0).tolist() == [len(p)]
+    assert admissible(contact_network(q, 20.0), 1.0).unbalanced.tolist() == [len(p)]
+    # the region is the top ``depth`` D only: the same disk placed against a column 3 D further down
+    # is outside a 2 D region (the disks of the 1 D under it held fixed)
+    side = p[(8 - 4) * 12 + 11]         # the last column's disk 3 rows under its top one
+    low = np.vstack([p, side + [math.sin(math.radians(75)), math.cos(math.radians(75))]])
+    assert front_unbalanced(low, 20.0, 1.0, 2.0).size == 0
+    assert front_unbalanced(low, 20.0, 1.0, 5.0).tolist() == [len(p)]
+
+
+def test_latest_near_against_brute_force():
+    rng = np.random.default_rng(3)
+    w, radius = 30.0, 2.5
+    p = np.column_stack([rng.uniform(0, w, 400), rng.uniform(0, 12, 400)])
+    bad = np.array([5, 17, 250, 251, 399])
+    d = lambda a, b: math.hypot(min(abs(a[0] - b[0]), w - abs(a[0] - b[0])), a[1] - b[1])
+    # groups: bad disks within 2 radius of one another, transitively
+    label = list(range(bad.size))
+    for _ in range(bad.size):
+        for i in range(bad.size):
+            for j in range(bad.size):
+                if d(p[bad[i]], p[bad[j]]) <= 2 * radius:
+                    label[i] = label[j] = min(label[i], label[j])
+    want = sorted({max(k for k in range(len(p)) for i in range(bad.size) if label[i] == g
+                       and d(p[k], p[bad[i]]) <= radius) for g in set(label)})
+    assert latest_near(p, w, bad, radius).tolist() == want
+
+
+# measured (docs/growth.md, ninth pass): this growth (check_radius 2 D, so its windows miss loads
+# often) ends with unbalanced disks in its top 4 D; the pruning after it removed 38 of 800 disks
+REPAIR_CASE = dict(n=800, width=30.0, seed=7, p_bridge=0.47, mu_max=1.0, admissible_mu=1.0, check_moves=True,
+                   check_radius=2.0)
+
+
+def test_the_front_repair_takes_back_and_regrows_instead_of_pruning():
+    plain = grow(GrowthParams(**REPAIR_CASE, repair_front=False))
+    rep = grow(GrowthParams(**REPAIR_CASE))
+    assert plain.stats["pruned_disks"] > 0 and "front_disks_taken_back" not in plain.stats
+    assert rep.stats["front_disks_taken_back"] > 0 and rep.stats["front_regrowths"] >= 1
+    assert rep.stats["pruned_disks"] == 0 and rep.n == 800
+    assert front_unbalanced(rep.positions, 30.0, 1.0, 4.0).size == 0
+    assert admissible(without_closed_rows(contact_network(rep.positions, 30.0)), 1.0).feasible
+    _assert_valid_pack(rep.positions[:, 0], rep.positions[:, 1], rep.supports[:, 0], rep.supports[:, 1], 30.0)
+    assert _digest(grow(GrowthParams(**REPAIR_CASE))) == _digest(rep)      # deterministic

@@ -123,7 +123,7 @@ def test_plan_validation_and_auto_plan():
     plan = slabs.SlabPlan.auto(100.0)
     assert plan.height == pytest.approx(slabs.SLAB_DISKS / (slabs.DISKS_PER_AREA * 100.0))
     assert plan.buffer == pytest.approx(plan.height / 2)
-    assert slabs.SlabPlan.auto(10_000.0).height == 4.0
+    assert slabs.SlabPlan.auto(10_000.0).height == slabs.MIN_SLAB_HEIGHT == 10.0
 
 
 def _columns_with_a_bad_disk(width=40.0, columns=36, height=20, theta=math.radians(75)):
@@ -142,10 +142,10 @@ def _columns_with_a_bad_disk(width=40.0, columns=36, height=20, theta=math.radia
     return p, partner
 
 
-def test_local_pruning_removes_a_bad_bridge_without_merging():
+def test_local_pruning_removes_a_bad_bridge_after_the_local_window_and_the_merges_fail():
     """The bad disk sits in the middle slab: the slab alone is infeasible, a window of the disks above
-    within 3 D of it is infeasible too, so the bridge is removed without merging whole slabs; the
-    merging scheme (local=()) removes the same two disks after merging; the rest is admissible."""
+    within 3 D of it is infeasible too, and so are the slabs above merged with it, so the bridge is
+    removed; the merging scheme (local=()) removes the same two disks; the rest is admissible."""
     p, partner = _columns_with_a_bad_disk()
     net = contact_network(p, 40.0)
     assert not admissible(net, 1.0).feasible and set(admissible(net, 1.0).unbalanced.tolist()) == {len(p) - 2}
@@ -153,7 +153,7 @@ def test_local_pruning_removes_a_bad_bridge_without_merging():
     merged = slabs.slab_pass(net, 1.0, slabs.SlabPlan(4.0, 1.0, local=()), partner=partner)
     assert np.flatnonzero(local.removed).tolist() == [len(p) - 2, len(p) - 1]
     assert np.array_equal(local.removed, merged.removed)
-    assert local.merges == 0 and local.local_windows == 1 and local.local_rounds == 1 == local.prune_rounds
+    assert local.local_windows == 1 and local.merges >= 1 and local.local_rounds == 0 and local.prune_rounds == 1
     assert merged.merges >= 1 and merged.local_windows == 0
     kept = contact_network(p[~local.removed], 40.0)
     assert admissible(kept, 1.0).feasible
@@ -173,3 +173,18 @@ def test_local_window_keeps_what_the_loads_above_can_balance():
     assert res.feasible and not res.removed.any() and res.merges == 0 and res.local_windows == 1
     assert np.sort(res.fn) == pytest.approx([0.5, 0.5, 1.5, 1.5], abs=1e-6)
     _check_admissible_forces(mu, res)
+
+
+def test_the_slab_pruning_merges_before_it_removes_from_a_whole_admissible_pack():
+    """Thin slabs fix forces the slabs below cannot carry.  On this whole-admissible pack (800 disks,
+    test_checked.REPAIR_CASE) the pruning with 2 D slabs and only local windows removed 747 disks
+    (measured before the ninth pass); solving the slabs above merged when the local window fails
+    removes none."""
+    from tests.growth.test_checked import REPAIR_CASE
+
+    pk = grow(GrowthParams(**REPAIR_CASE))
+    net = without_closed_rows(contact_network(pk.positions, 30.0))
+    assert admissible(net, 1.0).feasible
+    res = slabs.slab_pass(net, 1.0, slabs.SlabPlan(2.0, 1.0, local=(2.0,)), partner=pk.bridge_partner())
+    assert not res.removed.any() and res.feasible
+    assert res.local_windows > 0 and res.merges > 0      # the local windows failed somewhere; merging resolved it
