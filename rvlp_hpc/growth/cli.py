@@ -113,6 +113,9 @@ def run_grow(args) -> int:
         print(f"checked moves: {pack.stats['moves_rejected_by_check']} taken back, "
               f"{pack.stats['positions_deferred']} positions deferred, "
               f"{pack.stats['moves_kept_over_an_earlier_imbalance']} kept over an earlier imbalance")
+    if "front_disks_taken_back" in pack.stats:
+        print(f"front repair: {pack.stats['front_disks_taken_back']} disks taken back, "
+              f"{pack.stats['front_regrowths']} regrowths")
     if "pruned_disks" in pack.stats:
         print(f"admissible at mu = {params.admissible_mu:g} after removing {pack.stats['pruned_disks']} disks "
               f"in {pack.stats['prune_rounds']} rounds: {pack.n} disks left")

@@ -69,8 +69,9 @@ def read_pack(path):
             if "grown" not in f or "positions" not in f["grown"]:
                 raise UserError(f"{path}: no /grown/positions (truncated or incomplete pack file)")
             g = f["grown"]
-            params = GrowthParams(**{k[6:]: (v.item() if hasattr(v, "item") else v)
-                                     for k, v in f.attrs.items() if k.startswith("param_")})
+            kw = {k[6:]: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items() if k.startswith("param_")}
+            kw.setdefault("repair_front", False)    # a pack written before the front repair existed
+            params = GrowthParams(**kw)
             pos = np.asarray(g["positions"][...], float)
             n = pos.shape[0]
             if pos.ndim != 2 or pos.shape[1] != 2 or n != int(g.attrs["n"]):

@@ -97,3 +97,24 @@ def test_foreign_hdf5_is_refused(tmp_path):
         f.attrs["format"] = "rvlp-store"
     r = run("grow", "--relax", str(p), "--mu", "2")
     assert r.returncode == 2 and "not an rvlp pack file" in r.stderr
+
+
+def test_checked_grow_reports_the_front_repair(tmp_path, capsys):
+    # test_checked.REPAIR_CASE through the command line: its front is repaired, nothing pruned
+    out = tmp_path / "pack.h5"
+    assert main(["grow", "--n", "800", "--width", "30", "--seed", "7", "--p-bridge", "0.47", "--admissible-mu", "1",
+                 "--check-moves", "--check-radius", "2", "--out", str(out), "--no-plot"]) == 0
+    text = capsys.readouterr().out
+    assert "front repair: " in text and "front repair: 0 disks" not in text
+    assert "after removing 0 disks" in text and "800 disks left" in text
+    with h5py.File(out) as f:
+        assert f["grown"].attrs["stat_front_disks_taken_back"] > 0 and f.attrs["param_repair_front"]
+    from rvlp_hpc.growth.store import read_pack
+    pk = read_pack(out)
+    pk = pk[0] if isinstance(pk, tuple) else pk
+    assert pk.params.repair_front and pk.params.check_radius == 2.0
+    # a pack file written before the front repair existed reads as grown without it
+    with h5py.File(out, "r+") as f:
+        del f.attrs["param_repair_front"]
+    pk = read_pack(out)
+    assert not (pk[0] if isinstance(pk, tuple) else pk).params.repair_front
