@@ -82,23 +82,15 @@ def rng_for(seed: int, *key: int) -> np.random.Generator:
 
 def grow(params: GrowthParams) -> Pack:
     """Grow ``params.n`` disks by n = 1 moves and n = 2 bridges, lowest open position first."""
-    rng = rng_for(params.seed, 6)
     t0 = time.perf_counter()
-    x, y, kind, s1, s2, mu, stats = grow_kernel(int(params.n), float(params.width),
-                                                float(params.p_bridge), float(params.mu_max),
-                                                float(params.kt_over_kn), int(params.max_tries), rng,
-                                                params.bridge_rule == "paper", float(params.n_min), None,
-                                                params.admissible_mu if params.check_moves else math.inf,
-                                                float(params.check_radius), int(params.move_tries))
-    if len(x) != params.n:
+    pack = _run_kernel(params, rng_for(params.seed, 6), None,
+                       params.admissible_mu if params.check_moves else math.inf, params.check_radius)
+    if pack.n != params.n:
         if params.check_moves:
-            raise UserError(f"the checked growth jammed after {len(x)} of {params.n} disks: every open position "
+            raise UserError(f"the checked growth jammed after {pack.n} of {params.n} disks: every open position "
                             f"fails the check at mu = {params.admissible_mu:g} (fewer bridges, a larger "
                             "admissible_mu, or no check_moves)")
-        raise RuntimeError(f"growth stopped after {len(x)} of {params.n} disks: no open position")  # pragma: no cover
-    pack = Pack(params=params, positions=np.column_stack([x, y]), kind=kind.astype(np.int8),
-                supports=np.column_stack([s1, s2]), mu_required=mu,
-                stats={k: int(v) for k, v in zip(STAT_NAMES, stats)})
+        raise RuntimeError(f"growth stopped after {pack.n} of {params.n} disks: no open position")  # pragma: no cover
     if params.check_moves and params.repair_front:
         pack = _repair_front(pack)
     if math.isfinite(params.admissible_mu):
@@ -112,6 +104,18 @@ def grow(params: GrowthParams) -> Pack:
         pack.stats.update(pruned_disks=int((~keep).sum()), prune_rounds=rounds)
     pack.wall_time = time.perf_counter() - t0
     return pack
+
+
+def _run_kernel(p: GrowthParams, rng, start, check_mu: float, check_radius: float) -> Pack:
+    """grow_kernel to p.n disks (from ``start``: a pack's arrays, or None for the empty floor), its
+    moves checked at check_mu (inf: unchecked) in windows of check_radius D."""
+    x, y, kind, s1, s2, mu, stats = grow_kernel(int(p.n), float(p.width), float(p.p_bridge), float(p.mu_max),
+                                                float(p.kt_over_kn), int(p.max_tries), rng, p.bridge_rule == "paper",
+                                                float(p.n_min), start, float(check_mu), float(check_radius),
+                                                int(p.move_tries))
+    return Pack(params=p, positions=np.column_stack([x, y]), kind=kind.astype(np.int8),
+                supports=np.column_stack([s1, s2]), mu_required=mu,
+                stats={k: int(v) for k, v in zip(STAT_NAMES, stats)})
 
 
 def _repair_front(pack: Pack) -> Pack:
@@ -135,14 +139,10 @@ def _repair_front(pack: Pack) -> Pack:
             break
         start = (pack.positions[:, 0].copy(), pack.positions[:, 1].copy(), pack.kind.copy(),
                  pack.supports[:, 0].copy(), pack.supports[:, 1].copy(), pack.mu_required.copy())
-        x, y, kind, s1, s2, mu_req, st = grow_kernel(int(p.n), float(p.width), float(p.p_bridge), float(p.mu_max),
-                                                     float(p.kt_over_kn), int(p.max_tries), rng_for(p.seed, 6, cycle + 1),
-                                                     p.bridge_rule == "paper", float(p.n_min), start, mu,
-                                                     2 * radius, int(p.move_tries))
+        grown = _run_kernel(p, rng_for(p.seed, 6, cycle + 1), start, mu, 2 * radius)
+        grown.stats = {k: pack.stats[k] + grown.stats[k] for k in STAT_NAMES}
+        pack = grown
         regrowths += 1
-        stats = {k: pack.stats[k] + int(v) for k, v in zip(STAT_NAMES, st)}
-        pack = Pack(params=p, positions=np.column_stack([x, y]), kind=kind.astype(np.int8),
-                    supports=np.column_stack([s1, s2]), mu_required=mu_req, stats=stats)
         if pack.n < p.n:
             break           # the regrowth jammed: the pack keeps fewer disks (as after a pruning)
     pack.stats.update(front_disks_taken_back=taken, front_regrowths=regrowths)

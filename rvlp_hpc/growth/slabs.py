@@ -163,7 +163,7 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
     last = int(slab.max()) if n else -1
     k = 0
     while k <= last:
-        k0, local = k, None
+        k0 = k
         while True:
             xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, slab, y, top, plan, k0, k, x,
                                                           objective, margin, solver, alive, calive, net)
@@ -171,24 +171,22 @@ def slab_pass(net, mu: float, plan: SlabPlan, *, objective: str = "load", residu
             merges += k0 < k
             if feasible or k0 == 0 or k - k0 >= plan.merge:
                 break
-            if partner is not None and plan.local and k0 == k and local is None:
+            if partner is not None and plan.local and k0 == k:
                 # pruning: free only the disks above near the unbalanced ones first (a small programme)
-                local = False
                 ws = _unbalanced(n, wd, sw, tails=True)
                 for radius in plan.local:
                     near = _near_above(net, slab, alive, k, ws, radius)
-                    xw_l, sw_l, feasible, s_l, var_l, wd_l = _solve_slabs(g, b, inc, slab, y, top, plan, k0, k, x,
-                                                                          objective, margin, solver, alive,
-                                                                          calive, net, near)
+                    xw, sw, feasible, s_k, var, wd = _solve_slabs(g, b, inc, slab, y, top, plan, k0, k, x,
+                                                                  objective, margin, solver, alive, calive,
+                                                                  net, near)
                     solved += 1
                     local_windows += 1
                     if feasible:
                         break
                 if feasible:
-                    xw, sw, s_k, var, wd, local = xw_l, sw_l, s_l, var_l, wd_l, True
                     local_rounds += 1
                     break
-                # ... and only then whole slabs above: a local window can miss loads that come from
+                # ... and only then whole slabs above (the merged window solved next replaces this one): a local window can miss loads that come from
                 # further off, and removing a disk the merged window balances starts a cascade
                 # (measured: 777 disks pruned from a W = 316.5 pack with one unbalanced disk; docs/growth.md)
             k0 -= 1
