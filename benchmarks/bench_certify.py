@@ -15,8 +15,10 @@ whole-pack programmes: admissibility at MU, the margin, and feasibility at 0.99 
 at the slab mu_min by construction).
 --prune-ab N W MU_G P_BRIDGE [local|merge ...]: the slab pruning at MU_G of one growth with the
 local windows (SlabPlan default) and with the merging of whole slabs, side by side: removals per CPU s.
---large-checked [--mu MU --mu-g G --p-bridge P] N ...: the same with every move checked at G
-(GrowthParams.check_moves; defaults 10, 5, 0.35), certified at MU.
+--large-checked [--mu MU --mu-g G --p-bridge P --width W --repair-every K --repair-depth D --save DIR] N ...:
+the same with every move checked at G (GrowthParams.check_moves; defaults 10, 5, 0.35), the front repaired
+during the growth every K disks, the top D D (GrowthParams.repair_every / repair_depth; 0: at the end only),
+pruned at --prune-mu (default G), certified at MU; --save DIR keeps the grown pack before the pruning (DIR/grown_*.npz) and reuses it.
 --large N ...: the stay-put pack at scale: growth at mu_max = 5 (p_bridge 0.35, W = round(sqrt N) + 0.5:
 a non-integer width, so that the floor row cannot close into a ring, docs/growth.md sixth pass), pruning
 to admissible at 5 slab by slab, and the certificate at mu = 10 (slabs), CPU time of each part; the
@@ -187,34 +189,58 @@ def check(path, mu):
               f"{os.getloadavg()[0]:.1f})", flush=True)
 
 
-def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35, checked=False):
+def large(sizes, mu=10.0, mu_g=5.0, p_bridge=0.35, checked=False, width=0.0, repair_every=0, repair_depth=0.0,
+          save="", prune_mu=0.0):
     """Growth + slab pruning + slab certificate of the stay-put pack, CPU time of each part.
-    ``checked``: the growth checks every move (GrowthParams.check_moves) and grow() prunes what the
-    checks missed; "growth CPU" is then the checked growth and "pruning CPU" that final pruning."""
+    ``checked``: the growth checks every move (GrowthParams.check_moves, its front repaired; with
+    ``repair_every`` also during the growth, the top ``repair_depth`` D) and the pruning removes what
+    the checks missed; "growth CPU" is then the checked growth and "pruning CPU" that final pruning.
+    ``width`` 0: round(sqrt N) + 0.5.  ``save``: the checked growth is written there (npz) before the
+    pruning, and read back instead of grown again if it exists with the same parameters.  ``prune_mu``
+    (checked only; 0: mu_g): the friction of the pruning, the moves still checked at mu_g."""
     import logging
     import os
 
+    import numpy as np
+
     from rvlp_hpc.growth import slabs
     from rvlp_hpc.growth.certify import prune_to_admissible
+    from rvlp_hpc.growth.pack import Pack, grow_unpruned, prune
     logging.basicConfig(level=logging.INFO, format="  %(message)s")     # the slab pruning's removals
-    print(f"machine: {platform.node()}; p_bridge {p_bridge:g}, grown at mu_max {mu_g:g}, pruned at {mu_g:g} "
+    print(f"machine: {platform.node()}; p_bridge {p_bridge:g}, grown at mu_max {mu_g:g}, pruned at {prune_mu or mu_g:g} "
           f"(slabs), certified at {mu:g} (slabs); CPU seconds\n")
     print("| N | W | growth CPU | pruned (rounds) | pruning CPU | slab plan | admissible | margin (mg) | mu_min | "
           "certificate CPU | total CPU | total wall | load |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
-        w = round(math.sqrt(n)) + 0.5
+        w = width or round(math.sqrt(n)) + 0.5
         t0 = time.perf_counter()
         plan = slabs.SlabPlan.auto(w)        # the certificate's; the pruning's as in grow()
         if checked:
-            pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g,
-                                             admissible_mu=mu_g, check_moves=True))
-            pruned, rounds, tp = pk.stats["pruned_disks"], pk.stats["prune_rounds"], 0.0
+            params = GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g, admissible_mu=prune_mu or mu_g,
+                                  check_moves=True, repair_every=repair_every, repair_depth=repair_depth,
+                                  check_mu=mu_g if prune_mu else 0.0)
+            path = save and f"{save}/grown_{n}_{w:g}_{mu_g:g}_{p_bridge:g}_{repair_every}_{repair_depth:g}.npz"
+            if path and os.path.exists(path):
+                z = np.load(path, allow_pickle=False)
+                pk = Pack(params=params, positions=z["positions"], kind=z["kind"], supports=z["supports"],
+                          mu_required=z["mu_required"], stats={k: int(v) for k, v in zip(z["stat_names"], z["stats"])})
+                tg = float(z["cpu"])
+                print(f"  read the grown pack from {path} (grown in {tg:.1f} s CPU)", flush=True)
+            else:
+                pk, tg = _cpu(grow_unpruned, params)
+                if path:
+                    np.savez(path, positions=pk.positions, kind=pk.kind, supports=pk.supports,
+                             mu_required=pk.mu_required, stat_names=np.array(list(pk.stats)),
+                             stats=np.array(list(pk.stats.values())), cpu=tg)
             print(f"  checked growth: {pk.stats['moves_rejected_by_check']} moves taken back, "
                   f"{pk.stats['positions_deferred']} positions deferred, "
                   f"{pk.stats['moves_kept_over_an_earlier_imbalance']} kept over an earlier imbalance; front: "
                   f"{pk.stats.get('front_disks_taken_back', 0)} disks taken back, "
-                  f"{pk.stats.get('front_regrowths', 0)} regrowths; {pruned} pruned", flush=True)
+                  f"{pk.stats.get('front_regrowths', 0)} regrowths, {pk.stats.get('repair_stages', 1)} repair stages "
+                  f"({tg:.1f} s CPU)", flush=True)
+            pk, tp = _cpu(prune, pk)
+            pruned, rounds = pk.stats["pruned_disks"], pk.stats["prune_rounds"]
         else:
             pk, tg = _cpu(grow, GrowthParams(n=n, width=w, seed=1, p_bridge=p_bridge, mu_max=mu_g))
             (keep, rounds), tp = _cpu(prune_to_admissible, pk.positions, w, mu_g, partner=pk.bridge_partner(),
@@ -279,9 +305,13 @@ def main():
         large([int(float(a)) for a in args[1:]])
         return
     if args[:1] == ["--large-checked"]:     # [--mu MU --mu-g G --p-bridge P] N ...: with check_moves
-        opts, rest = _leading_options(args[1:], {"--mu": 10.0, "--mu-g": 5.0, "--p-bridge": 0.35})
+        opts, rest = _leading_options(args[1:], {"--mu": 10.0, "--mu-g": 5.0, "--p-bridge": 0.35, "--width": 0.0,
+                                                 "--repair-every": 0, "--repair-depth": 0.0, "--save": "",
+                                                 "--prune-mu": 0.0})
         large([int(float(a)) for a in rest], mu=opts["--mu"], mu_g=opts["--mu-g"],
-              p_bridge=opts["--p-bridge"], checked=True)
+              p_bridge=opts["--p-bridge"], checked=True, width=opts["--width"],
+              repair_every=opts["--repair-every"], repair_depth=opts["--repair-depth"], save=opts["--save"],
+              prune_mu=opts["--prune-mu"])
         return
     if args[:1] == ["--series"]:
         series(args[1])

@@ -81,12 +81,31 @@ def front_unbalanced(positions, width: float, mu: float, depth: float) -> np.nda
     """Ids of the disks within ``depth`` D of the top that no forces with N >= 0, |T| <= mu N can
     balance, the disks in the 1 D below them fixed supports (one least-residual programme; the top
     region of a 10^5-disk pack, ~4700 disks at depth 16 D, in ~2 s CPU)."""
-    from rvlp_hpc.growth.certify import RESIDUAL_TOL, least_residual, unbalanced_disks
-
     p = np.asarray(positions, float)
     top = float(p[:, 1].max())
     sel = np.flatnonzero(p[:, 1] >= top - depth - 1.0)
-    free = p[sel, 1] >= top - depth
+    return _unbalanced_in(p, width, mu, sel, p[sel, 1] >= top - depth)
+
+
+def unbalanced_near(positions, width: float, mu: float, centres, radius: float, floor_y: float = -np.inf) -> np.ndarray:
+    """Ids of the disks within ``radius`` D of ``centres`` (points, periodic in x) and at y >= floor_y
+    that no admissible forces can balance, the disks within 1 D more held fixed.  Fixed disks carry
+    any force, so a disk named here is also unbalanced in any larger region around it
+    (front_unbalanced): the cheap programme of the take-back's inner loop (pack._take_back)."""
+    p = np.asarray(positions, float)
+    c = np.asarray(centres, float).reshape(-1, 2)
+    dx = np.abs(p[:, None, 0] - c[None, :, 0])
+    dx = np.minimum(dx, width - dx)
+    d = np.sqrt((dx * dx + (p[:, None, 1] - c[None, :, 1]) ** 2).min(axis=1))
+    sel = np.flatnonzero(d <= radius + 1.0)
+    return _unbalanced_in(p, width, mu, sel, (d[sel] <= radius) & (p[sel, 1] >= floor_y))
+
+
+def _unbalanced_in(p, width, mu, sel, free) -> np.ndarray:
+    """The least-residual programme of the disks ``sel`` (``free`` of them balanced, the others
+    fixed): ids of the free disks that need a residual force."""
+    from rvlp_hpc.growth.certify import RESIDUAL_TOL, least_residual, unbalanced_disks
+
     g, b = _window_programme(p[sel], free, width, mu)
     if g.shape[1] == 0:
         return sel[free]

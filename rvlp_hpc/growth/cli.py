@@ -34,6 +34,14 @@ def register(subparsers, name):
                    "at --admissible-mu, else it is taken back and drawn again (docs/growth.md; needs --admissible-mu)")
     g.add_argument("--check-radius", type=float, default=8.0, help="radius of a move's check (D, default 8)")
     g.add_argument("--move-tries", type=int, default=8, help="draws per position under --check-moves (default 8)")
+    g.add_argument("--repair-every", type=int, default=0,
+                   help="under --check-moves: also repair the front during the growth, every this many disks "
+                        "(0, the default: at the end only; for packs taller than ~100 D, docs/growth.md)")
+    g.add_argument("--check-mu", type=float, default=0.0,
+                   help="under --check-moves: friction the moves are checked at, <= --admissible-mu (a margin; "
+                        "default 0: --admissible-mu)")
+    g.add_argument("--repair-depth", type=float, default=0.0,
+                   help="D of the top region a front repair balances (default 0: 2 x --check-radius)")
     g.add_argument("--max-tries", type=int, default=50, help="bridge attempts per move (default 50)")
     g.add_argument("--n-min", type=float, default=0.0,
                    help="smallest normal force (mg) a bridge contact may carry (default 0)")
@@ -92,7 +100,8 @@ def run_grow(args) -> int:
     params = GrowthParams(n=args.n, width=args.width, p_bridge=args.p_bridge, mu_max=mu_max,
                           max_tries=args.max_tries, seed=args.seed,
                           bridge_rule=args.bridge_rule, n_min=args.n_min, admissible_mu=args.admissible_mu,
-                          check_moves=args.check_moves, check_radius=args.check_radius, move_tries=args.move_tries)
+                          check_moves=args.check_moves, check_radius=args.check_radius, move_tries=args.move_tries,
+                          repair_every=args.repair_every, repair_depth=args.repair_depth, check_mu=args.check_mu)
     band = Band(floor_margin=args.floor_margin, top_margin=args.top_margin)
     # positions, kind, supports, mu_required: ~50 B per disk
     check_output(args.out, "--out", overwrite=args.force, size=64 * 1024 + 64 * params.n)
@@ -114,7 +123,8 @@ def run_grow(args) -> int:
               f"{pack.stats['positions_deferred']} positions deferred, "
               f"{pack.stats['moves_kept_over_an_earlier_imbalance']} kept over an earlier imbalance")
     if "front_disks_taken_back" in pack.stats:
-        print(f"front repair: {pack.stats['front_disks_taken_back']} disks taken back, "
+        stages = f" in {pack.stats['repair_stages']} stages" if "repair_stages" in pack.stats else ""
+        print(f"front repair{stages}: {pack.stats['front_disks_taken_back']} disks taken back, "
               f"{pack.stats['front_regrowths']} regrowths")
     if "pruned_disks" in pack.stats:
         print(f"admissible at mu = {params.admissible_mu:g} after removing {pack.stats['pruned_disks']} disks "

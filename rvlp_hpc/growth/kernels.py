@@ -182,12 +182,16 @@ def move_balanced(x, y, lo, hi, head, nxt, ncx, ncy, cw, width, radius, mu, list
 # --- the growth -------------------------------------------------------------------------------
 @njit(cache=True)
 def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_rule=False,
-                n_min=0.0, start=None, check_mu=np.inf, check_radius=4.0, move_tries=1):
+                n_min=0.0, start=None, check_mu=np.inf, check_radius=4.0, move_tries=1,
+                resume_above=-np.inf):
     """Grow a pack of n disks.  Returns (x, y, kind, support1, support2, mu_req, stats).
 
     ``start``: None (an empty floor) or (x, y, kind, support1, support2, mu_req) of a pack to grow
     on (n0 >= 1 disks, kept as they are; growth resumes from every open position they offer: the
-    same candidate set the uninterrupted growth would hold, up to ties in height).
+    same candidate set the uninterrupted growth would hold, up to ties in height).  ``resume_above``:
+    only positions at y >= resume_above are offered (the repair's regrowth fills its holes and the
+    front, not the pockets deep in the pack that the checked growth passed over, each of which would
+    cost move_tries checks again).
 
     ``check_mu`` < inf: every move is checked as soon as it is made -- the balance of the disks
     within ``check_radius`` D of its new disks at friction check_mu, the disks around them fixed
@@ -299,6 +303,8 @@ def grow_kernel(n, width, p_bridge, mu_max, kt_over_kn, max_tries, rng, paper_ru
                     py = my + sgn * hh * ey
                     if j == FLOOR:
                         py = 0.5
+                    if py < resume_above:
+                        continue
                     if overlaps_any(px, py, x, y, head, nxt, ncx, ncy, cw, width):
                         continue
                     if j == FLOOR:

@@ -6,6 +6,7 @@
 """
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -18,6 +19,7 @@ from rvlp_hpc.growth.kernels import (FLOOR, KIND_ALPHA, KIND_BETA, KIND_FIRST, K
 from rvlp_hpc.growth.params import Band, GrowthParams
 from rvlp_hpc.storeformat import phi_h2y
 
+log = logging.getLogger("rvlp_hpc.growth.pack")     # growth progress: one line per repair stage (INFO)
 KIND_NAMES = {KIND_FIRST: "first", KIND_SINGLE: "single", KIND_ALPHA: "alpha", KIND_BETA: "beta"}
 STAT_NAMES = ("moves_single", "bridges", "bridge_attempts", "rejected_alpha_overlap",
               "rejected_no_beta_position", "rejected_unstable", "candidates_created",
@@ -81,72 +83,181 @@ def rng_for(seed: int, *key: int) -> np.random.Generator:
 
 
 def grow(params: GrowthParams) -> Pack:
-    """Grow ``params.n`` disks by n = 1 moves and n = 2 bridges, lowest open position first."""
+    """Grow ``params.n`` disks by n = 1 moves and n = 2 bridges, lowest open position first; with a
+    finite admissible_mu, then prune what is not admissible (grow_unpruned, then prune)."""
     t0 = time.perf_counter()
-    pack = _run_kernel(params, rng_for(params.seed, 6), None,
-                       params.admissible_mu if params.check_moves else math.inf, params.check_radius)
-    if pack.n != params.n:
-        if params.check_moves:
-            raise UserError(f"the checked growth jammed after {pack.n} of {params.n} disks: every open position "
-                            f"fails the check at mu = {params.admissible_mu:g} (fewer bridges, a larger "
-                            "admissible_mu, or no check_moves)")
-        raise RuntimeError(f"growth stopped after {pack.n} of {params.n} disks: no open position")  # pragma: no cover
-    if params.check_moves and params.repair_front:
-        pack = _repair_front(pack)
+    pack = grow_unpruned(params)
     if math.isfinite(params.admissible_mu):
-        from rvlp_hpc.growth.certify import WHOLE_PACK_MAX, prune_to_admissible
-        from rvlp_hpc.growth.slabs import PRUNE_SLAB_DISKS, SlabPlan
-        # large packs are checked slab by slab (linear cost; the pack left is admissible either way)
-        plan = SlabPlan.auto(pack.width, PRUNE_SLAB_DISKS) if pack.n > WHOLE_PACK_MAX else None
-        keep, rounds = prune_to_admissible(pack.positions, pack.width, params.admissible_mu,
-                                           partner=pack.bridge_partner(), plan=plan)
-        pack = pack.subset(keep)
-        pack.stats.update(pruned_disks=int((~keep).sum()), prune_rounds=rounds)
+        pack = prune(pack)
     pack.wall_time = time.perf_counter() - t0
     return pack
 
 
-def _run_kernel(p: GrowthParams, rng, start, check_mu: float, check_radius: float) -> Pack:
-    """grow_kernel to p.n disks (from ``start``: a pack's arrays, or None for the empty floor), its
-    moves checked at check_mu (inf: unchecked) in windows of check_radius D."""
-    x, y, kind, s1, s2, mu, stats = grow_kernel(int(p.n), float(p.width), float(p.p_bridge), float(p.mu_max),
-                                                float(p.kt_over_kn), int(p.max_tries), rng, p.bridge_rule == "paper",
-                                                float(p.n_min), start, float(check_mu), float(check_radius),
-                                                int(p.move_tries))
+def grow_unpruned(params: GrowthParams) -> Pack:
+    """The growth (checked, and its front repaired, as params ask) without the final pruning."""
+    t0 = time.perf_counter()
+    p = params
+    check_mu = p.move_check_mu if p.check_moves else math.inf
+    rng = rng_for(p.seed, 6)
+    stage = p.repair_every if p.repair_every else p.n
+    pack, stage_no, taken, regrowths = None, 0, 0, 0
+    while True:
+        n_next = min(p.n, (pack.n if pack is not None else 0) + stage)
+        grown = _run_kernel(p, rng, _arrays(pack) if pack is not None else None, check_mu, p.check_radius, n=n_next)
+        if pack is not None:
+            grown.stats = {k: pack.stats[k] + grown.stats[k] for k in STAT_NAMES}
+        pack = grown
+        if pack.n != n_next:
+            if p.check_moves:
+                raise UserError(f"the checked growth jammed after {pack.n} of {p.n} disks: every open position "
+                                f"fails the check at mu = {p.move_check_mu:g} (fewer bridges, a larger "
+                                "admissible_mu, or no check_moves)")
+            raise RuntimeError(f"growth stopped after {pack.n} of {p.n} disks: no open position")  # pragma: no cover
+        if p.check_moves and p.repair_front:
+            if n_next < p.n:
+                # during the growth only take back: the next stage fills the holes first (lowest open
+                # position first) with the growth's own windows, and its repair checks them again
+                pack, t, _ = _take_back(pack, p.repair_depth or 2 * p.check_radius)
+                r = 0
+            else:
+                pack, t, r = _repair_front(pack, n_next, stage_no)
+            taken, regrowths = taken + t, regrowths + r
+            if p.repair_every:
+                log.info("stage %d: %d disks, top %.1f D; repair took back %d disks (%d regrowths); %.0f s",
+                         stage_no + 1, pack.n, float(pack.positions[:, 1].max()), t, r, time.perf_counter() - t0)
+            if n_next == p.n and pack.n < n_next:
+                break       # the last regrowth jammed: the pack keeps fewer disks (as after a pruning)
+        if n_next == p.n:
+            break
+        stage_no += 1
+    if p.check_moves and p.repair_front:
+        pack.stats.update(front_disks_taken_back=taken, front_regrowths=regrowths)
+        if p.repair_every:
+            pack.stats.update(repair_stages=stage_no + 1)
+    pack.wall_time = time.perf_counter() - t0
+    return pack
+
+
+def prune(pack: Pack) -> Pack:
+    """The pack made admissible at params.admissible_mu: the disks (whole bridges) the programme cannot
+    balance removed (certify.prune_to_admissible; slab by slab above certify.WHOLE_PACK_MAX disks)."""
+    from rvlp_hpc.growth.certify import WHOLE_PACK_MAX, prune_to_admissible
+    from rvlp_hpc.growth.slabs import PRUNE_SLAB_DISKS, SlabPlan
+    # large packs are checked slab by slab (linear cost; the pack left is admissible either way)
+    plan = SlabPlan.auto(pack.width, PRUNE_SLAB_DISKS) if pack.n > WHOLE_PACK_MAX else None
+    keep, rounds = prune_to_admissible(pack.positions, pack.width, pack.params.admissible_mu,
+                                       partner=pack.bridge_partner(), plan=plan)
+    out = pack.subset(keep)
+    out.stats.update(pruned_disks=int((~keep).sum()), prune_rounds=rounds)
+    return out
+
+
+def _arrays(pack: Pack):
+    """The kernel's ``start``: copies of a pack's arrays."""
+    return (pack.positions[:, 0].copy(), pack.positions[:, 1].copy(), pack.kind.copy(),
+            pack.supports[:, 0].copy(), pack.supports[:, 1].copy(), pack.mu_required.copy())
+
+
+def _run_kernel(p: GrowthParams, rng, start, check_mu: float, check_radius: float, n: int | None = None,
+                resume_above: float = -math.inf) -> Pack:
+    """grow_kernel to n (default p.n) disks (from ``start``: a pack's arrays, or None for the empty
+    floor, offering only positions at y >= resume_above), its moves checked at check_mu (inf:
+    unchecked) in windows of check_radius D."""
+    x, y, kind, s1, s2, mu, stats = grow_kernel(int(p.n if n is None else n), float(p.width), float(p.p_bridge),
+                                                float(p.mu_max), float(p.kt_over_kn), int(p.max_tries), rng,
+                                                p.bridge_rule == "paper", float(p.n_min), start, float(check_mu),
+                                                float(check_radius), int(p.move_tries), float(resume_above))
     return Pack(params=p, positions=np.column_stack([x, y]), kind=kind.astype(np.int8),
                 supports=np.column_stack([s1, s2]), mu_required=mu,
                 stats={k: int(v) for k, v in zip(STAT_NAMES, stats)})
 
 
-def _repair_front(pack: Pack) -> Pack:
-    """GrowthParams.repair_front: take back the latest moves near the unbalanced disks of the top
-    2 check_radius D until it balances, grow the pack back to n with windows twice as wide, and
-    again, up to checked.FRONT_CYCLES times (stats: front_disks_taken_back, front_regrowths)."""
-    from rvlp_hpc.growth.checked import FRONT_CYCLES, front_unbalanced, latest_near
+def resting_on(supports: np.ndarray, drop) -> np.ndarray:
+    """Mask: the disks of ``drop`` and every disk placed (transitively) on one of them -- the disks
+    whose placement supports (``supports``: the kernel's two ids per disk) lead down to a dropped
+    disk.  Supports are older disks, except within a bridge (alpha and beta are placed against each
+    other), so only the disks from the one before the first dropped one on can join."""
+    out = np.zeros(len(supports), bool)
+    out[np.asarray(drop, np.int64)] = True
+    if not out.any():
+        return out
+    first = max(0, int(np.flatnonzero(out)[0]) - 1)
+    s = supports[first:]
+    real = s >= 0
+    sidx = np.where(real, s, 0)
+    while True:     # settles within the longest support chain
+        hit = out[first:] | (real & out[sidx]).any(axis=1)
+        if np.array_equal(hit, out[first:]):
+            return out
+        out[first:] = hit
+
+
+def _take_back(pack: Pack, depth: float):
+    """Take back the latest move near each group of unbalanced disks of the top ``depth`` D
+    (checked.front_unbalanced, latest_near), with every disk placed on it and whole bridges, until
+    that region balances.  Between two programmes of the whole region, the disks around what was
+    taken back are checked alone (checked.unbalanced_near, ~100 times smaller; measured: a deep
+    imbalance at W 316.5 took ~45 rounds of 1-2 disks each, 4.7 s per whole-region programme).
+    Returns (pack, disks taken back, lowest y taken back or inf)."""
+    from rvlp_hpc.growth.checked import front_unbalanced, latest_near, unbalanced_near
 
     p = pack.params
-    radius, mu = float(p.check_radius), float(p.admissible_mu)
+    mu, radius = p.move_check_mu, p.check_radius
+    taken, lowest, rounds, whole = 0, math.inf, 0, 0
+    c0 = time.process_time()
+    floor_y = float(pack.positions[:, 1].max()) - depth
+    bad = front_unbalanced(pack.positions, pack.width, mu, depth)
+    whole += 1
+    while bad.size:
+        out = resting_on(pack.supports, latest_near(pack.positions, pack.width, bad, radius))
+        mate = pack.bridge_partner()
+        while True:      # whole bridges, and what rests on a partner
+            more = out.copy()
+            more[mate[out & (mate >= 0)]] = True
+            if np.array_equal(more, out):
+                break
+            out = resting_on(pack.supports, np.flatnonzero(more))
+        taken += int(out.sum())
+        rounds += 1
+        lowest = min(lowest, float(pack.positions[out, 1].min()))
+        centres = np.vstack([pack.positions[bad], pack.positions[out]])
+        pack = pack.subset(~out)
+        bad = unbalanced_near(pack.positions, pack.width, mu, centres, 2 * radius, floor_y)
+        if bad.size == 0:      # balanced around it: the whole region decides
+            bad = front_unbalanced(pack.positions, pack.width, mu, depth)
+            whole += 1
+    if taken:
+        log.info("take-back (top %g D): %d disks in %d rounds, %d whole-region programmes, %.1f s CPU",
+                 depth, taken, rounds, whole, time.process_time() - c0)
+    return pack, taken, lowest
+
+
+def _repair_front(pack: Pack, n_target: int, stage_no: int = 0):
+    """GrowthParams.repair_front at the end of the growth: take back (_take_back) in the top
+    repair_depth D (2 check_radius by default), grow the pack back to n_target with windows of
+    2 check_radius, and again, up to checked.FRONT_CYCLES times.  Returns (pack, disks taken back,
+    regrowths)."""
+    from rvlp_hpc.growth.checked import FRONT_CYCLES
+
+    p = pack.params
+    radius = float(p.check_radius)
+    depth = float(p.repair_depth) or 2 * radius
     taken = regrowths = 0
     for cycle in range(FRONT_CYCLES):
-        while (bad := front_unbalanced(pack.positions, pack.width, mu, 2 * radius)).size:
-            drop = latest_near(pack.positions, pack.width, bad, radius)
-            mate = pack.bridge_partner()[drop]
-            keep = np.ones(pack.n, bool)
-            keep[drop], keep[mate[mate >= 0]] = False, False
-            taken += int((~keep).sum())
-            pack = pack.subset(keep)
-        if pack.n == p.n or taken == 0:
+        pack, t, lowest = _take_back(pack, depth)
+        taken += t
+        if pack.n == n_target or taken == 0:
             break
-        start = (pack.positions[:, 0].copy(), pack.positions[:, 1].copy(), pack.kind.copy(),
-                 pack.supports[:, 0].copy(), pack.supports[:, 1].copy(), pack.mu_required.copy())
-        grown = _run_kernel(p, rng_for(p.seed, 6, cycle + 1), start, mu, 2 * radius)
+        key = (6, cycle + 1) + ((stage_no,) if stage_no else ())
+        # positions from 1 D under the lowest disk taken back up: its hole, and the front
+        grown = _run_kernel(p, rng_for(p.seed, *key), _arrays(pack), p.move_check_mu, 2 * radius, n=n_target,
+                            resume_above=lowest - 1.0 if math.isfinite(lowest) else -math.inf)
         grown.stats = {k: pack.stats[k] + grown.stats[k] for k in STAT_NAMES}
         pack = grown
         regrowths += 1
-        if pack.n < p.n:
+        if pack.n < n_target:
             break           # the regrowth jammed: the pack keeps fewer disks (as after a pruning)
-    pack.stats.update(front_disks_taken_back=taken, front_regrowths=regrowths)
-    return pack
+    return pack, taken, regrowths
 
 
 # --- the measuring band ---------------------------------------------------------------------------

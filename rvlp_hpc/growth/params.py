@@ -59,6 +59,17 @@ class GrowthParams:
                below fixed); the latest moves near a disk that does not are taken back and the holes
                grown again with windows of 2 check_radius (checked.front_unbalanced; docs/growth.md,
                ninth pass).  False: the growth before that pass.
+    repair_every  with repair_front: also repair during the growth, after every ``repair_every``
+               disks (the kernel resumed in stages), the top ``repair_depth`` D; an imbalance that
+               forms below the front of a tall pack (measured at W 316.5: 21-153 D under the top of
+               10^5 disks, docs/growth.md, tenth pass) is taken back while few disks rest on it.
+               0: only at the end (the growth before the tenth pass).
+    repair_depth  D of the top region a repair balances; 0: 2 check_radius.
+    check_mu   friction the moves and the front repairs are checked at (0: admissible_mu); below
+               admissible_mu it is a margin: the pack is grown balanced at check_mu and pruned at
+               admissible_mu.  In a tall pack the growing load leaves tiny imbalances deep under the
+               front that no bounded repair sees (0.026 mg, 111 D under the top of 10^5 disks checked at
+               1; docs/growth.md, tenth pass), and pruning there at the check's own friction cascades.
     """
 
     n: int = 5000
@@ -75,6 +86,9 @@ class GrowthParams:
     check_radius: float = 8.0
     move_tries: int = 8
     repair_front: bool = True
+    repair_every: int = 0
+    repair_depth: float = 0.0
+    check_mu: float = 0.0
 
     def __post_init__(self):
         _number("n", self.n, integer=True)
@@ -121,6 +135,20 @@ class GrowthParams:
         if not isinstance(self.repair_front, (bool, np.bool_)):
             raise UserError(f"repair_front must be true or false, got {self.repair_front!r}")
         object.__setattr__(self, "repair_front", bool(self.repair_front))
+        _number("repair_every", self.repair_every, integer=True)
+        if self.repair_every < 0:
+            raise UserError(f"repair_every must be >= 0 disks (0: repair the front at the end only), "
+                            f"got {self.repair_every!r}")
+        if self.repair_every and not (self.check_moves and self.repair_front):
+            raise UserError("repair_every needs check_moves and repair_front (it repairs the checked growth's front)")
+        object.__setattr__(self, "repair_every", int(self.repair_every))
+        _number("repair_depth", self.repair_depth)
+        if not (self.repair_depth == 0 or 1 <= self.repair_depth <= 1000):
+            raise UserError(f"repair_depth must be 0 (2 check_radius) or in [1, 1000] D, got {self.repair_depth!r}")
+        _number("check_mu", self.check_mu)
+        if self.check_mu != 0 and not (self.check_moves and 0 < self.check_mu <= self.admissible_mu):
+            raise UserError(f"check_mu must be 0 (admissible_mu) or in (0, admissible_mu = {self.admissible_mu:g}] "
+                            f"with check_moves, got {self.check_mu!r}")
         _number("check_radius", self.check_radius)
         if not 1 <= self.check_radius <= 100:
             raise UserError(f"check_radius must be in [1, 100] D, got {self.check_radius!r}")
@@ -128,8 +156,14 @@ class GrowthParams:
         if self.move_tries < 1:
             raise UserError(f"move_tries must be >= 1, got {self.move_tries!r}")
         object.__setattr__(self, "move_tries", int(self.move_tries))
-        for name in ("width", "p_bridge", "mu_max", "kt_over_kn", "n_min", "admissible_mu", "check_radius"):
+        for name in ("width", "p_bridge", "mu_max", "kt_over_kn", "n_min", "admissible_mu", "check_radius",
+                     "repair_depth", "check_mu"):
             object.__setattr__(self, name, float(getattr(self, name)))
+
+    @property
+    def move_check_mu(self) -> float:
+        """The friction the checked growth balances its moves and repairs at."""
+        return self.check_mu or self.admissible_mu
 
     def as_attrs(self) -> dict:
         return asdict(self)

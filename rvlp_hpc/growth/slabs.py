@@ -313,8 +313,21 @@ def _solve_window(gw, bw, objective, floor, solver):
     xr, sw = least_residual(gw, bw, solver, force_cost=RESIDUAL_FORCE_COST)
     # balanced iff every disk is, to the solver's accuracy: a window of ~3000 disks whose least-load
     # programme stopped short ("almost") leaves a residual spread thin over many disks (measured:
-    # 8.8e-5 mg in total, no disk above 1e-6 mg, on a 10^4-disk pack admissible at 5 and at 10)
-    return xr, sw, bool(sw.max(initial=0.0) <= RESIDUAL_TOL), math.nan
+    # 8.8e-5 mg in total, no disk above 1e-6 mg, on a 10^4-disk pack admissible at 5 and at 10).
+    # That accuracy is relative to the loads the window carries (window_tolerance)
+    if sw.max(initial=0.0) <= window_tolerance(bw):
+        return xr, np.zeros_like(sw), True, math.nan
+    return xr, sw, False, math.nan
+
+
+def window_tolerance(bw) -> float:
+    """Largest slack per disk that counts as balanced in a window with right-hand side ``bw`` (its
+    disks' weights less the loads from above): RESIDUAL_TOL per mg of the largest load.  An interior
+    point meets its tolerances relative to the programme's magnitudes, and 300 D under the top of a
+    10^5-disk pack the loads are ~300 mg: there the least residual of windows that balance left
+    2.4e-5 mg on 4 disks (6e-6 mg each, 2e-8 of the load), while a real imbalance 111 D under the top
+    of the same pack at mu 1 needs 0.026 mg (docs/growth.md, tenth pass)."""
+    return RESIDUAL_TOL * max(1.0, float(np.abs(np.asarray(bw, float)).max(initial=0.0)))
 
 
 def _least_load(gw, bw, floor, solver):

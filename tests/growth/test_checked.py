@@ -9,9 +9,9 @@ import pytest
 from rvlp_hpc.errors import UserError
 from rvlp_hpc.growth import GrowthParams, grow
 from rvlp_hpc.growth.certify import admissible, contact_network, without_closed_rows
-from rvlp_hpc.growth.checked import front_unbalanced, latest_near, window_balanced
+from rvlp_hpc.growth.checked import front_unbalanced, latest_near, unbalanced_near, window_balanced
 from rvlp_hpc.growth.kernels import FLOOR, grow_kernel
-from rvlp_hpc.growth.pack import rng_for, surface_profile
+from rvlp_hpc.growth.pack import resting_on, rng_for, surface_profile
 from rvlp_hpc.growth.statics import bridge_required_mu
 
 
@@ -139,6 +139,26 @@ def test_check_parameters_are_validated():
         GrowthParams(admissible_mu=1.0, check_moves="yes")
     with pytest.raises(UserError, match="repair_front must be"):
         GrowthParams(admissible_mu=1.0, check_moves=True, repair_front=1)
+    with pytest.raises(UserError, match="repair_every must be >= 0"):
+        GrowthParams(admissible_mu=1.0, check_moves=True, repair_every=-1)
+    with pytest.raises(UserError, match="repair_every must be an integer"):
+        GrowthParams(admissible_mu=1.0, check_moves=True, repair_every=2.5)
+    with pytest.raises(UserError, match="repair_every needs check_moves and repair_front"):
+        GrowthParams(admissible_mu=1.0, repair_every=100)
+    with pytest.raises(UserError, match="repair_every needs check_moves and repair_front"):
+        GrowthParams(admissible_mu=1.0, check_moves=True, repair_front=False, repair_every=100)
+    with pytest.raises(UserError, match="repair_depth must be"):
+        GrowthParams(admissible_mu=1.0, check_moves=True, repair_depth=0.5)
+    with pytest.raises(UserError, match="repair_depth must be finite"):
+        GrowthParams(admissible_mu=1.0, check_moves=True, repair_depth=math.inf)
+    with pytest.raises(UserError, match="check_mu must be 0"):
+        GrowthParams(admissible_mu=1.0, check_moves=True, check_mu=2.0)      # above admissible_mu
+    with pytest.raises(UserError, match="check_mu must be 0"):
+        GrowthParams(admissible_mu=1.0, check_mu=0.5)                        # without check_moves
+    with pytest.raises(UserError, match="check_mu must be 0"):
+        GrowthParams(admissible_mu=1.0, check_moves=True, check_mu=-1.0)
+    assert GrowthParams(admissible_mu=2.0, check_moves=True).move_check_mu == 2.0
+    assert GrowthParams(admissible_mu=2.0, check_moves=True, check_mu=1.0).move_check_mu == 1.0
 
 
 # --- the front at the end of the growth (checked.front_unbalanced, GrowthParams.repair_front) -------
@@ -165,6 +185,18 @@ def test_the_front_programme_names_the_disk_the_whole_pack_programme_names():
     assert front_unbalanced(low, 20.0, 1.0, 5.0).tolist() == [len(p)]
 
 
+def test_the_programme_around_points_names_the_unbalanced_disk_only_within_its_radius():
+    p = _columns()
+    bad = p[-1] + [math.sin(math.radians(75)), math.cos(math.radians(75))]
+    q = np.vstack([p, bad])
+    assert unbalanced_near(q, 20.0, 1.0, bad, 2.0).tolist() == [len(p)]
+    assert unbalanced_near(q, 20.0, 1.0, [bad, p[0]], 2.0).tolist() == [len(p)]
+    assert unbalanced_near(q, 20.0, 1.0, p[0], 3.0).size == 0              # far from it
+    assert unbalanced_near(q, 20.0, 1.0, bad + [20.0, 0.0], 2.0).tolist() == [len(p)]   # periodic in x
+    assert unbalanced_near(q, 20.0, 1.0, bad, 2.0, floor_y=bad[1] + 0.1).size == 0     # below floor_y: fixed
+    assert unbalanced_near(p, 20.0, 1.0, p[-1], 4.0).size == 0
+
+
 def test_latest_near_against_brute_force():
     rng = np.random.default_rng(3)
     w, radius = 30.0, 2.5
@@ -183,6 +215,31 @@ def test_latest_near_against_brute_force():
     assert latest_near(p, w, bad, radius).tolist() == want
 
 
+def test_resting_on_against_brute_force():
+    # every disk whose placement supports lead down (transitively) to a dropped disk, by recursion
+    pk = grow(GrowthParams(n=500, width=15.5, seed=3, p_bridge=0.5))
+    sup = pk.supports
+    drop = [40, 41, 300]
+
+    # breadth-first search over "k was placed against s" from the dropped disks (a bridge's alpha
+    # and beta are placed against each other: the graph has 2-cycles)
+    above = {}
+    for k in range(pk.n):
+        for s in sup[k]:
+            if s >= 0:
+                above.setdefault(int(s), []).append(k)
+    seen, todo = set(drop), list(drop)
+    while todo:
+        for k in above.get(todo.pop(), []):
+            if k not in seen:
+                seen.add(k)
+                todo.append(k)
+    want = sorted(seen)
+    got = np.flatnonzero(resting_on(sup, drop)).tolist()
+    assert got == want and len(want) > 3 * len(drop)      # the disks above come with them
+    assert not resting_on(sup, []).any()
+
+
 # measured (docs/growth.md, ninth pass): this growth (check_radius 2 D, so its windows miss loads
 # often) ends with unbalanced disks in its top 4 D; the pruning after it removed 38 of 800 disks
 REPAIR_CASE = dict(n=800, width=30.0, seed=7, p_bridge=0.47, mu_max=1.0, admissible_mu=1.0, check_moves=True,
@@ -199,3 +256,42 @@ def test_the_front_repair_takes_back_and_regrows_instead_of_pruning():
     assert admissible(without_closed_rows(contact_network(rep.positions, 30.0)), 1.0).feasible
     _assert_valid_pack(rep.positions[:, 0], rep.positions[:, 1], rep.supports[:, 0], rep.supports[:, 1], 30.0)
     assert _digest(grow(GrowthParams(**REPAIR_CASE))) == _digest(rep)      # deterministic
+
+
+# measured (docs/growth.md, tenth pass): this growth leaves unbalanced disks 8-9 D under its top, below the
+# 4 D the front repair at the end balances (so it takes back nothing); the pruning then removes 285 disks
+REPAIR_DEEP_CASE = dict(n=1500, width=30.5, seed=2, p_bridge=0.47, mu_max=1.0, admissible_mu=1.0, check_moves=True,
+                        check_radius=2.0)
+
+
+def test_repairs_during_the_growth_take_back_what_forms_below_the_front():
+    from rvlp_hpc.growth.pack import grow_unpruned, prune
+
+    w = REPAIR_DEEP_CASE["width"]
+    end_only = grow_unpruned(GrowthParams(**REPAIR_DEEP_CASE))
+    assert end_only.stats["front_disks_taken_back"] == 0
+    a = admissible(without_closed_rows(contact_network(end_only.positions, w)), 1.0)
+    depth = end_only.positions[:, 1].max() - end_only.positions[a.unbalanced, 1]
+    assert not a.feasible and depth.max() > 2 * REPAIR_DEEP_CASE["check_radius"] + 1
+    assert prune(end_only).stats["pruned_disks"] > 100
+    staged = GrowthParams(**REPAIR_DEEP_CASE, repair_every=300, repair_depth=12.0)
+    rep = grow(staged)
+    # 5 stages of 300, and one more for the disks taken back before the last
+    assert rep.stats["repair_stages"] >= 5 and rep.stats["front_disks_taken_back"] > 0
+    assert rep.stats["pruned_disks"] == 0 and rep.n == 1500
+    assert admissible(without_closed_rows(contact_network(rep.positions, w)), 1.0).feasible
+    _assert_valid_pack(rep.positions[:, 0], rep.positions[:, 1], rep.supports[:, 0], rep.supports[:, 1], w)
+    assert _digest(grow(staged)) == _digest(rep)      # deterministic
+
+
+def test_check_mu_checks_the_growth_at_its_own_friction_and_prunes_at_admissible_mu():
+    # the deep case checked at 1 and pruned at 2: the same growth as checked and pruned at 1, bit for
+    # bit, and its imbalances at 1 (285 disks pruned there) are balanced at 2
+    from rvlp_hpc.growth.pack import grow_unpruned
+
+    at1 = grow_unpruned(GrowthParams(**REPAIR_DEEP_CASE))
+    kw = dict(REPAIR_DEEP_CASE, admissible_mu=2.0, check_mu=1.0)
+    assert _digest(grow_unpruned(GrowthParams(**kw))) == _digest(at1)
+    pk = grow(GrowthParams(**kw))
+    assert pk.stats["pruned_disks"] == 0 and pk.n == 1500
+    assert admissible(without_closed_rows(contact_network(pk.positions, REPAIR_DEEP_CASE["width"])), 2.0).feasible

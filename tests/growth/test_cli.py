@@ -118,3 +118,18 @@ def test_checked_grow_reports_the_front_repair(tmp_path, capsys):
         del f.attrs["param_repair_front"]
     pk = read_pack(out)
     assert not (pk[0] if isinstance(pk, tuple) else pk).params.repair_front
+
+
+def test_grow_repairs_in_stages_and_refuses_a_staged_repair_without_checked_moves(tmp_path, capsys):
+    out = tmp_path / "staged.h5"
+    assert main(["grow", "--n", "300", "--width", "12.5", "--seed", "4", "--p-bridge", "0.47", "--admissible-mu", "1",
+                 "--check-moves", "--check-radius", "2", "--repair-every", "100", "--repair-depth", "6",
+                 "--out", str(out), "--no-plot"]) == 0
+    assert "front repair in 3 stages: " in capsys.readouterr().out
+    with h5py.File(out) as f:
+        assert f.attrs["param_repair_every"] == 100 and f.attrs["param_repair_depth"] == 6.0
+        assert f["grown"].attrs["stat_repair_stages"] == 3
+    r = run("grow", "--n", "300", "--width", "12.5", "--admissible-mu", "1", "--repair-every", "100",
+            "--out", str(tmp_path / "x.h5"))
+    assert r.returncode == 2 and "repair_every needs check_moves" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x.h5").exists()

@@ -188,3 +188,15 @@ def test_the_slab_pruning_merges_before_it_removes_from_a_whole_admissible_pack(
     res = slabs.slab_pass(net, 1.0, slabs.SlabPlan(2.0, 1.0, local=(2.0,)), partner=pk.bridge_partner())
     assert not res.removed.any() and res.feasible
     assert res.local_windows > 0 and res.merges > 0      # the local windows failed somewhere; merging resolved it
+
+
+def test_the_window_tolerance_scales_with_the_loads_the_window_carries():
+    from rvlp_hpc.growth.certify import RESIDUAL_TOL
+    from rvlp_hpc.growth.slabs import window_tolerance
+    # a window at the top (weights only, 1 mg each): the absolute tolerance
+    assert window_tolerance(np.array([0.0, -1.0, 0.0, 0.0, -1.0, 0.0])) == RESIDUAL_TOL
+    assert window_tolerance(np.zeros(0)) == RESIDUAL_TOL
+    # 300 D down (docs/growth.md, tenth pass): loads of ~300 mg; the solver's 6e-6 mg per disk passes,
+    # the real 0.026 mg imbalance does not
+    tol = window_tolerance(np.array([-1.0, 250.0, -300.0]))
+    assert tol == pytest.approx(300 * RESIDUAL_TOL) and 6e-6 < tol < 0.026
