@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 import traceback
 
 from rvlp_hpc.errors import UserError
+
+BAD_JOB_EXIT_DELAY = 3.0     # s: the other ranks' wait on a bad job file (cmd_run)
 
 RANK_VARIABLES = ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK", "SLURM_PROCID", "MV2_COMM_WORLD_RANK")
 
@@ -57,7 +60,11 @@ def cmd_run(args) -> int:
     except UserError:
         if rank == 0:
             raise
-        return 2                        # rank 0 prints the one line; the others leave quietly
+        # rank 0 prints the one line; the others leave quietly, but not at once: Open MPI's mpirun
+        # kills the job when the first rank exits non-zero, and under load that was before rank 0,
+        # checking the same file, had printed its line (seen in CI, session 12)
+        time.sleep(BAD_JOB_EXIT_DELAY)
+        return 2
 
     from mpi4py import MPI
 
