@@ -94,11 +94,15 @@ def unbalanced_near(positions, width: float, mu: float, centres, radius: float, 
     (front_unbalanced): the cheap programme of the take-back's inner loop (pack._take_back)."""
     p = np.asarray(positions, float)
     c = np.asarray(centres, float).reshape(-1, 2)
-    dx = np.abs(p[:, None, 0] - c[None, :, 0])
+    # only disks in the centres' height range can be near (the distance matrix is disks x centres)
+    band = np.flatnonzero(np.abs(p[:, 1] - 0.5 * (c[:, 1].min() + c[:, 1].max()))
+                          <= 0.5 * (c[:, 1].max() - c[:, 1].min()) + radius + 1.0)
+    dx = np.abs(p[band, None, 0] - c[None, :, 0])
     dx = np.minimum(dx, width - dx)
-    d = np.sqrt((dx * dx + (p[:, None, 1] - c[None, :, 1]) ** 2).min(axis=1))
-    sel = np.flatnonzero(d <= radius + 1.0)
-    return _unbalanced_in(p, width, mu, sel, (d[sel] <= radius) & (p[sel, 1] >= floor_y))
+    d = np.sqrt((dx * dx + (p[band, None, 1] - c[None, :, 1]) ** 2).min(axis=1))
+    near = d <= radius + 1.0
+    sel, d = band[near], d[near]
+    return _unbalanced_in(p, width, mu, sel, (d <= radius) & (p[sel, 1] >= floor_y))
 
 
 def _unbalanced_in(p, width, mu, sel, free) -> np.ndarray:

@@ -117,7 +117,7 @@ def grow_unpruned(params: GrowthParams) -> Pack:
             if n_next < p.n:
                 # during the growth only take back: the next stage fills the holes first (lowest open
                 # position first) with the growth's own windows, and its repair checks them again
-                pack, t, _ = _take_back(pack, p.repair_depth or 2 * p.check_radius)
+                pack, t, _ = _take_back(pack, p.front_depth)
                 r = 0
             else:
                 pack, t, r = _repair_front(pack, n_next, stage_no)
@@ -125,10 +125,8 @@ def grow_unpruned(params: GrowthParams) -> Pack:
             if p.repair_every:
                 log.info("stage %d: %d disks, top %.1f D; repair took back %d disks (%d regrowths); %.0f s",
                          stage_no + 1, pack.n, float(pack.positions[:, 1].max()), t, r, time.perf_counter() - t0)
-            if n_next == p.n and pack.n < n_next:
-                break       # the last regrowth jammed: the pack keeps fewer disks (as after a pruning)
         if n_next == p.n:
-            break
+            break           # (a last regrowth that jammed leaves fewer disks, as after a pruning)
         stage_no += 1
     if p.check_moves and p.repair_front:
         pack.stats.update(front_disks_taken_back=taken, front_regrowths=regrowths)
@@ -241,10 +239,9 @@ def _repair_front(pack: Pack, n_target: int, stage_no: int = 0):
 
     p = pack.params
     radius = float(p.check_radius)
-    depth = float(p.repair_depth) or 2 * radius
     taken = regrowths = 0
     for cycle in range(FRONT_CYCLES):
-        pack, t, lowest = _take_back(pack, depth)
+        pack, t, lowest = _take_back(pack, p.front_depth)
         taken += t
         if pack.n == n_target or taken == 0:
             break

@@ -165,6 +165,11 @@ class GrowthParams:
         """The friction the checked growth balances its moves and repairs at."""
         return self.check_mu or self.admissible_mu
 
+    @property
+    def front_depth(self) -> float:
+        """D of the top region a front repair balances (repair_depth, else 2 check_radius)."""
+        return self.repair_depth or 2 * self.check_radius
+
     def as_attrs(self) -> dict:
         return asdict(self)
 
